@@ -1,0 +1,432 @@
+//! The message types of the design contract (`shared/design.md`, "The wire contract").
+
+use serde::{Deserialize, Serialize};
+
+use crate::codec::{Invalid, Message, finite, finite_all};
+
+/// Common header of every message (ROS `std_msgs/Header`, with simulation time).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Per-publisher sequence number, monotonic from 0.
+    pub seq: u64,
+    /// Simulation time since the run started, ns.
+    pub stamp_ns: u64,
+    /// Frame the data is expressed in (`world`, `map`, `odom`, `base`, `laser`, ...).
+    pub frame: String,
+}
+
+impl Header {
+    /// A header at `stamp_ns` in `frame`; `seq` is stamped by the publisher.
+    pub fn new(stamp_ns: u64, frame: impl Into<String>) -> Self {
+        Self {
+            seq: 0,
+            stamp_ns,
+            frame: frame.into(),
+        }
+    }
+
+    /// Stamp as seconds.
+    pub fn stamp_s(&self) -> f64 {
+        self.stamp_ns as f64 * 1e-9
+    }
+}
+
+macro_rules! message {
+    ($ty:ident, $schema:literal) => {
+        impl Message for $ty {
+            const TYPE: &'static str = stringify!($ty);
+            const SCHEMA: &'static str = $schema;
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+            fn check(&self) -> Result<(), Invalid> {
+                self.check_values()
+            }
+        }
+    };
+}
+
+/// Arm joint state (rad, rad/s, N·m), from the plant or the hardware.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    /// Header; frame `world`.
+    pub header: Header,
+    /// Joint positions, rad.
+    pub position: Vec<f64>,
+    /// Joint velocities, rad/s.
+    pub velocity: Vec<f64>,
+    /// Joint torques, N·m.
+    pub effort: Vec<f64>,
+}
+message!(JointState, "beamflow/JointState/v1");
+
+impl JointState {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("position", &self.position)?;
+        finite_all("velocity", &self.velocity)?;
+        finite_all("effort", &self.effort)?;
+        same_len("velocity", self.velocity.len(), self.position.len())?;
+        same_len("effort", self.effort.len(), self.position.len())
+    }
+}
+
+/// Joint setpoint from the IK tracker to the joint controller.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointSetpoint {
+    /// Header.
+    pub header: Header,
+    /// Desired joint positions, rad.
+    pub position: Vec<f64>,
+    /// Desired joint velocities (feed-forward), rad/s.
+    pub velocity: Vec<f64>,
+}
+message!(JointSetpoint, "beamflow/JointSetpoint/v1");
+
+impl JointSetpoint {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("position", &self.position)?;
+        finite_all("velocity", &self.velocity)?;
+        same_len("velocity", self.velocity.len(), self.position.len())
+    }
+}
+
+/// Joint torque command, from the controller to the plant or the hardware.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointEffort {
+    /// Header.
+    pub header: Header,
+    /// Joint torques, N·m.
+    pub effort: Vec<f64>,
+}
+message!(JointEffort, "beamflow/JointEffort/v1");
+
+impl JointEffort {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("effort", &self.effort)
+    }
+}
+
+/// A target point (the tumour), true or as observed by imaging.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Target {
+    /// Header; frame `world`.
+    pub header: Header,
+    /// Position, m.
+    pub position: [f64; 3],
+    /// Velocity, m/s.
+    pub velocity: [f64; 3],
+}
+message!(Target, "beamflow/Target/v1");
+
+impl Target {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("position", &self.position)?;
+        finite_all("velocity", &self.velocity)
+    }
+}
+
+/// Health of the tracking loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingCode {
+    /// On target.
+    #[default]
+    Tracking,
+    /// Slowing down near a singularity.
+    Decelerating,
+    /// Halted at a singularity.
+    Halted,
+    /// Limited by a joint bound.
+    JointBound,
+    /// Target or state is stale: holding still.
+    Stale,
+    /// A code this reader does not know (written by a newer version).
+    #[serde(other)]
+    Unknown,
+}
+
+/// Tracker health and accuracy, published every cycle.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackingStatus {
+    /// Header.
+    pub header: Header,
+    /// Beam-to-target error (to the predicted target), m.
+    pub error_m: f64,
+    /// Error to the true target, m, when the evaluation-only truth is wired.
+    #[serde(default)]
+    pub error_to_truth_m: Option<f64>,
+    /// Status code.
+    pub status: TrackingCode,
+    /// Condition number of the Jacobian.
+    pub condition_number: f64,
+    /// Whether the beam may be on.
+    pub beam_on: bool,
+}
+message!(TrackingStatus, "beamflow/TrackingStatus/v1");
+
+impl TrackingStatus {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite("error_m", self.error_m)?;
+        if let Some(e) = self.error_to_truth_m {
+            finite("error_to_truth_m", e)?;
+        }
+        // The condition number may be +inf at an exact singularity; only NaN is meaningless.
+        if self.condition_number.is_nan() {
+            return Err(Invalid::new("condition_number", "NaN"));
+        }
+        Ok(())
+    }
+}
+
+/// Velocity command (ROS `geometry_msgs/Twist`): m/s and rad/s in the base frame.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    /// Header; frame `base`.
+    pub header: Header,
+    /// Linear velocity (x forward), m/s.
+    pub linear: [f64; 3],
+    /// Angular velocity (z up), rad/s.
+    pub angular: [f64; 3],
+}
+message!(Twist, "beamflow/Twist/v1");
+
+impl Twist {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("linear", &self.linear)?;
+        finite_all("angular", &self.angular)
+    }
+}
+
+/// Planar wheel odometry of the base in the `odom` frame.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    /// Header; frame `odom`.
+    pub header: Header,
+    /// Position x, m.
+    pub x: f64,
+    /// Position y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub theta: f64,
+    /// Forward velocity, m/s.
+    pub v: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+}
+message!(Odometry, "beamflow/Odometry/v1");
+
+impl Odometry {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("pose", &[self.x, self.y, self.theta])?;
+        finite_all("twist", &[self.v, self.omega])
+    }
+}
+
+/// A planar pose: ground truth (simulation only) or the mapper's estimate.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose2D {
+    /// Header; frame `map`.
+    pub header: Header,
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub theta: f64,
+}
+message!(Pose2D, "beamflow/Pose2D/v1");
+
+impl Pose2D {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("pose", &[self.x, self.y, self.theta])
+    }
+}
+
+/// A planar laser scan, with ROS `sensor_msgs/LaserScan` semantics: beams counter-clockwise from
+/// `angle_min`, stamped at the first beam; a range outside `[range_min, range_max]` (or +inf,
+/// per REP-117) is no return.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LaserScan {
+    /// Header; frame `laser`.
+    pub header: Header,
+    /// Angle of the first beam, rad.
+    pub angle_min: f64,
+    /// Angle between beams, rad.
+    pub angle_increment: f64,
+    /// Time between beams, s.
+    pub time_increment: f64,
+    /// Time between scans, s.
+    pub scan_time: f64,
+    /// Minimum valid range, m.
+    pub range_min: f64,
+    /// Maximum valid range, m.
+    pub range_max: f64,
+    /// Ranges, m.
+    pub ranges: Vec<f32>,
+    /// Intensities (device units), empty or one per range.
+    pub intensities: Vec<f32>,
+}
+message!(LaserScan, "beamflow/LaserScan/v1");
+
+impl LaserScan {
+    /// Angle of beam `i`, rad.
+    pub fn angle(&self, i: usize) -> f64 {
+        self.angle_min + i as f64 * self.angle_increment
+    }
+
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all(
+            "geometry",
+            &[
+                self.angle_min,
+                self.angle_increment,
+                self.time_increment,
+                self.scan_time,
+                self.range_min,
+                self.range_max,
+            ],
+        )?;
+        // REP-117: +inf (no return) and -inf (too close) are meaningful; NaN is an error reading,
+        // which receivers treat as no return, so it is accepted too.
+        if !self.intensities.is_empty() {
+            same_len("intensities", self.intensities.len(), self.ranges.len())?;
+        }
+        Ok(())
+    }
+}
+
+/// A 2-D occupancy grid with ROS `nav_msgs/OccupancyGrid` semantics: row-major from the origin
+/// cell, `-1` unknown, `0..=100` occupancy probability in percent.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct OccupancyGrid {
+    /// Header; frame `map`.
+    pub header: Header,
+    /// Cell edge, m.
+    pub resolution: f64,
+    /// Cells along x.
+    pub width: u32,
+    /// Cells along y.
+    pub height: u32,
+    /// Pose of cell (0, 0)'s corner in the map frame.
+    pub origin: Origin2D,
+    /// Cells as a CBOR byte string: each byte is an `i8` (`0xFF` = -1 unknown).
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+message!(OccupancyGrid, "beamflow/OccupancyGrid/v1");
+
+/// Origin of a grid: position and yaw of its first cell's corner.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Origin2D {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Yaw, rad.
+    pub theta: f64,
+}
+
+impl OccupancyGrid {
+    /// The value of cell (`col`, `row`): -1 unknown, 0..=100 occupied percent.
+    pub fn cell(&self, col: u32, row: u32) -> Option<i8> {
+        if col >= self.width || row >= self.height {
+            return None;
+        }
+        self.data
+            .get(row as usize * self.width as usize + col as usize)
+            .map(|&b| b as i8)
+    }
+
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite("resolution", self.resolution)?;
+        if self.resolution <= 0.0 {
+            return Err(Invalid::new("resolution", "must be positive"));
+        }
+        finite_all("origin", &[self.origin.x, self.origin.y, self.origin.theta])?;
+        let cells = self.width as usize * self.height as usize;
+        same_len("data", self.data.len(), cells)?;
+        match self.data.iter().position(|&b| !(b <= 100 || b == 0xFF)) {
+            Some(i) => Err(Invalid::new(
+                format!("data[{i}]"),
+                format!("{} is neither -1 nor 0..=100", self.data[i] as i8),
+            )),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Counters of one node port, part of [`NodeStats`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PortStats {
+    /// Port name as the node declares it.
+    pub port: String,
+    /// Zenoh key the port is mapped to.
+    pub key: String,
+    /// `input` or `output`.
+    pub direction: String,
+    /// Schema name.
+    pub schema: String,
+    /// Samples received and accepted (inputs).
+    pub received: u64,
+    /// Samples published (outputs).
+    pub published: u64,
+    /// Samples rejected (wrong schema, malformed, invalid values).
+    pub rejected: u64,
+    /// The last rejection's reason.
+    #[serde(default)]
+    pub last_error: Option<String>,
+}
+
+/// Per-node counters, published on `<ns>/@beamflow/<id>/stats` once a second.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeStats {
+    /// Header; `stamp_ns` is wall time since the node started.
+    pub header: Header,
+    /// Node id.
+    pub node: String,
+    /// Node kind.
+    pub kind: String,
+    /// One entry per port.
+    pub ports: Vec<PortStats>,
+}
+message!(NodeStats, "beamflow/NodeStats/v1");
+
+impl NodeStats {
+    fn check_values(&self) -> Result<(), Invalid> {
+        Ok(())
+    }
+
+    /// The counters of port `port`, if the node has it.
+    pub fn port(&self, port: &str) -> Option<&PortStats> {
+        self.ports.iter().find(|p| p.port == port)
+    }
+}
+
+fn same_len(field: &str, len: usize, expected: usize) -> Result<(), Invalid> {
+    if len == expected {
+        Ok(())
+    } else {
+        Err(Invalid::new(
+            field,
+            format!("has {len} elements, expected {expected}"),
+        ))
+    }
+}
+
+/// Schema names of every message type, for tools that dispatch on the schema.
+pub const ALL_SCHEMAS: &[&str] = &[
+    JointState::SCHEMA,
+    JointSetpoint::SCHEMA,
+    JointEffort::SCHEMA,
+    Target::SCHEMA,
+    TrackingStatus::SCHEMA,
+    Twist::SCHEMA,
+    Odometry::SCHEMA,
+    Pose2D::SCHEMA,
+    LaserScan::SCHEMA,
+    OccupancyGrid::SCHEMA,
+    NodeStats::SCHEMA,
+];

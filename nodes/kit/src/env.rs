@@ -1,0 +1,217 @@
+//! The contract between the launcher and a node process: environment variables.
+//!
+//! Any executable can be a node: it reads these variables (all plain strings or JSON) and speaks
+//! the keys and schemas they name. See the README's "Swapping a node for hardware".
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::session::ZenohScope;
+
+/// Names of the environment variables the launcher sets for every node.
+pub mod env_vars {
+    /// The node's id in the dataflow.
+    pub const ID: &str = "BEAMFLOW_NODE_ID";
+    /// The node's kind (`target-motion`, ... or `command`).
+    pub const KIND: &str = "BEAMFLOW_NODE_KIND";
+    /// The dataflow's namespace (first key segment).
+    pub const NAMESPACE: &str = "BEAMFLOW_NAMESPACE";
+    /// JSON object: input port name → Zenoh key.
+    pub const INPUTS: &str = "BEAMFLOW_INPUTS";
+    /// JSON object: output port name → Zenoh key.
+    pub const OUTPUTS: &str = "BEAMFLOW_OUTPUTS";
+    /// JSON object: the node's `params` from the dataflow file.
+    pub const PARAMS: &str = "BEAMFLOW_PARAMS";
+    /// Key on which the node publishes its `NodeStats`.
+    pub const STATS_KEY: &str = "BEAMFLOW_STATS_KEY";
+    /// Comma-separated Zenoh endpoints to connect to (the isolated scope of the run).
+    pub const ZENOH_CONNECT: &str = "BEAMFLOW_ZENOH_CONNECT";
+    /// Path of a Zenoh config file to use instead (joining an existing Zenoh network).
+    pub const ZENOH_CONFIG: &str = "BEAMFLOW_ZENOH_CONFIG";
+    /// Pid of the launcher: the node stops when its parent is no longer this process.
+    pub const LAUNCHER_PID: &str = "BEAMFLOW_LAUNCHER_PID";
+    /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
+    pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
+    /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
+    pub const OUTPUT_PREFIX: &str = "BEAMFLOW_OUTPUT_";
+}
+
+/// Everything a node process needs to know about its place in the dataflow.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeEnv {
+    /// Node id.
+    pub id: String,
+    /// Node kind.
+    pub kind: String,
+    /// Namespace.
+    pub namespace: String,
+    /// Input port → key.
+    pub inputs: BTreeMap<String, String>,
+    /// Output port → key.
+    pub outputs: BTreeMap<String, String>,
+    /// Parameters (JSON object).
+    pub params: serde_json::Value,
+    /// Stats key.
+    pub stats_key: String,
+    /// How to reach the dataflow's Zenoh network.
+    pub zenoh: ZenohScope,
+    /// Launcher pid to watch, when launched.
+    pub launcher_pid: Option<u32>,
+}
+
+/// Why the environment could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// A required variable is missing.
+    #[error("environment variable {0} is not set (is this process started by `beamflow run`?)")]
+    Missing(&'static str),
+    /// A variable does not parse.
+    #[error("environment variable {name} is not valid: {reason}")]
+    Invalid {
+        /// Variable name.
+        name: &'static str,
+        /// Parser's reason.
+        reason: String,
+    },
+}
+
+fn port_var(prefix: &str, port: &str) -> String {
+    let upper: String = port
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_uppercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{prefix}{upper}")
+}
+
+impl NodeEnv {
+    /// The `<namespace>/@beamflow/<id>/stats` key of a node.
+    pub fn stats_key_of(namespace: &str, id: &str) -> String {
+        format!("{namespace}/@beamflow/{id}/stats")
+    }
+
+    /// The variables to set for the node process.
+    pub fn to_vars(&self) -> Vec<(String, String)> {
+        use env_vars::*;
+        let mut vars = vec![
+            (ID.to_owned(), self.id.clone()),
+            (KIND.to_owned(), self.kind.clone()),
+            (NAMESPACE.to_owned(), self.namespace.clone()),
+            (INPUTS.to_owned(), to_json(&self.inputs)),
+            (OUTPUTS.to_owned(), to_json(&self.outputs)),
+            (PARAMS.to_owned(), self.params.to_string()),
+            (STATS_KEY.to_owned(), self.stats_key.clone()),
+        ];
+        match &self.zenoh {
+            ZenohScope::Connect(endpoints) => {
+                vars.push((ZENOH_CONNECT.to_owned(), endpoints.join(",")))
+            }
+            ZenohScope::ConfigFile(path) => vars.push((ZENOH_CONFIG.to_owned(), path.clone())),
+            ZenohScope::Default => {}
+        }
+        if let Some(pid) = self.launcher_pid {
+            vars.push((LAUNCHER_PID.to_owned(), pid.to_string()));
+        }
+        for (port, key) in &self.inputs {
+            vars.push((port_var(INPUT_PREFIX, port), key.clone()));
+        }
+        for (port, key) in &self.outputs {
+            vars.push((port_var(OUTPUT_PREFIX, port), key.clone()));
+        }
+        vars
+    }
+
+    /// Reads the environment the launcher set.
+    pub fn from_process_env() -> Result<Self, EnvError> {
+        Self::from_lookup(|name| std::env::var(name).ok())
+    }
+
+    /// Reads the variables through `get` (testable without touching the process environment).
+    pub fn from_lookup(get: impl Fn(&str) -> Option<String>) -> Result<Self, EnvError> {
+        use env_vars::*;
+        let req = |name: &'static str| get(name).ok_or(EnvError::Missing(name));
+        let parse_json =
+            |name: &'static str, default: &str| -> Result<serde_json::Value, EnvError> {
+                let text = get(name).unwrap_or_else(|| default.to_owned());
+                serde_json::from_str(&text).map_err(|e| EnvError::Invalid {
+                    name,
+                    reason: e.to_string(),
+                })
+            };
+        let ports = |name: &'static str| -> Result<BTreeMap<String, String>, EnvError> {
+            serde_json::from_value(parse_json(name, "{}")?).map_err(|e| EnvError::Invalid {
+                name,
+                reason: e.to_string(),
+            })
+        };
+        let id = req(ID)?;
+        let namespace = req(NAMESPACE)?;
+        let zenoh = if let Some(path) = get(ZENOH_CONFIG) {
+            ZenohScope::ConfigFile(path)
+        } else if let Some(endpoints) = get(ZENOH_CONNECT) {
+            ZenohScope::Connect(endpoints.split(',').map(str::to_owned).collect())
+        } else {
+            ZenohScope::Default
+        };
+        let launcher_pid = match get(LAUNCHER_PID) {
+            Some(text) => Some(text.parse().map_err(|_| EnvError::Invalid {
+                name: LAUNCHER_PID,
+                reason: format!("`{text}` is not a pid"),
+            })?),
+            None => None,
+        };
+        Ok(Self {
+            stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
+            kind: get(KIND).unwrap_or_default(),
+            inputs: ports(INPUTS)?,
+            outputs: ports(OUTPUTS)?,
+            params: parse_json(PARAMS, "{}")?,
+            id,
+            namespace,
+            zenoh,
+            launcher_pid,
+        })
+    }
+}
+
+fn to_json(ports: &BTreeMap<String, String>) -> String {
+    // A map of strings always serialises; the fallback is unreachable but not a panic.
+    serde_json::to_string(ports).unwrap_or_else(|_| "{}".to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vars_round_trip() {
+        let env = NodeEnv {
+            id: "target".into(),
+            kind: "target-motion".into(),
+            namespace: "demo".into(),
+            inputs: [("clock".to_owned(), "demo/plant/state".to_owned())].into(),
+            outputs: [("truth".to_owned(), "demo/target/truth".to_owned())].into(),
+            params: serde_json::json!({"rate_hz": 50.0}),
+            stats_key: "demo/@beamflow/target/stats".into(),
+            zenoh: ZenohScope::Connect(vec!["tcp/127.0.0.1:7000".into()]),
+            launcher_pid: Some(42),
+        };
+        let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
+        assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");
+        assert_eq!(vars["BEAMFLOW_OUTPUT_TRUTH"], "demo/target/truth");
+        let back = NodeEnv::from_lookup(|k| vars.get(k).cloned()).expect("parse");
+        assert_eq!(back, env);
+    }
+
+    #[test]
+    fn missing_id_is_a_clear_error() {
+        let err = NodeEnv::from_lookup(|_| None).expect_err("missing");
+        assert!(err.to_string().contains("BEAMFLOW_NODE_ID"), "{err}");
+    }
+}

@@ -1,0 +1,29 @@
+//! What every beamflow node shares: the environment the launcher hands it, the Zenoh session,
+//! typed ports with counters, typed parameters, graceful shutdown and the stats stream.
+//!
+//! A node kind is a [`KindSpec`]: its ports with their schemas (so `beamflow check` can verify
+//! the wiring before anything starts), a parameter check, and an async `run` that takes a
+//! [`Node`]. The node's logic lives in a pure `step` of its own crate; `run` only opens ports and
+//! moves samples between them and `step`.
+//!
+//! Only this crate (and the launcher) talk to Zenoh directly; `messages` and `robots` know
+//! nothing of it.
+
+mod env;
+mod node;
+mod params;
+mod ports;
+mod session;
+mod shutdown;
+mod spec;
+
+pub use env::{NodeEnv, env_vars};
+pub use node::{Node, init_tracing, run_node};
+pub use params::{ParamError, parse_params};
+pub use ports::{Input, Output, PortCounters};
+pub use session::{ZenohScope, open_session, scope_config};
+pub use shutdown::Shutdown;
+pub use spec::{KindSpec, PortSpec, RunFn};
+
+/// Re-export of the Zenoh crate the kit is built against, for nodes that need more.
+pub use zenoh;

@@ -1,0 +1,254 @@
+//! A running node: its environment, session, ports, stats and shutdown.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use beamflow_messages::{Header, MEDIA_TYPE, Message, NodeStats, encode};
+use serde::de::DeserializeOwned;
+
+use crate::ports::{Input, Output, PortCounters};
+use crate::{KindSpec, NodeEnv, Shutdown, open_session, parse_params};
+
+/// Capacity of each input's queue: at 1 kHz, a quarter second of samples.
+const INPUT_QUEUE: usize = 256;
+/// How long a node may take to finish after its shutdown was triggered.
+const STOP_GRACE: Duration = Duration::from_secs(3);
+/// Stats period.
+const STATS_PERIOD: Duration = Duration::from_secs(1);
+
+/// A node process's handle on the dataflow (cheap to clone).
+#[derive(Clone)]
+pub struct Node {
+    spec: &'static KindSpec,
+    env: Arc<NodeEnv>,
+    session: zenoh::Session,
+    shutdown: Shutdown,
+    ports: Arc<Mutex<Vec<Arc<PortCounters>>>>,
+    started: Instant,
+}
+
+impl Node {
+    /// Opens the node's Zenoh session as `env` says.
+    pub async fn connect(spec: &'static KindSpec, env: NodeEnv) -> anyhow::Result<Self> {
+        let session = open_session(&env.zenoh).await?;
+        Ok(Self {
+            spec,
+            env: Arc::new(env),
+            session,
+            shutdown: Shutdown::new(),
+            ports: Arc::default(),
+            started: Instant::now(),
+        })
+    }
+
+    /// Node id.
+    pub fn id(&self) -> &str {
+        &self.env.id
+    }
+
+    /// What the launcher handed this node.
+    pub fn env(&self) -> &NodeEnv {
+        &self.env
+    }
+
+    /// The Zenoh session.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// The stop flag.
+    pub fn shutdown(&self) -> &Shutdown {
+        &self.shutdown
+    }
+
+    /// The node's parameters as its typed struct; an error names the node and the field.
+    pub fn params<P: DeserializeOwned>(&self) -> anyhow::Result<P> {
+        parse_params(&self.env.params).map_err(|e| {
+            anyhow::anyhow!(
+                "node `{}` ({}): parameter `{}`: {}",
+                self.env.id,
+                self.spec.kind,
+                e.field_path(),
+                e.message
+            )
+        })
+    }
+
+    fn check_port(
+        &self,
+        declared: Option<&crate::PortSpec>,
+        port: &str,
+        schema: &str,
+    ) -> anyhow::Result<()> {
+        match declared {
+            Some(p) if p.schema == schema => Ok(()),
+            Some(p) => bail!(
+                "port `{port}` of kind `{}` is declared with schema `{}`, opened as `{schema}`",
+                self.spec.kind,
+                p.schema
+            ),
+            None => bail!("kind `{}` declares no port `{port}`", self.spec.kind),
+        }
+    }
+
+    fn register(&self, counters: &Arc<PortCounters>) {
+        if let Ok(mut ports) = self.ports.lock() {
+            ports.push(counters.clone());
+        }
+    }
+
+    /// Opens input `port`, or `None` when the dataflow leaves it unwired.
+    pub async fn input_opt<M: Message>(&self, port: &str) -> anyhow::Result<Option<Input<M>>> {
+        self.check_port(self.spec.input(port), port, M::SCHEMA)?;
+        let Some(key) = self.env.inputs.get(port) else {
+            return Ok(None);
+        };
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .with(zenoh::handlers::FifoChannel::new(INPUT_QUEUE))
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+        let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
+        self.register(&counters);
+        Ok(Some(Input::new(&self.env.id, subscriber, counters)))
+    }
+
+    /// Opens input `port`, which must be wired.
+    pub async fn input<M: Message>(&self, port: &str) -> anyhow::Result<Input<M>> {
+        self.input_opt(port)
+            .await?
+            .with_context(|| format!("node `{}`: input `{port}` is not wired", self.env.id))
+    }
+
+    /// Opens output `port`.
+    pub async fn output<M: Message>(&self, port: &str) -> anyhow::Result<Output<M>> {
+        self.check_port(self.spec.output(port), port, M::SCHEMA)?;
+        let key = match self.env.outputs.get(port) {
+            Some(key) => key.clone(),
+            None => format!("{}/{}/{port}", self.env.namespace, self.env.id),
+        };
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .encoding(Output::<M>::encoding())
+            .express(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))?;
+        let counters = Arc::new(PortCounters::new(port, &key, "output", M::SCHEMA));
+        self.register(&counters);
+        Ok(Output::new(publisher, counters))
+    }
+
+    /// The node's current counters.
+    pub fn stats(&self) -> NodeStats {
+        let ports = match self.ports.lock() {
+            Ok(ports) => ports.iter().map(|p| p.snapshot()).collect(),
+            Err(_) => Vec::new(),
+        };
+        NodeStats {
+            header: Header::new(self.started.elapsed().as_nanos() as u64, ""),
+            node: self.env.id.clone(),
+            kind: self.spec.kind.to_owned(),
+            ports,
+        }
+    }
+
+    async fn publish_stats(&self, seq: u64) {
+        let mut stats = self.stats();
+        stats.header.seq = seq;
+        let Ok(bytes) = encode(&stats) else { return };
+        let encoding = format!("{MEDIA_TYPE};{}", NodeStats::SCHEMA);
+        if let Err(e) = self
+            .session
+            .put(self.env.stats_key.clone(), bytes)
+            .encoding(encoding)
+            .await
+        {
+            tracing::debug!("publishing stats: {e}");
+        }
+    }
+}
+
+/// Installs the `tracing` subscriber: `BEAMFLOW_LOG` (or `RUST_LOG`) filters, default `info`
+/// with Zenoh's own chatter at `warn`.
+pub fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let filter = std::env::var("BEAMFLOW_LOG")
+        .ok()
+        .or_else(|| std::env::var("RUST_LOG").ok())
+        .unwrap_or_else(|| "info,zenoh=warn,zenoh_transport=warn".to_owned());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::new(filter))
+        .with_target(false)
+        .without_time()
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// Runs one node of kind `spec` to completion: opens the session, publishes stats once a second
+/// (and a final time), stops on SIGINT/SIGTERM or when the launcher dies.
+pub fn run_node(spec: &'static KindSpec, env: NodeEnv) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(async move {
+        (spec.check_params)(&env.params).map_err(|e| {
+            anyhow::anyhow!(
+                "node `{}` ({}): parameter `{}`: {}",
+                env.id,
+                spec.kind,
+                e.field_path(),
+                e.message
+            )
+        })?;
+        let launcher_pid = env.launcher_pid;
+        let node = Node::connect(spec, env).await?;
+        node.shutdown.install(launcher_pid)?;
+
+        let stats_node = node.clone();
+        let stats_task = tokio::spawn(async move {
+            let mut tick = tokio::time::interval(STATS_PERIOD);
+            tick.tick().await;
+            let mut seq = 0;
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    _ = stats_node.shutdown.wait() => break,
+                }
+                stats_node.publish_stats(seq).await;
+                seq += 1;
+            }
+            seq
+        });
+
+        let mut run = tokio::spawn((spec.run)(node.clone()));
+        let result = tokio::select! {
+            r = &mut run => r,
+            _ = node.shutdown.wait() => {
+                match tokio::time::timeout(STOP_GRACE, &mut run).await {
+                    Ok(r) => r,
+                    Err(_) => {
+                        tracing::warn!("{}: did not stop within {STOP_GRACE:?}; aborting", node.id());
+                        run.abort();
+                        Ok(Ok(()))
+                    }
+                }
+            }
+        };
+        node.shutdown.trigger("the node finished");
+        let seq = stats_task.await.unwrap_or(0);
+        node.publish_stats(seq).await;
+        if let Some(reason) = node.shutdown.reason() {
+            tracing::debug!("{}: stopping: {reason}", node.id());
+        }
+        let _ = node.session.close().await;
+        match result {
+            Ok(r) => r,
+            Err(join) => Err(anyhow::anyhow!("node task failed: {join}")),
+        }
+    })
+}

@@ -1,0 +1,255 @@
+//! Typed input and output ports with per-port counters.
+
+use std::marker::PhantomData;
+use std::sync::Arc;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use beamflow_messages::{DecodeError, MEDIA_TYPE, Message, PortStats, decode, encode_into};
+use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::Sample;
+
+/// Counters of one port, shared with the stats task.
+#[derive(Debug)]
+pub struct PortCounters {
+    port: String,
+    key: String,
+    direction: &'static str,
+    schema: &'static str,
+    received: AtomicU64,
+    published: AtomicU64,
+    rejected: AtomicU64,
+    last_error: Mutex<Option<String>>,
+}
+
+impl PortCounters {
+    pub(crate) fn new(
+        port: &str,
+        key: &str,
+        direction: &'static str,
+        schema: &'static str,
+    ) -> Self {
+        Self {
+            port: port.to_owned(),
+            key: key.to_owned(),
+            direction,
+            schema,
+            received: AtomicU64::new(0),
+            published: AtomicU64::new(0),
+            rejected: AtomicU64::new(0),
+            last_error: Mutex::new(None),
+        }
+    }
+
+    /// Samples accepted so far.
+    pub fn received(&self) -> u64 {
+        self.received.load(Ordering::Relaxed)
+    }
+
+    /// Samples published so far.
+    pub fn published(&self) -> u64 {
+        self.published.load(Ordering::Relaxed)
+    }
+
+    /// Samples rejected so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected.load(Ordering::Relaxed)
+    }
+
+    fn reject(&self, reason: String) {
+        self.rejected.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut last) = self.last_error.lock() {
+            *last = Some(reason);
+        }
+    }
+
+    /// A snapshot for the stats message.
+    pub fn snapshot(&self) -> PortStats {
+        PortStats {
+            port: self.port.clone(),
+            key: self.key.clone(),
+            direction: self.direction.to_owned(),
+            schema: self.schema.to_owned(),
+            received: self.received(),
+            published: self.published(),
+            rejected: self.rejected(),
+            last_error: self.last_error.lock().ok().and_then(|e| e.clone()),
+        }
+    }
+}
+
+/// Logs the first rejection of a burst and then at most one summary line per second.
+#[derive(Debug, Default)]
+struct BurstLog {
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl BurstLog {
+    const QUIET: Duration = Duration::from_secs(1);
+
+    fn report(&mut self, node: &str, port: &str, error: &DecodeError) {
+        let now = Instant::now();
+        match self.last {
+            Some(t) if now.duration_since(t) < Self::QUIET => self.suppressed += 1,
+            _ => {
+                if self.suppressed > 0 {
+                    tracing::warn!(
+                        "{node}.{port}: rejected a sample: {error} ({} more rejected since the last report)",
+                        self.suppressed
+                    );
+                } else {
+                    tracing::warn!("{node}.{port}: rejected a sample: {error}");
+                }
+                self.last = Some(now);
+                self.suppressed = 0;
+            }
+        }
+    }
+}
+
+/// A typed input port: a Zenoh subscriber that decodes and checks every sample.
+pub struct Input<M: Message> {
+    node: String,
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    counters: Arc<PortCounters>,
+    log: BurstLog,
+    _message: PhantomData<fn() -> M>,
+}
+
+impl<M: Message> Input<M> {
+    pub(crate) fn new(
+        node: &str,
+        subscriber: Subscriber<FifoChannelHandler<Sample>>,
+        counters: Arc<PortCounters>,
+    ) -> Self {
+        Self {
+            node: node.to_owned(),
+            subscriber,
+            counters,
+            log: BurstLog::default(),
+            _message: PhantomData,
+        }
+    }
+
+    /// The key this port listens on.
+    pub fn key(&self) -> &str {
+        &self.counters.key
+    }
+
+    /// The port's counters.
+    pub fn counters(&self) -> &Arc<PortCounters> {
+        &self.counters
+    }
+
+    /// Checks one raw sample: `Some` if it is a valid `M`, else counted, logged and `None`.
+    fn accept(&mut self, sample: &Sample) -> Option<M> {
+        let encoding = sample.encoding().to_string();
+        let payload = sample.payload().to_bytes();
+        match decode::<M>(&encoding, &payload) {
+            Ok(message) => {
+                self.counters.received.fetch_add(1, Ordering::Relaxed);
+                Some(message)
+            }
+            Err(error) => {
+                self.counters.reject(error.to_string());
+                self.log.report(&self.node, &self.counters.port, &error);
+                None
+            }
+        }
+    }
+
+    /// The next valid sample; `None` when the session closed. Invalid samples are skipped.
+    pub async fn recv(&mut self) -> Option<M> {
+        loop {
+            let sample = self.subscriber.recv_async().await.ok()?;
+            if let Some(m) = self.accept(&sample) {
+                return Some(m);
+            }
+        }
+    }
+
+    /// The next valid sample if one is already queued.
+    pub fn try_recv(&mut self) -> Option<M> {
+        while let Ok(Some(sample)) = self.subscriber.try_recv() {
+            if let Some(m) = self.accept(&sample) {
+                return Some(m);
+            }
+        }
+        None
+    }
+
+    /// The newest valid queued sample, draining older ones (each still counted).
+    pub fn latest(&mut self) -> Option<M> {
+        let mut newest = None;
+        while let Some(m) = self.try_recv() {
+            newest = Some(m);
+        }
+        newest
+    }
+
+    /// Waits for the next valid sample, polling for up to `spin` before blocking (a blocked
+    /// thread's wake-up costs ~200 µs on a small VM; see the README's latency figures).
+    pub async fn recv_spin(&mut self, spin: Duration) -> Option<M> {
+        let until = Instant::now() + spin;
+        while Instant::now() < until {
+            if let Some(m) = self.try_recv() {
+                return Some(m);
+            }
+            std::hint::spin_loop();
+        }
+        self.recv().await
+    }
+}
+
+/// A typed output port: a Zenoh publisher with the message's encoding and schema.
+pub struct Output<M: Message> {
+    publisher: Publisher<'static>,
+    counters: Arc<PortCounters>,
+    seq: u64,
+    buffer: Vec<u8>,
+    _message: PhantomData<fn(M)>,
+}
+
+impl<M: Message> Output<M> {
+    pub(crate) fn new(publisher: Publisher<'static>, counters: Arc<PortCounters>) -> Self {
+        Self {
+            publisher,
+            counters,
+            seq: 0,
+            buffer: Vec::with_capacity(256),
+            _message: PhantomData,
+        }
+    }
+
+    /// The encoding every sample of this port carries.
+    pub fn encoding() -> Encoding {
+        Encoding::from(format!("{MEDIA_TYPE};{}", M::SCHEMA))
+    }
+
+    /// The key this port publishes on.
+    pub fn key(&self) -> &str {
+        &self.counters.key
+    }
+
+    /// The port's counters.
+    pub fn counters(&self) -> &Arc<PortCounters> {
+        &self.counters
+    }
+
+    /// Stamps `message.header.seq` with this port's next sequence number and publishes it.
+    pub async fn publish(&mut self, message: &mut M) -> anyhow::Result<()> {
+        message.header_mut().seq = self.seq;
+        encode_into(message, &mut self.buffer)?;
+        self.publisher
+            .put(self.buffer.as_slice())
+            .await
+            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
+        self.seq += 1;
+        self.counters.published.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+}

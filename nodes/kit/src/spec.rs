@@ -1,0 +1,51 @@
+//! Declarations of node kinds: ports, schemas, parameters, entry point.
+
+use std::future::Future;
+use std::pin::Pin;
+
+use crate::{Node, ParamError};
+
+/// One port of a node kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PortSpec {
+    /// Port name.
+    pub name: &'static str,
+    /// Schema of its messages, e.g. `beamflow/Target/v1`.
+    pub schema: &'static str,
+    /// Whether an input must be wired (outputs: always false).
+    pub required: bool,
+    /// One line on what flows through it.
+    pub doc: &'static str,
+}
+
+/// The async entry point of a node kind.
+pub type RunFn = fn(Node) -> Pin<Box<dyn Future<Output = anyhow::Result<()>> + Send>>;
+
+/// A built-in node kind.
+#[derive(Debug, Clone, Copy)]
+pub struct KindSpec {
+    /// Kind name, as in `node: target-motion`.
+    pub kind: &'static str,
+    /// One line on what it does.
+    pub summary: &'static str,
+    /// Input ports.
+    pub inputs: &'static [PortSpec],
+    /// Output ports.
+    pub outputs: &'static [PortSpec],
+    /// Checks the node's `params` without starting it.
+    pub check_params: fn(&serde_json::Value) -> Result<(), ParamError>,
+    /// Runs the node until it finishes or its shutdown is triggered.
+    pub run: RunFn,
+}
+
+impl KindSpec {
+    /// The input port called `name`.
+    pub fn input(&self, name: &str) -> Option<&PortSpec> {
+        self.inputs.iter().find(|p| p.name == name)
+    }
+
+    /// The output port called `name`.
+    pub fn output(&self, name: &str) -> Option<&PortSpec> {
+        self.outputs.iter().find(|p| p.name == name)
+    }
+}

@@ -1,0 +1,327 @@
+//! The dataflow file (`dataflow.yaml`): its model, loading, and the plan of node processes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use beamflow_kit::{KindSpec, NodeEnv, ZenohScope};
+use serde::Deserialize;
+
+use crate::kinds;
+
+/// A dataflow file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dataflow {
+    /// First segment of every key: `<namespace>/<node id>/<output>`.
+    #[serde(default = "default_namespace")]
+    pub namespace: String,
+    /// Default run length (`30s`, `500ms`, `2m`); `beamflow run --for` overrides it.
+    #[serde(default)]
+    pub duration: Option<String>,
+    /// A Zenoh config file: join that network instead of an isolated scope.
+    #[serde(default)]
+    pub zenoh: Option<String>,
+    /// The nodes.
+    pub nodes: Vec<NodeDecl>,
+}
+
+fn default_namespace() -> String {
+    "beamflow".to_owned()
+}
+
+/// Restart policy of a node.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// Never restart; a failure is final.
+    #[default]
+    Never,
+    /// Restart when it exits with an error, up to `max_restarts` times.
+    OnFailure,
+    /// Restart whenever it exits, up to `max_restarts` times.
+    Always,
+}
+
+/// One node of the dataflow.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeDecl {
+    /// Unique id; the second segment of its keys.
+    pub id: String,
+    /// A built-in kind, started as `beamflow node KIND`.
+    #[serde(default)]
+    pub node: Option<String>,
+    /// Any executable and its arguments (a hardware driver, a Python script, ...).
+    #[serde(default)]
+    pub command: Option<Vec<String>>,
+    /// Started elsewhere (e.g. on the robot): the launcher starts nothing for it.
+    #[serde(default)]
+    pub external: bool,
+    /// Parameters, handed to the node as JSON.
+    #[serde(default)]
+    pub params: serde_yaml_ng::Value,
+    /// Input port → `<node id>/<output>` (or `{from, schema}` for `command:` nodes).
+    #[serde(default)]
+    pub inputs: BTreeMap<String, InputDecl>,
+    /// Output port → schema. Required for `command:` and `external` nodes; optional (and
+    /// checked) for built-in kinds, which declare their own.
+    #[serde(default)]
+    pub outputs: BTreeMap<String, String>,
+    /// Restart policy.
+    #[serde(default)]
+    pub restart: Restart,
+    /// Restarts allowed before a failure is final.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Extra environment variables for the process.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+
+/// Where an input comes from.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum InputDecl {
+    /// `node/output`.
+    From(String),
+    /// `{ from: node/output, schema: beamflow/X/v1 }`.
+    Detailed {
+        /// `node/output`.
+        from: String,
+        /// The schema this input expects (checked against the output's).
+        #[serde(default)]
+        schema: Option<String>,
+    },
+}
+
+impl InputDecl {
+    /// The `node/output` source.
+    pub fn from(&self) -> &str {
+        match self {
+            InputDecl::From(s) => s,
+            InputDecl::Detailed { from, .. } => from,
+        }
+    }
+
+    /// The declared schema, if any.
+    pub fn schema(&self) -> Option<&str> {
+        match self {
+            InputDecl::From(_) => None,
+            InputDecl::Detailed { schema, .. } => schema.as_deref(),
+        }
+    }
+}
+
+/// How a node is started.
+#[derive(Debug, Clone)]
+pub enum Start {
+    /// `beamflow node KIND`.
+    Builtin(&'static KindSpec),
+    /// An executable with arguments.
+    Command(Vec<String>),
+    /// Nothing: started elsewhere.
+    External,
+}
+
+impl NodeDecl {
+    /// How this node starts (after `check` has passed, exactly one of the three is set).
+    pub fn start(&self) -> Option<Start> {
+        match (&self.node, &self.command, self.external) {
+            (Some(kind), None, false) => kinds::find(kind).map(Start::Builtin),
+            (None, Some(cmd), false) => Some(Start::Command(cmd.clone())),
+            (None, None, true) => Some(Start::External),
+            _ => None,
+        }
+    }
+
+    /// The label of its kind: the built-in kind, `command` or `external`.
+    pub fn kind_label(&self) -> &str {
+        match (&self.node, &self.command) {
+            (Some(kind), _) => kind,
+            (None, Some(_)) => "command",
+            _ => "external",
+        }
+    }
+
+    /// Output port → schema: the kind's declaration for built-ins, the file's otherwise.
+    pub fn output_schemas(&self) -> BTreeMap<String, String> {
+        match self.node.as_deref().and_then(kinds::find) {
+            Some(spec) => spec
+                .outputs
+                .iter()
+                .map(|p| (p.name.to_owned(), p.schema.to_owned()))
+                .collect(),
+            None => self.outputs.clone(),
+        }
+    }
+
+    /// The schema input `port` expects, if known.
+    pub fn input_schema(&self, port: &str) -> Option<String> {
+        match self.node.as_deref().and_then(kinds::find) {
+            Some(spec) => spec.input(port).map(|p| p.schema.to_owned()),
+            None => self
+                .inputs
+                .get(port)
+                .and_then(|i| i.schema())
+                .map(str::to_owned),
+        }
+    }
+}
+
+/// One node process to start, fully resolved.
+#[derive(Debug, Clone)]
+pub struct NodePlan {
+    /// Node id.
+    pub id: String,
+    /// How it starts.
+    pub start: Start,
+    /// What it is told.
+    pub env: NodeEnv,
+    /// Extra variables from the file.
+    pub extra_env: BTreeMap<String, String>,
+    /// Restart policy.
+    pub restart: Restart,
+    /// Restarts allowed.
+    pub max_restarts: u32,
+}
+
+impl Dataflow {
+    /// The key of `node`'s `output`.
+    pub fn key(&self, node: &str, output: &str) -> String {
+        format!("{}/{node}/{output}", self.namespace)
+    }
+
+    /// The node with id `id`.
+    pub fn node(&self, id: &str) -> Option<&NodeDecl> {
+        self.nodes.iter().find(|n| n.id == id)
+    }
+
+    /// The default duration, parsed.
+    pub fn duration(&self) -> Option<Duration> {
+        self.duration
+            .as_deref()
+            .and_then(|d| parse_duration(d).ok())
+    }
+
+    /// The plan of node `decl` in Zenoh scope `zenoh`.
+    pub fn plan_node(&self, decl: &NodeDecl, zenoh: &ZenohScope) -> Option<NodePlan> {
+        let start = decl.start()?;
+        let inputs = decl
+            .inputs
+            .iter()
+            .filter_map(|(port, input)| {
+                let (node, output) = input.from().split_once('/')?;
+                Some((port.clone(), self.key(node, output)))
+            })
+            .collect();
+        let outputs = decl
+            .output_schemas()
+            .into_keys()
+            .map(|port| {
+                let key = self.key(&decl.id, &port);
+                (port, key)
+            })
+            .collect();
+        let params = serde_json::to_value(&decl.params).unwrap_or(serde_json::Value::Null);
+        Some(NodePlan {
+            id: decl.id.clone(),
+            env: NodeEnv {
+                id: decl.id.clone(),
+                kind: decl.kind_label().to_owned(),
+                namespace: self.namespace.clone(),
+                inputs,
+                outputs,
+                params,
+                stats_key: NodeEnv::stats_key_of(&self.namespace, &decl.id),
+                zenoh: zenoh.clone(),
+                launcher_pid: None,
+            },
+            start,
+            extra_env: decl.env.clone(),
+            restart: decl.restart,
+            max_restarts: decl.max_restarts,
+        })
+    }
+}
+
+/// Parses `30s`, `1.5s`, `500ms`, `2m`, `1h` or a bare number of seconds.
+pub fn parse_duration(text: &str) -> Result<Duration, String> {
+    let t = text.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let value: f64 = num
+        .parse()
+        .map_err(|_| format!("`{text}` is not a duration (e.g. 30s, 500ms, 2m)"))?;
+    let scale = match unit.trim() {
+        "" | "s" => 1.0,
+        "ms" => 1e-3,
+        "us" | "µs" => 1e-6,
+        "m" | "min" => 60.0,
+        "h" => 3600.0,
+        other => {
+            return Err(format!(
+                "unknown unit `{other}` in `{text}` (use ms, s, m or h)"
+            ));
+        }
+    };
+    let secs = value * scale;
+    if !secs.is_finite() || secs < 0.0 {
+        return Err(format!("`{text}` is not a duration"));
+    }
+    Ok(Duration::from_secs_f64(secs))
+}
+
+/// The folder of the dataflow file, against which `command:` paths resolve.
+pub fn base_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Resolves a `command:` program: a name with a `/` is relative to the dataflow's folder; a bare
+/// name is looked up on `PATH`.
+pub fn resolve_program(program: &str, base: &Path) -> Option<PathBuf> {
+    use std::os::unix::fs::PermissionsExt;
+    let executable = |p: &Path| {
+        p.metadata()
+            .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+            .unwrap_or(false)
+    };
+    if program.contains('/') {
+        let p = Path::new(program);
+        let p = if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            base.join(p)
+        };
+        return executable(&p).then_some(p);
+    }
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|dir| dir.join(program))
+        .find(|p| executable(p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations() {
+        assert_eq!(parse_duration("30s"), Ok(Duration::from_secs(30)));
+        assert_eq!(parse_duration("1.5s"), Ok(Duration::from_millis(1500)));
+        assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
+        assert_eq!(parse_duration("2m"), Ok(Duration::from_secs(120)));
+        assert_eq!(parse_duration("7"), Ok(Duration::from_secs(7)));
+        assert!(parse_duration("5 parsecs").is_err());
+        assert!(parse_duration("fast").is_err());
+    }
+}

@@ -1,0 +1,20 @@
+//! The built-in node kinds, each declared by its own crate under `nodes/`.
+
+use beamflow_kit::KindSpec;
+
+static ALL: &[&KindSpec] = &[&beamflow_node_target_motion::SPEC];
+
+/// Every built-in kind.
+pub fn all() -> &'static [&'static KindSpec] {
+    ALL
+}
+
+/// The kind called `name`.
+pub fn find(name: &str) -> Option<&'static KindSpec> {
+    all().iter().copied().find(|k| k.kind == name)
+}
+
+/// Names of every built-in kind.
+pub fn names() -> impl Iterator<Item = &'static str> + Clone {
+    all().iter().map(|k| k.kind)
+}

@@ -1,0 +1,432 @@
+//! `beamflow run`: starts every node of a dataflow as its own process and supervises it.
+//!
+//! The launcher hosts the run's isolated Zenoh scope (a router on a free loopback port, no
+//! multicast), so parallel runs never see each other. Each child gets its id, ports, parameters
+//! and the scope in its environment, runs in its own process group, and is sent SIGTERM if the
+//! launcher dies (`PR_SET_PDEATHSIG`); kit-based nodes also watch their parent.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use beamflow_kit::{Shutdown, ZenohScope, open_session};
+use beamflow_messages::{NodeStats, decode};
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::task::JoinSet;
+
+use crate::dataflow::{Dataflow, NodePlan, Restart, Start, base_dir, resolve_program};
+
+/// How long a node has to stop after SIGTERM before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+/// First restart delay; doubles on each restart, up to [`MAX_RESTART_DELAY`].
+const FIRST_RESTART_DELAY: Duration = Duration::from_millis(200);
+const MAX_RESTART_DELAY: Duration = Duration::from_secs(5);
+
+/// Options of `beamflow run`.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this long (overrides the file's `duration`).
+    pub duration: Option<Duration>,
+    /// Wall-clock bound: stop and fail after this long, whatever happens.
+    pub timeout: Option<Duration>,
+    /// Join this Zenoh network instead of an isolated scope.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+/// How a node's supervision ended.
+#[derive(Debug, Clone)]
+enum Outcome {
+    /// It exited by itself with success.
+    Finished { restarts: u32 },
+    /// The launcher stopped it.
+    Stopped { restarts: u32, how: String },
+    /// It failed and was not (or no more) restarted.
+    Failed { restarts: u32, status: String },
+}
+
+impl Outcome {
+    fn restarts(&self) -> u32 {
+        match self {
+            Outcome::Finished { restarts }
+            | Outcome::Stopped { restarts, .. }
+            | Outcome::Failed { restarts, .. } => *restarts,
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Outcome::Finished { .. } => "exited 0".to_owned(),
+            Outcome::Stopped { how, .. } => how.clone(),
+            Outcome::Failed { status, .. } => format!("FAILED ({status})"),
+        }
+    }
+}
+
+/// Picks a free TCP port on loopback.
+fn free_port() -> anyhow::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("binding a loopback port")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// Opens the run's Zenoh session: an isolated router on loopback, or the user's network.
+async fn open_scope(zenoh_config: Option<PathBuf>) -> anyhow::Result<(ZenohScope, zenoh::Session)> {
+    if let Some(path) = zenoh_config {
+        let scope = ZenohScope::ConfigFile(path.to_string_lossy().into_owned());
+        let session = open_session(&scope).await?;
+        return Ok((scope, session));
+    }
+    let mut last_error = None;
+    for _ in 0..5 {
+        let port = free_port()?;
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut config = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+            c.insert_json5(k, v)
+                .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
+        };
+        set(&mut config, "mode", "\"router\"")?;
+        set(
+            &mut config,
+            "listen/endpoints",
+            &format!("[\"{endpoint}\"]"),
+        )?;
+        set(&mut config, "scouting/multicast/enabled", "false")?;
+        match zenoh::open(config).await {
+            Ok(session) => return Ok((ZenohScope::Connect(vec![endpoint]), session)),
+            Err(e) => last_error = Some(e.to_string()),
+        }
+    }
+    anyhow::bail!(
+        "could not open an isolated Zenoh scope on loopback: {}",
+        last_error.unwrap_or_default()
+    )
+}
+
+fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Command> {
+    let mut cmd = match &plan.start {
+        Start::Builtin(spec) => {
+            let mut c = Command::new(exe);
+            c.arg("node").arg(spec.kind);
+            c
+        }
+        Start::Command(argv) => {
+            let program = argv.first().context("empty command")?;
+            let path = resolve_program(program, base)
+                .with_context(|| format!("executable `{program}` not found"))?;
+            let mut c = Command::new(path);
+            let dir = base.to_string_lossy();
+            c.args(argv[1..].iter().map(|a| a.replace("{dataflow_dir}", &dir)));
+            c
+        }
+        Start::External => anyhow::bail!("external nodes are not started"),
+    };
+    let mut env = plan.env.clone();
+    env.launcher_pid = Some(std::process::id());
+    cmd.envs(env.to_vars())
+        .envs(&plan.extra_env)
+        .env("BEAMFLOW_DATAFLOW_DIR", base)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .process_group(0);
+    let launcher = std::process::id();
+    // SAFETY: only async-signal-safe calls (prctl, getppid, _exit) between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            // The launcher may have died between fork and prctl.
+            if libc::getppid() as u32 != launcher {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    Ok(cmd)
+}
+
+fn forward_lines<R>(reader: R, prefix: String, to_stderr: bool)
+where
+    R: tokio::io::AsyncRead + Unpin + Send + 'static,
+{
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(reader).lines();
+        while let Ok(Some(line)) = lines.next_line().await {
+            if to_stderr {
+                let _ = writeln!(std::io::stderr().lock(), "{prefix} {line}");
+            } else {
+                let _ = writeln!(std::io::stdout().lock(), "{prefix} {line}");
+            }
+        }
+    });
+}
+
+fn signal_group(child: &Child, signal: libc::c_int) {
+    if let Some(pid) = child.id() {
+        // SAFETY: kill has no memory-safety preconditions; the group id is the child's pid.
+        unsafe {
+            libc::kill(-(pid as libc::pid_t), signal);
+        }
+    }
+}
+
+async fn terminate(child: &mut Child) -> String {
+    signal_group(child, libc::SIGTERM);
+    match tokio::time::timeout(STOP_GRACE, child.wait()).await {
+        Ok(Ok(status)) if status.success() => "stopped".to_owned(),
+        Ok(Ok(status)) => format!("stopped ({status})"),
+        _ => {
+            signal_group(child, libc::SIGKILL);
+            let _ = child.wait().await;
+            format!("killed after {STOP_GRACE:?}")
+        }
+    }
+}
+
+async fn supervise(
+    plan: NodePlan,
+    exe: PathBuf,
+    base: PathBuf,
+    stop: Shutdown,
+    width: usize,
+) -> Outcome {
+    let prefix = format!("[{:<width$}]", plan.id);
+    let mut restarts = 0;
+    let mut delay = FIRST_RESTART_DELAY;
+    loop {
+        let spawned = command_for(&plan, &exe, &base).and_then(|mut c| {
+            c.spawn()
+                .with_context(|| format!("starting node `{}`", plan.id))
+        });
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) => {
+                return Outcome::Failed {
+                    restarts,
+                    status: format!("{e:#}"),
+                };
+            }
+        };
+        if let Some(out) = child.stdout.take() {
+            forward_lines(out, prefix.clone(), false);
+        }
+        if let Some(err) = child.stderr.take() {
+            forward_lines(err, prefix.clone(), true);
+        }
+        let status = tokio::select! {
+            s = child.wait() => s,
+            _ = stop.wait() => {
+                let how = terminate(&mut child).await;
+                return Outcome::Stopped { restarts, how };
+            }
+        };
+        let (success, status) = match status {
+            Ok(s) => (s.success(), s.to_string()),
+            Err(e) => (false, e.to_string()),
+        };
+        let restart = match plan.restart {
+            Restart::Never => false,
+            Restart::OnFailure => !success,
+            Restart::Always => true,
+        };
+        if !restart {
+            return if success {
+                Outcome::Finished { restarts }
+            } else {
+                eprintln!(
+                    "beamflow: node `{}` failed ({status}); restart policy `never`",
+                    plan.id
+                );
+                Outcome::Failed { restarts, status }
+            };
+        }
+        if restarts >= plan.max_restarts {
+            eprintln!(
+                "beamflow: node `{}` failed for good ({status}) after {restarts} restarts",
+                plan.id
+            );
+            return Outcome::Failed { restarts, status };
+        }
+        restarts += 1;
+        eprintln!(
+            "beamflow: node `{}` exited ({status}); restart {restarts}/{} in {delay:?}",
+            plan.id, plan.max_restarts
+        );
+        tokio::select! {
+            _ = tokio::time::sleep(delay) => {}
+            _ = stop.wait() => return Outcome::Stopped { restarts, how: "stopped".into() },
+        }
+        delay = (delay * 2).min(MAX_RESTART_DELAY);
+    }
+}
+
+fn port_summary(stats: Option<&NodeStats>) -> String {
+    let Some(stats) = stats else {
+        return "(no stats)".to_owned();
+    };
+    stats
+        .ports
+        .iter()
+        .map(|p| {
+            let mut s = if p.direction == "output" {
+                format!("{} → {} published", p.port, p.published)
+            } else {
+                format!("{} ← {} received", p.port, p.received)
+            };
+            if p.rejected > 0 {
+                s.push_str(&format!(", {} rejected", p.rejected));
+            }
+            s
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// Runs the dataflow at `path`; returns the process exit code.
+pub fn run(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Result<i32> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(run_async(path, df, opts))
+}
+
+async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Result<i32> {
+    let base = base_dir(path);
+    let exe = std::env::current_exe().context("locating the beamflow executable")?;
+    let zenoh_config = opts
+        .zenoh_config
+        .clone()
+        .or_else(|| df.zenoh.as_ref().map(|z| base.join(z)));
+    let (scope, session) = open_scope(zenoh_config).await?;
+    let scope_text = match &scope {
+        ZenohScope::Connect(e) => format!("isolated zenoh scope {}", e.join(",")),
+        ZenohScope::ConfigFile(p) => format!("zenoh config {p}"),
+        ZenohScope::Default => "zenoh defaults".to_owned(),
+    };
+    println!(
+        "beamflow: dataflow `{}` ({} nodes), {scope_text}",
+        df.namespace,
+        df.nodes.len()
+    );
+
+    // Every node's latest stats, for the summary.
+    let stats: Arc<Mutex<BTreeMap<String, NodeStats>>> = Arc::default();
+    let sink = stats.clone();
+    let _stats_sub = session
+        .declare_subscriber(format!("{}/@beamflow/*/stats", df.namespace))
+        .callback(move |sample| {
+            let encoding = sample.encoding().to_string();
+            if let Ok(s) = decode::<NodeStats>(&encoding, &sample.payload().to_bytes())
+                && let Ok(mut map) = sink.lock()
+            {
+                map.insert(s.node.clone(), s);
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to stats: {e}"))?;
+
+    let stop = Shutdown::new();
+    stop.install(None)?;
+    let started = Instant::now();
+    let duration = opts.duration.or_else(|| df.duration());
+    if let Some(d) = duration {
+        let s = stop.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(d).await;
+            s.trigger(format!("--for {d:?} reached"));
+        });
+    }
+    let timed_out = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    if let Some(t) = opts.timeout {
+        let (s, flag) = (stop.clone(), timed_out.clone());
+        tokio::spawn(async move {
+            tokio::time::sleep(t).await;
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            s.trigger(format!("--timeout {t:?} reached"));
+        });
+    }
+
+    let width = df.nodes.iter().map(|n| n.id.len()).max().unwrap_or(0);
+    let mut set = JoinSet::new();
+    let mut kinds = BTreeMap::new();
+    for decl in &df.nodes {
+        kinds.insert(decl.id.clone(), decl.kind_label().to_owned());
+        let plan = df
+            .plan_node(decl, &scope)
+            .with_context(|| format!("planning node `{}`", decl.id))?;
+        if matches!(plan.start, Start::External) {
+            println!("beamflow: node `{}` is external: not started here", decl.id);
+            continue;
+        }
+        let (exe, base, stop) = (exe.clone(), base.clone(), stop.clone());
+        let id = decl.id.clone();
+        set.spawn(async move { (id, supervise(plan, exe, base, stop, width).await) });
+    }
+
+    let mut outcomes: BTreeMap<String, Outcome> = BTreeMap::new();
+    while !set.is_empty() {
+        tokio::select! {
+            Some(done) = set.join_next() => {
+                if let Ok((id, outcome)) = done {
+                    outcomes.insert(id, outcome);
+                }
+            }
+            _ = stop.wait() => break,
+        }
+    }
+    if set.is_empty() {
+        stop.trigger("every node finished");
+    }
+    let reason = stop.reason().unwrap_or_default();
+    if !set.is_empty() {
+        println!("beamflow: stopping ({reason})");
+    }
+    while let Some(done) = set.join_next().await {
+        if let Ok((id, outcome)) = done {
+            outcomes.insert(id, outcome);
+        }
+    }
+    // Final stats are published just before each node exits; give the last ones a moment.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _ = session.close().await;
+
+    let elapsed = started.elapsed().as_secs_f64();
+    println!("beamflow: run finished after {elapsed:.1} s ({reason})");
+    let stats = stats.lock().map(|m| m.clone()).unwrap_or_default();
+    let kind_w = kinds.values().map(String::len).max().unwrap_or(4).max(4);
+    println!(
+        "  {:<width$}  {:<kind_w$}  {:<22} {:>8}  ports",
+        "node", "kind", "status", "restarts"
+    );
+    for (id, kind) in &kinds {
+        let (status, restarts) = match outcomes.get(id) {
+            Some(o) => (o.describe(), o.restarts().to_string()),
+            None => ("external".to_owned(), "-".to_owned()),
+        };
+        println!(
+            "  {id:<width$}  {kind:<kind_w$}  {status:<22} {restarts:>8}  {}",
+            port_summary(stats.get(id))
+        );
+    }
+    let failed: Vec<&str> = outcomes
+        .iter()
+        .filter(|(_, o)| matches!(o, Outcome::Failed { .. }))
+        .map(|(id, _)| id.as_str())
+        .collect();
+    if timed_out.load(std::sync::atomic::Ordering::SeqCst) {
+        eprintln!("beamflow: the run hit its --timeout");
+        return Ok(1);
+    }
+    if !failed.is_empty() {
+        eprintln!("beamflow: node(s) failed: {}", failed.join(", "));
+        return Ok(1);
+    }
+    Ok(0)
+}

@@ -1,0 +1,199 @@
+//! `beamflow`: the command line and launcher of beamflow dataflows.
+//!
+//! `beamflow run FILE` starts every node of a dataflow as its own process over an isolated Zenoh
+//! scope; `check` finds every mistake in a file before anything starts; `graph` draws it;
+//! `node KIND` runs one node (the launcher starts each node that way).
+
+mod check;
+mod dataflow;
+mod graph;
+mod kinds;
+mod launcher;
+mod yaml_pos;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "beamflow",
+    version,
+    about = "Robot dataflows of small processes over Zenoh"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a dataflow: start every node, supervise, stop on --for, Ctrl-C or SIGTERM.
+    Run {
+        /// The dataflow file.
+        file: PathBuf,
+        /// Stop after this long (e.g. 30s, 2m); overrides the file's `duration`.
+        #[arg(long = "for", value_parser = parse_duration_arg)]
+        duration: Option<std::time::Duration>,
+        /// Wall-clock bound: stop and exit 1 after this long, whatever happens.
+        #[arg(long, value_parser = parse_duration_arg)]
+        timeout: Option<std::time::Duration>,
+        /// Join the Zenoh network of this config file instead of an isolated scope.
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+    },
+    /// Check a dataflow file: print every problem with its line and column.
+    Check {
+        /// The dataflow file.
+        file: PathBuf,
+    },
+    /// Print a dataflow as a Mermaid flowchart.
+    Graph {
+        /// The dataflow file.
+        file: PathBuf,
+    },
+    /// Run one node. Started by the launcher with its environment, or by hand with
+    /// `--dataflow FILE --id ID` (e.g. on another machine).
+    Node {
+        /// The node kind.
+        kind: String,
+        /// Take the node's ports and parameters from this dataflow file.
+        #[arg(long, requires = "id")]
+        dataflow: Option<PathBuf>,
+        /// The node's id in the dataflow file.
+        #[arg(long, requires = "dataflow")]
+        id: Option<String>,
+        /// Zenoh config file (default: the dataflow's `zenoh:`, else Zenoh's defaults).
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+    },
+    /// List the built-in node kinds with their ports and schemas.
+    Kinds,
+}
+
+fn parse_duration_arg(s: &str) -> Result<std::time::Duration, String> {
+    dataflow::parse_duration(s)
+}
+
+/// Loads and checks a dataflow, printing the problems; `Err(2)` when it is invalid.
+fn load_checked(file: &Path) -> Result<dataflow::Dataflow, u8> {
+    check::load(file).map_err(|problems| {
+        let name = file.display().to_string();
+        for p in &problems {
+            eprintln!("{}", p.render(&name));
+        }
+        eprintln!("{name}: {} problem(s) found", problems.len());
+        2
+    })
+}
+
+fn run() -> anyhow::Result<u8> {
+    let cli = Cli::parse();
+    match cli.command {
+        Cmd::Run {
+            file,
+            duration,
+            timeout,
+            zenoh_config,
+        } => {
+            let df = match load_checked(&file) {
+                Ok(df) => df,
+                Err(code) => return Ok(code),
+            };
+            let opts = launcher::RunOptions {
+                duration,
+                timeout,
+                zenoh_config,
+            };
+            Ok(launcher::run(&file, df, opts)? as u8)
+        }
+        Cmd::Check { file } => match load_checked(&file) {
+            Ok(df) => {
+                println!("{}: ok ({} nodes)", file.display(), df.nodes.len());
+                Ok(0)
+            }
+            Err(code) => Ok(code),
+        },
+        Cmd::Graph { file } => match load_checked(&file) {
+            Ok(df) => {
+                print!("{}", graph::mermaid(&df));
+                Ok(0)
+            }
+            Err(code) => Ok(code),
+        },
+        Cmd::Node {
+            kind,
+            dataflow,
+            id,
+            zenoh_config,
+        } => {
+            beamflow_kit::init_tracing();
+            let spec = kinds::find(&kind).with_context(|| {
+                format!(
+                    "unknown node kind `{kind}` (known: {})",
+                    kinds::names().collect::<Vec<_>>().join(", ")
+                )
+            })?;
+            let mut env = match (dataflow, id) {
+                (Some(file), Some(id)) => {
+                    let df = match load_checked(&file) {
+                        Ok(df) => df,
+                        Err(code) => return Ok(code),
+                    };
+                    let decl = df
+                        .node(&id)
+                        .with_context(|| format!("{}: no node `{id}`", file.display()))?;
+                    anyhow::ensure!(
+                        decl.node.as_deref() == Some(kind.as_str()),
+                        "node `{id}` of {} is `{}`, not `{kind}`",
+                        file.display(),
+                        decl.kind_label()
+                    );
+                    let scope = match &df.zenoh {
+                        Some(z) => beamflow_kit::ZenohScope::ConfigFile(
+                            dataflow::base_dir(&file)
+                                .join(z)
+                                .to_string_lossy()
+                                .into_owned(),
+                        ),
+                        None => beamflow_kit::ZenohScope::Default,
+                    };
+                    df.plan_node(decl, &scope)
+                        .with_context(|| format!("planning node `{id}`"))?
+                        .env
+                }
+                _ => beamflow_kit::NodeEnv::from_process_env()?,
+            };
+            if let Some(z) = zenoh_config {
+                env.zenoh = beamflow_kit::ZenohScope::ConfigFile(z.to_string_lossy().into_owned());
+            }
+            beamflow_kit::run_node(spec, env)?;
+            Ok(0)
+        }
+        Cmd::Kinds => {
+            for k in kinds::all() {
+                println!("{}: {}", k.kind, k.summary);
+                for p in k.inputs {
+                    let req = if p.required { "required" } else { "optional" };
+                    println!("  in  {:<10} {:<28} {req}: {}", p.name, p.schema, p.doc);
+                }
+                for p in k.outputs {
+                    println!("  out {:<10} {:<28} {}", p.name, p.schema, p.doc);
+                }
+            }
+            Ok(0)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("beamflow: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
