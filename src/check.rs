@@ -279,7 +279,10 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
                 Some(program) => {
                     if resolve_program(program, base).is_none() {
                         let hint = if program.contains('/') {
-                            format!("no executable file at {}", base.join(program).display())
+                            format!(
+                                "no executable file at {}",
+                                base.join(program.trim_start_matches("./")).display()
+                            )
                         } else {
                             "not found on PATH".to_owned()
                         };

@@ -212,6 +212,12 @@ async fn supervise(
                 };
             }
         };
+        println!(
+            "beamflow: started node `{}` ({}), pid {}",
+            plan.id,
+            plan.env.kind,
+            child.id().unwrap_or(0)
+        );
         if let Some(out) = child.stdout.take() {
             forward_lines(out, prefix.clone(), false);
         }
@@ -244,6 +250,13 @@ async fn supervise(
                 );
                 Outcome::Failed { restarts, status }
             };
+        }
+        if restarts >= plan.max_restarts && success {
+            println!(
+                "beamflow: node `{}` exited ({status}); no restarts left ({restarts} used)",
+                plan.id
+            );
+            return Outcome::Finished { restarts };
         }
         if restarts >= plan.max_restarts {
             eprintln!(

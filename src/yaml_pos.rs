@@ -104,22 +104,30 @@ fn walk(
 ) -> Option<()> {
     out.values.insert(path.clone(), mark.into());
     match event {
-        Event::MappingStart(..) => loop {
-            let (key, key_mark) = next()?;
-            let key = match key {
-                Event::MappingEnd => return Some(()),
-                Event::Scalar(text, ..) => text,
-                // Complex keys are not used by dataflow files; index them under a placeholder.
-                other => {
-                    walk(next, other, key_mark, child(&path, "?"), out)?;
-                    "?".to_owned()
+        Event::MappingStart(..) => {
+            let mut first = true;
+            loop {
+                let (key, key_mark) = next()?;
+                // A block mapping's start marker lies past its first key (a flow mapping's is its `{`):
+                // the key is where the mapping begins.
+                if std::mem::take(&mut first) && key_mark.index() < mark.index() {
+                    out.values.insert(path.clone(), key_mark.into());
                 }
-            };
-            let at = child(&path, &key);
-            out.keys.insert(at.clone(), key_mark.into());
-            let (value, value_mark) = next()?;
-            walk(next, value, value_mark, at, out)?;
-        },
+                let key = match key {
+                    Event::MappingEnd => return Some(()),
+                    Event::Scalar(text, ..) => text,
+                    // Complex keys are not used by dataflow files; index them under a placeholder.
+                    other => {
+                        walk(next, other, key_mark, child(&path, "?"), out)?;
+                        "?".to_owned()
+                    }
+                };
+                let at = child(&path, &key);
+                out.keys.insert(at.clone(), key_mark.into());
+                let (value, value_mark) = next()?;
+                walk(next, value, value_mark, at, out)?;
+            }
+        }
         Event::SequenceStart(..) => {
             let mut i = 0;
             loop {

@@ -27,7 +27,11 @@ impl ParamError {
             || self.message.starts_with("missing field"))
         .then(|| self.named_field())
         .flatten();
+        // serde_path_to_error already ends the path with the unknown key for plain structs,
+        // but not inside internally tagged enums (which buffer their content).
+        let already = |p: &str, f: &str| p == f || p.ends_with(&format!(".{f}"));
         match (self.path.as_str(), named) {
+            (p, Some(f)) if already(p, f) => p.to_owned(),
             ("" | ".", Some(f)) => f.to_owned(),
             (p, Some(f)) => format!("{p}.{f}"),
             ("" | ".", None) => String::new(),

@@ -1,0 +1,87 @@
+//! A minimal third-party node: what a hardware driver or a tool in another language does, with
+//! nothing of beamflow but its environment contract and plain CBOR.
+//!
+//! It reads `BEAMFLOW_INPUTS` (port → key) and `BEAMFLOW_ZENOH_CONNECT`, subscribes to every
+//! input key with plain `zenoh`, and writes one JSON line per sample to the file given as its
+//! argument: `{"port", "key", "encoding", "recv_ns", "value"}` where `value` is the CBOR payload
+//! as JSON and `recv_ns` the arrival time (monotonic, since the probe started). It stops on
+//! SIGTERM or SIGINT. The end-to-end tests use it as a `command:` node:
+//!
+//! ```yaml
+//! - id: probe
+//!   command: ["../../target/release/examples/probe", "received.jsonl"]
+//!   inputs: { target: { from: target/truth, schema: beamflow/Target/v1 } }
+//! ```
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::time::Instant;
+
+fn config() -> zenoh::Result<zenoh::Config> {
+    let mut config = zenoh::Config::default();
+    if let Ok(endpoints) = std::env::var("BEAMFLOW_ZENOH_CONNECT") {
+        let list: Vec<&str> = endpoints.split(',').collect();
+        config.insert_json5("mode", "\"peer\"")?;
+        config.insert_json5("connect/endpoints", &serde_json::to_string(&list)?)?;
+        config.insert_json5("scouting/multicast/enabled", "false")?;
+    }
+    Ok(config)
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    let out_path = std::env::args().nth(1).ok_or("usage: probe OUTPUT.jsonl")?;
+    let inputs: BTreeMap<String, String> =
+        serde_json::from_str(&std::env::var("BEAMFLOW_INPUTS").unwrap_or_else(|_| "{}".into()))?;
+    let session = zenoh::open(config()?).await?;
+    let started = Instant::now();
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    let mut subscribers = Vec::new();
+    for (port, key) in inputs {
+        let tx = tx.clone();
+        let sub = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let recv_ns = started.elapsed().as_nanos() as u64;
+                let bytes = sample.payload().to_bytes();
+                let value = ciborium::from_reader::<ciborium::Value, _>(&bytes[..])
+                    .ok()
+                    .and_then(|v| serde_json::to_value(&v).ok())
+                    .unwrap_or(serde_json::Value::Null);
+                let line = serde_json::json!({
+                    "port": port,
+                    "key": sample.key_expr().as_str(),
+                    "encoding": sample.encoding().to_string(),
+                    "recv_ns": recv_ns,
+                    "value": value,
+                });
+                let _ = tx.send(line.to_string());
+            })
+            .await?;
+        subscribers.push(sub);
+    }
+    drop(tx);
+    println!(
+        "probe: recording {} input(s) to {out_path}",
+        subscribers.len()
+    );
+    let mut out = std::fs::File::create(&out_path)?;
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    loop {
+        tokio::select! {
+            line = rx.recv() => match line {
+                Some(line) => writeln!(out, "{line}")?,
+                None => break,
+            },
+            _ = term.recv() => break,
+            _ = tokio::signal::ctrl_c() => break,
+        }
+    }
+    while let Ok(line) = rx.try_recv() {
+        writeln!(out, "{line}")?;
+    }
+    out.flush()?;
+    drop(subscribers);
+    session.close().await?;
+    Ok(())
+}

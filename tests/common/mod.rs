@@ -1,0 +1,228 @@
+//! Helpers of the end-to-end tests: real `beamflow` processes, real Zenoh sessions.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The `beamflow` binary under test.
+pub fn beamflow() -> &'static str {
+    env!("CARGO_BIN_EXE_beamflow")
+}
+
+/// The probe example (a third-party `command:` node), built next to the binary by `cargo test`.
+pub fn probe() -> PathBuf {
+    let p = Path::new(beamflow())
+        .parent()
+        .expect("bin dir")
+        .join("examples/probe");
+    assert!(
+        p.exists(),
+        "{} is missing: `cargo test` builds examples; run the full test command",
+        p.display()
+    );
+    p
+}
+
+/// A scratch folder for one test's dataflow files and outputs.
+pub struct Scratch(tempfile::TempDir);
+
+impl Scratch {
+    pub fn new() -> Self {
+        Scratch(tempfile::tempdir().expect("tempdir"))
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.path().join(name)
+    }
+
+    /// Writes `text` with `{probe}` replaced by the probe's path.
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.path(name);
+        let text = text.replace("{probe}", &probe().to_string_lossy());
+        std::fs::write(&p, text).expect("write");
+        p
+    }
+}
+
+/// Runs `beamflow ARGS` to completion.
+pub fn beamflow_cmd(args: &[&str]) -> Output {
+    Command::new(beamflow())
+        .args(args)
+        .output()
+        .expect("run beamflow")
+}
+
+/// A running `beamflow run` whose stdout is collected line by line.
+pub struct Running {
+    pub child: Child,
+    lines: Arc<Mutex<Vec<String>>>,
+    rx: mpsc::Receiver<String>,
+    stderr: Arc<Mutex<Vec<String>>>,
+}
+
+impl Running {
+    pub fn start(file: &Path, args: &[&str]) -> Self {
+        let mut child = Command::new(beamflow())
+            .arg("run")
+            .arg(file)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn beamflow run");
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let (tx, rx) = mpsc::channel();
+        let out = child.stdout.take().expect("stdout");
+        let sink = lines.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                sink.lock().expect("lines").push(line.clone());
+                let _ = tx.send(line);
+            }
+        });
+        let stderr = Arc::new(Mutex::new(Vec::new()));
+        let err = child.stderr.take().expect("stderr");
+        let sink = stderr.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                sink.lock().expect("lines").push(line);
+            }
+        });
+        Running {
+            child,
+            lines,
+            rx,
+            stderr,
+        }
+    }
+
+    /// Waits for a stdout line matching `pred` (new lines only).
+    pub fn wait_line(&self, timeout: Duration, pred: impl Fn(&str) -> bool) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.rx.recv_timeout(left) {
+                Ok(line) if pred(&line) => return line,
+                Ok(_) => {}
+                Err(_) => panic!(
+                    "no matching line within {timeout:?}; stdout so far:\n{}\nstderr:\n{}",
+                    self.stdout(),
+                    self.stderr()
+                ),
+            }
+        }
+    }
+
+    /// The Zenoh endpoint of the run's isolated scope, from its first line.
+    pub fn endpoint(&self) -> String {
+        let line = self.wait_line(Duration::from_secs(20), |l| {
+            l.contains("isolated zenoh scope")
+        });
+        line.rsplit(' ').next().expect("endpoint").to_owned()
+    }
+
+    /// Waits until `n` nodes reported their pid; returns the pids.
+    pub fn wait_pids(&self, n: usize) -> Vec<u32> {
+        let mut pids = Vec::new();
+        while pids.len() < n {
+            let line = self.wait_line(Duration::from_secs(20), |l| {
+                l.starts_with("beamflow: started node")
+            });
+            pids.push(
+                line.rsplit(' ')
+                    .next()
+                    .and_then(|p| p.parse().ok())
+                    .expect("pid"),
+            );
+        }
+        pids
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill has no memory-safety preconditions.
+        unsafe {
+            libc::kill(self.child.id() as i32, sig);
+        }
+    }
+
+    /// Waits for the launcher to exit (at most `timeout`), returning its exit code.
+    pub fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                // Let the reader threads drain the pipes.
+                std::thread::sleep(Duration::from_millis(50));
+                return status.code();
+            }
+            if Instant::now() > deadline {
+                panic!(
+                    "beamflow run did not exit within {timeout:?}; stdout:\n{}",
+                    self.stdout()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn stdout(&self) -> String {
+        self.lines.lock().expect("lines").join("\n")
+    }
+
+    pub fn stderr(&self) -> String {
+        self.stderr.lock().expect("lines").join("\n")
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        // Never leave a run behind: its nodes follow the launcher (PR_SET_PDEATHSIG).
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Whether process `pid` is alive (a zombie counts as dead).
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => {
+            // The state follows the parenthesised command name.
+            let state = stat
+                .rsplit(')')
+                .next()
+                .and_then(|s| s.split_whitespace().next());
+            !matches!(state, Some("Z") | Some("X"))
+        }
+        Err(_) => false,
+    }
+}
+
+/// Reads a JSON-lines file written by the probe.
+pub fn read_jsonl(path: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect()
+}
+
+/// A Zenoh session of the test itself, joined to a run's isolated scope.
+pub async fn join_scope(endpoint: &str) -> zenoh::Session {
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").expect("mode");
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .expect("connect");
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .expect("scouting");
+    zenoh::open(config).await.expect("open zenoh")
+}
+
+/// `[x, y, z]` of a JSON array of numbers.
+pub fn vec3(v: &serde_json::Value) -> [f64; 3] {
+    let a = v.as_array().expect("array");
+    [0, 1, 2].map(|i| a[i].as_f64().expect("number"))
+}
