@@ -148,11 +148,21 @@ fn start(spin: bool) -> Hop {
     // Wait until the route is up: echoes come back.
     let warm = Instant::now();
     loop {
-        ping.put(encode(&state(1 << 62)).expect("e")).wait().expect("put");
-        if pong.recv_timeout(Duration::from_millis(20)).ok().flatten().is_some() {
+        ping.put(encode(&state(1 << 62)).expect("e"))
+            .wait()
+            .expect("put");
+        if pong
+            .recv_timeout(Duration::from_millis(20))
+            .ok()
+            .flatten()
+            .is_some()
+        {
             break;
         }
-        assert!(warm.elapsed() < Duration::from_secs(20), "no echo from the subscriber");
+        assert!(
+            warm.elapsed() < Duration::from_secs(20),
+            "no echo from the subscriber"
+        );
     }
     while pong.try_recv().ok().flatten().is_some() {}
     Hop {
@@ -173,19 +183,33 @@ fn one_way_at_1khz(spin: bool) -> String {
         while Instant::now() < due {
             std::thread::sleep(Duration::from_micros(50));
         }
-        hop.ping.put(encode(&state(k)).expect("e")).wait().expect("put");
+        hop.ping
+            .put(encode(&state(k)).expect("e"))
+            .wait()
+            .expect("put");
         while hop.pong.try_recv().ok().flatten().is_some() {}
     }
-    hop.ping.put(encode(&state(DONE)).expect("e")).wait().expect("put");
+    hop.ping
+        .put(encode(&state(DONE)).expect("e"))
+        .wait()
+        .expect("put");
     let line = hop
         .lines
         .find_map(|l| l.ok().filter(|l| l.starts_with("one_way")))
         .expect("result line");
     let _ = hop.child.wait();
-    let f: Vec<u64> = line.split(' ').skip(1).map(|v| v.parse().expect("n")).collect();
+    let f: Vec<u64> = line
+        .split(' ')
+        .skip(1)
+        .map(|v| v.parse().expect("n"))
+        .collect();
     format!(
         "| {:<28} | {:>5} | {:>8.1} | {:>8.1} | {:>8.1} |",
-        if spin { "spinning try_recv()" } else { "blocking recv()" },
+        if spin {
+            "spinning try_recv()"
+        } else {
+            "blocking recv()"
+        },
         f[0],
         f[1] as f64 / 1e3,
         f[2] as f64 / 1e3,
@@ -220,13 +244,19 @@ fn main() {
                 let t = Instant::now();
                 for _ in 0..iters {
                     seq += 1;
-                    hop.ping.put(encode(&state(seq)).expect("e")).wait().expect("put");
+                    hop.ping
+                        .put(encode(&state(seq)).expect("e"))
+                        .wait()
+                        .expect("put");
                     hop.pong.recv().expect("pong");
                 }
                 t.elapsed()
             })
         });
-        hop.ping.put(encode(&state(DONE)).expect("e")).wait().expect("put");
+        hop.ping
+            .put(encode(&state(DONE)).expect("e"))
+            .wait()
+            .expect("put");
         let _ = hop.child.wait();
     }
     c.final_summary();

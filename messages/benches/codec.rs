@@ -30,7 +30,9 @@ fn laser_scan() -> LaserScan {
         scan_time: 0.2,
         range_min: 0.12,
         range_max: 3.5,
-        ranges: (0..360).map(|i| 0.5 + (i as f32 * 0.1).sin().abs() * 2.9).collect(),
+        ranges: (0..360)
+            .map(|i| 0.5 + (i as f32 * 0.1).sin().abs() * 2.9)
+            .collect(),
         intensities: vec![],
     }
 }
