@@ -3,4 +3,5 @@
 //!
 //! No I/O, no Zenoh, no Rerun, no wall clock: every function takes time and state explicitly.
 
+pub mod arm;
 pub mod motion;
