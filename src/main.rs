@@ -4,11 +4,13 @@
 //! scope; `check` finds every mistake in a file before anything starts; `graph` draws it;
 //! `node KIND` runs one node (the launcher starts each node that way).
 
+mod arm_cli;
 mod check;
 mod dataflow;
 mod graph;
 mod kinds;
 mod launcher;
+mod plot;
 mod yaml_pos;
 
 use std::path::{Path, PathBuf};
@@ -71,6 +73,11 @@ enum Cmd {
     },
     /// List the built-in node kinds with their ports and schemas.
     Kinds,
+    /// The arm model by hand: fk, jacobian, gravity, ik, and the report's circle.
+    Arm {
+        #[command(subcommand)]
+        cmd: arm_cli::ArmCmd,
+    },
 }
 
 fn parse_duration_arg(s: &str) -> Result<std::time::Duration, String> {
@@ -172,6 +179,14 @@ fn run() -> anyhow::Result<u8> {
             beamflow_kit::run_node(spec, env)?;
             Ok(0)
         }
+        Cmd::Arm { cmd } => match arm_cli::run(cmd) {
+            Ok(()) => Ok(0),
+            Err(e) if e.is::<arm_cli::UsageError>() => {
+                eprintln!("beamflow arm: {e}");
+                Ok(2)
+            }
+            Err(e) => Err(e),
+        },
         Cmd::Kinds => {
             for k in kinds::all() {
                 println!("{}: {}", k.kind, k.summary);

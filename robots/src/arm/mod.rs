@@ -8,6 +8,7 @@
 //! Frames (REP-103): `world` at the robot base, z up; each joint frame rotates about its own
 //! axis; the tool frame is the linac's beam source with z along the beam.
 
+pub mod circle;
 mod dynamics;
 mod ik;
 mod kinematics;
