@@ -12,9 +12,7 @@ use nalgebra::Vector6;
 fn arm(c: &mut Criterion) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lbr-iiwa7-r800.urdf");
     let m = load_model(&path).expect("model");
-    let q = m
-        .jvec(&[0.1, 0.5, -0.2, -1.1, 0.3, 0.9, -0.4])
-        .expect("q");
+    let q = m.jvec(&[0.1, 0.5, -0.2, -1.1, 0.3, 0.9, -0.4]).expect("q");
     let qd = m.jvec(&[0.2, -0.1, 0.3, 0.1, -0.2, 0.4, 0.1]).expect("qd");
     let qdd = m.jvec(&[1.0, -0.5, 0.2, 0.3, -0.1, 0.5, 0.2]).expect("qdd");
     let tau = gravity_torques(&m, &q);
@@ -29,9 +27,20 @@ fn arm(c: &mut Criterion) {
         b.iter(|| jacobian(black_box(&m), black_box(&q)))
     });
     let (jac, _) = jacobian(&m, &q);
-    c.bench_function("iiwa7 IK rate step (DLS + σmin + null space + limits)", |b| {
-        b.iter(|| ik.step(black_box(&m), black_box(&q), black_box(&jac), black_box(&twist), 1e-3))
-    });
+    c.bench_function(
+        "iiwa7 IK rate step (DLS + σmin + null space + limits)",
+        |b| {
+            b.iter(|| {
+                ik.step(
+                    black_box(&m),
+                    black_box(&q),
+                    black_box(&jac),
+                    black_box(&twist),
+                    1e-3,
+                )
+            })
+        },
+    );
     c.bench_function("iiwa7 IK rate step incl. Jacobian", |b| {
         b.iter(|| {
             let (jac, _) = jacobian(black_box(&m), black_box(&q));
@@ -39,7 +48,15 @@ fn arm(c: &mut Criterion) {
         })
     });
     c.bench_function("iiwa7 RNEA inverse dynamics", |b| {
-        b.iter(|| rnea(black_box(&m), black_box(&q), black_box(&qd), black_box(&qdd), true))
+        b.iter(|| {
+            rnea(
+                black_box(&m),
+                black_box(&q),
+                black_box(&qd),
+                black_box(&qdd),
+                true,
+            )
+        })
     });
     c.bench_function("iiwa7 mass matrix (composite bodies)", |b| {
         b.iter(|| mass_matrix(black_box(&m), black_box(&q)))
@@ -51,9 +68,18 @@ fn arm(c: &mut Criterion) {
         b.iter(|| rk4_step(black_box(&m), black_box(&state), black_box(&tau), 1e-3))
     });
     let target = tool_pose(&m, &q);
-    let seed = m.jvec(&[0.2, 0.4, -0.1, -1.2, 0.2, 1.0, -0.3]).expect("seed");
+    let seed = m
+        .jvec(&[0.2, 0.4, -0.1, -1.2, 0.2, 1.0, -0.3])
+        .expect("seed");
     c.bench_function("iiwa7 full position IK from a seed 0.1 rad away", |b| {
-        b.iter(|| solve_ik(black_box(&m), black_box(&target), black_box(&seed), &SolveOptions::default()))
+        b.iter(|| {
+            solve_ik(
+                black_box(&m),
+                black_box(&target),
+                black_box(&seed),
+                &SolveOptions::default(),
+            )
+        })
     });
 }
 
