@@ -240,6 +240,7 @@ impl Dataflow {
                 stats_key: NodeEnv::stats_key_of(&self.namespace, &decl.id),
                 zenoh: zenoh.clone(),
                 launcher_pid: None,
+                dataflow_dir: None,
             },
             start,
             extra_env: decl.env.clone(),

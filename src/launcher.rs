@@ -127,9 +127,14 @@ fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Comma
     };
     let mut env = plan.env.clone();
     env.launcher_pid = Some(std::process::id());
+    env.dataflow_dir = Some(
+        std::fs::canonicalize(base)
+            .unwrap_or_else(|_| base.to_path_buf())
+            .to_string_lossy()
+            .into_owned(),
+    );
     cmd.envs(env.to_vars())
         .envs(&plan.extra_env)
-        .env("BEAMFLOW_DATAFLOW_DIR", base)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -167,9 +167,13 @@ fn run() -> anyhow::Result<u8> {
                         ),
                         None => beamflow_kit::ZenohScope::Default,
                     };
-                    df.plan_node(decl, &scope)
+                    let mut env = df
+                        .plan_node(decl, &scope)
                         .with_context(|| format!("planning node `{id}`"))?
-                        .env
+                        .env;
+                    env.dataflow_dir =
+                        Some(dataflow::base_dir(&file).to_string_lossy().into_owned());
+                    env
                 }
                 _ => beamflow_kit::NodeEnv::from_process_env()?,
             };

@@ -31,6 +31,8 @@ pub mod env_vars {
     pub const ZENOH_CONFIG: &str = "BEAMFLOW_ZENOH_CONFIG";
     /// Pid of the launcher: the node stops when its parent is no longer this process.
     pub const LAUNCHER_PID: &str = "BEAMFLOW_LAUNCHER_PID";
+    /// Folder of the dataflow file: relative paths in parameters resolve against it.
+    pub const DATAFLOW_DIR: &str = "BEAMFLOW_DATAFLOW_DIR";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -58,6 +60,8 @@ pub struct NodeEnv {
     pub zenoh: ZenohScope,
     /// Launcher pid to watch, when launched.
     pub launcher_pid: Option<u32>,
+    /// Folder of the dataflow file (relative parameter paths resolve against it).
+    pub dataflow_dir: Option<String>,
 }
 
 /// Why the environment could not be read.
@@ -118,6 +122,9 @@ impl NodeEnv {
         if let Some(pid) = self.launcher_pid {
             vars.push((LAUNCHER_PID.to_owned(), pid.to_string()));
         }
+        if let Some(dir) = &self.dataflow_dir {
+            vars.push((DATAFLOW_DIR.to_owned(), dir.clone()));
+        }
         for (port, key) in &self.inputs {
             vars.push((port_var(INPUT_PREFIX, port), key.clone()));
         }
@@ -125,6 +132,15 @@ impl NodeEnv {
             vars.push((port_var(OUTPUT_PREFIX, port), key.clone()));
         }
         vars
+    }
+
+    /// A path from the parameters: absolute as is, relative to the dataflow file's folder.
+    pub fn resolve_path(&self, path: &str) -> std::path::PathBuf {
+        let p = std::path::Path::new(path);
+        match &self.dataflow_dir {
+            Some(dir) if p.is_relative() => std::path::Path::new(dir).join(p),
+            _ => p.to_path_buf(),
+        }
     }
 
     /// Reads the environment the launcher set.
@@ -176,6 +192,7 @@ impl NodeEnv {
             namespace,
             zenoh,
             launcher_pid,
+            dataflow_dir: get(DATAFLOW_DIR),
         })
     }
 }
@@ -201,6 +218,7 @@ mod tests {
             stats_key: "demo/@beamflow/target/stats".into(),
             zenoh: ZenohScope::Connect(vec!["tcp/127.0.0.1:7000".into()]),
             launcher_pid: Some(42),
+            dataflow_dir: Some("/tmp/flows".into()),
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

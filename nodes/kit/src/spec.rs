@@ -32,6 +32,9 @@ pub struct KindSpec {
     pub inputs: &'static [PortSpec],
     /// Output ports.
     pub outputs: &'static [PortSpec],
+    /// The output that carries the simulation clock (a plant's state), if this kind is a clock:
+    /// `beamflow run --for` counts simulated time from its stamps.
+    pub clock: Option<&'static str>,
     /// Checks the node's `params` without starting it.
     pub check_params: fn(&serde_json::Value) -> Result<(), ParamError>,
     /// Runs the node until it finishes or its shutdown is triggered.

@@ -1,23 +1,27 @@
-//! `target-motion`: generates the target (tumour) trajectory and publishes it as `Target`.
+//! `target-motion`: generates the target (tumour) trajectory and publishes the truth and what
+//! the imaging system observes.
 //!
-//! Modes: `circle` (the report's validation motion) and `static`. With its optional `clock`
-//! input wired (the arm plant's `JointState`), it follows simulation time: a sample is due every
-//! `1 / rate_hz` of clock time and is stamped exactly at that time. Unwired, it runs on its own
-//! timer at `rate_hz`, stamping sample k at `k / rate_hz`.
+//! Modes: `circle` (the report's validation motion), `breathing` (Lujan model with per-cycle
+//! variation, drift and hysteresis), `trace` (a recorded motion from CSV) and `static`.
+//! `observed` is the truth sampled at the imaging rate, delayed by the imaging latency and with
+//! Gaussian noise: each observation is stamped with its *acquisition* time (the ROS convention
+//! for a measurement) and published when it becomes available, `latency_s` later.
 //!
-//! The logic is [`TargetMotion::step`]: pure, time in, sample out.
+//! With its `clock` input wired (the arm plant's state) it follows simulation time; unwired, it
+//! runs on its own timer. The logic is [`TargetMotion::step`]: pure, time in, samples out.
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointState, Message, Target};
-use beamflow_robots::motion::Circle;
+use beamflow_robots::motion::{Breathing, Circle, CycleVariation, Trace, gaussian};
 use nalgebra::Vector3;
+use rand::SeedableRng;
 use serde::Deserialize;
 
 /// Parameters of a `target-motion` node.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// Samples per second of (simulation) time.
+    /// Truth samples per second of (simulation) time.
     #[serde(default = "default_rate_hz")]
     pub rate_hz: f64,
     /// Frame of the published targets.
@@ -26,6 +30,9 @@ pub struct Params {
     /// The motion.
     #[serde(default)]
     pub motion: MotionParams,
+    /// The imaging system.
+    #[serde(default)]
+    pub observed: ObservedParams,
 }
 
 fn default_rate_hz() -> f64 {
@@ -34,6 +41,49 @@ fn default_rate_hz() -> f64 {
 
 fn default_frame() -> String {
     "world".to_owned()
+}
+
+/// How the imaging system sees the target.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservedParams {
+    /// Delay from acquisition to availability, s. 115 ms is the figure published for CyberKnife
+    /// Synchrony (Seppenwoolde et al., *Med. Phys.* 34(7):2774–2784, 2007).
+    #[serde(default = "default_latency_s")]
+    pub latency_s: f64,
+    /// Imaging rate, Hz (26 Hz: Synchrony's optical marker rate, ibid.).
+    #[serde(default = "default_obs_rate_hz")]
+    pub rate_hz: f64,
+    /// Standard deviation of the position noise per axis, m.
+    #[serde(default = "default_noise_m")]
+    pub noise_m: f64,
+    /// Seed of the noise.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_latency_s() -> f64 {
+    0.115
+}
+fn default_obs_rate_hz() -> f64 {
+    26.0
+}
+fn default_noise_m() -> f64 {
+    1e-4
+}
+fn default_seed() -> u64 {
+    1
+}
+
+impl Default for ObservedParams {
+    fn default() -> Self {
+        Self {
+            latency_s: default_latency_s(),
+            rate_hz: default_obs_rate_hz(),
+            noise_m: default_noise_m(),
+            seed: default_seed(),
+        }
+    }
 }
 
 /// The motion model, chosen by `mode`.
@@ -54,6 +104,55 @@ pub enum MotionParams {
         #[serde(default = "default_phase_rad")]
         phase_rad: f64,
     },
+    /// Breathing: `z(t) = z0 − b cos²ⁿ(πt/τ − φ)` along `direction` (Lujan et al. 1999).
+    Breathing {
+        /// Position at exhale rest (z0), m.
+        center_m: [f64; 3],
+        /// Direction of the motion (normalised).
+        #[serde(default = "default_direction")]
+        direction: [f64; 3],
+        /// Peak-to-peak amplitude b, m.
+        #[serde(default = "default_amplitude_m")]
+        amplitude_m: f64,
+        /// Period τ, s.
+        #[serde(default = "default_breathing_period_s")]
+        period_s: f64,
+        /// Shape exponent n.
+        #[serde(default = "default_n")]
+        n: u32,
+        /// Time shift, s.
+        #[serde(default)]
+        phase_s: f64,
+        /// Baseline drift, m/s.
+        #[serde(default)]
+        drift_m_s: [f64; 3],
+        /// Relative standard deviation of each cycle's amplitude.
+        #[serde(default)]
+        amplitude_variation: f64,
+        /// Relative standard deviation of each cycle's period.
+        #[serde(default)]
+        period_variation: f64,
+        /// Inhale/exhale path separation, m.
+        #[serde(default)]
+        hysteresis_m: f64,
+        /// Direction of the hysteresis offset.
+        #[serde(default = "default_hysteresis_direction")]
+        hysteresis_direction: [f64; 3],
+        /// Seed of the per-cycle variation.
+        #[serde(default = "default_seed")]
+        seed: u64,
+    },
+    /// A recorded motion: CSV of `t_s, x_mm, y_mm, z_mm`, linearly interpolated.
+    Trace {
+        /// The CSV file (relative to the dataflow file's folder).
+        file: String,
+        /// Added to every position, m (where the trace's origin sits in the world).
+        #[serde(default)]
+        offset_m: [f64; 3],
+        /// Repeat after the end (else hold the last point).
+        #[serde(default = "default_true")]
+        looped: bool,
+    },
     /// A target that does not move.
     Static {
         /// Position, m.
@@ -70,6 +169,24 @@ fn default_period_s() -> f64 {
 fn default_phase_rad() -> f64 {
     std::f64::consts::FRAC_PI_2
 }
+fn default_direction() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+fn default_amplitude_m() -> f64 {
+    0.02
+}
+fn default_breathing_period_s() -> f64 {
+    4.0
+}
+fn default_n() -> u32 {
+    2
+}
+fn default_hysteresis_direction() -> [f64; 3] {
+    [1.0, 0.0, 0.0]
+}
+fn default_true() -> bool {
+    true
+}
 
 impl Default for MotionParams {
     fn default() -> Self {
@@ -81,6 +198,10 @@ impl Default for MotionParams {
             phase_rad: default_phase_rad(),
         }
     }
+}
+
+fn finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
 }
 
 impl Params {
@@ -97,6 +218,25 @@ impl Params {
                 format!("{} is not in (0, 10000] Hz", p.rate_hz),
             ));
         }
+        let o = &p.observed;
+        if !(o.latency_s.is_finite() && o.latency_s >= 0.0) {
+            return Err(bad(
+                "observed.latency_s",
+                format!("{} must be ≥ 0", o.latency_s),
+            ));
+        }
+        if !(o.rate_hz.is_finite() && o.rate_hz > 0.0 && o.rate_hz <= 1000.0) {
+            return Err(bad(
+                "observed.rate_hz",
+                format!("{} is not in (0, 1000] Hz", o.rate_hz),
+            ));
+        }
+        if !(o.noise_m.is_finite() && o.noise_m >= 0.0) {
+            return Err(bad(
+                "observed.noise_m",
+                format!("{} must be ≥ 0", o.noise_m),
+            ));
+        }
         match &p.motion {
             MotionParams::Circle {
                 center_m,
@@ -104,11 +244,7 @@ impl Params {
                 period_s,
                 phase_rad,
             } => {
-                if !center_m
-                    .iter()
-                    .chain([radius_m, period_s, phase_rad])
-                    .all(|v| v.is_finite())
-                {
+                if !finite(center_m) || !finite(&[*radius_m, *period_s, *phase_rad]) {
                     return Err(bad("motion", "every value must be finite".into()));
                 }
                 if *radius_m < 0.0 {
@@ -118,8 +254,44 @@ impl Params {
                     return Err(bad("motion.period_s", format!("{period_s} must be > 0")));
                 }
             }
+            MotionParams::Breathing {
+                center_m,
+                direction,
+                amplitude_m,
+                period_s,
+                n,
+                amplitude_variation,
+                period_variation,
+                ..
+            } => {
+                if !finite(center_m) || !finite(direction) || !finite(&[*amplitude_m, *period_s]) {
+                    return Err(bad("motion", "every value must be finite".into()));
+                }
+                if Vector3::from(*direction).norm() < 1e-9 {
+                    return Err(bad("motion.direction", "must not be zero".into()));
+                }
+                if *period_s <= 0.0 {
+                    return Err(bad("motion.period_s", format!("{period_s} must be > 0")));
+                }
+                if *amplitude_m < 0.0 || *n == 0 || *n > 10 {
+                    return Err(bad(
+                        "motion",
+                        format!("amplitude {amplitude_m} must be ≥ 0 and n {n} in 1..=10"),
+                    ));
+                }
+                if !(0.0..=0.5).contains(amplitude_variation)
+                    || !(0.0..=0.5).contains(period_variation)
+                {
+                    return Err(bad("motion", "variations must be in [0, 0.5]".into()));
+                }
+            }
+            MotionParams::Trace { offset_m, .. } => {
+                if !finite(offset_m) {
+                    return Err(bad("motion.offset_m", "must be finite".into()));
+                }
+            }
             MotionParams::Static { position_m } => {
-                if !position_m.iter().all(|v| v.is_finite()) {
+                if !finite(position_m) {
                     return Err(bad("motion.position_m", "must be finite".into()));
                 }
             }
@@ -128,56 +300,144 @@ impl Params {
     }
 }
 
-enum Motion {
+/// A motion model, ready to sample.
+pub enum Motion {
+    /// The report's circle.
     Circle(Circle),
+    /// Lujan breathing.
+    Breathing(Box<Breathing>),
+    /// A recorded trace, offset.
+    Trace(Trace, Vector3<f64>),
+    /// Static.
     Static(Vector3<f64>),
 }
 
-/// The pure logic: which sample is due at a given time, and its value.
-pub struct TargetMotion {
-    motion: Motion,
-    period_ns: u64,
-    next_k: u64,
-    frame: String,
-}
-
-impl TargetMotion {
-    /// A generator for `params`.
-    pub fn new(params: &Params) -> Self {
-        let motion = match params.motion {
+impl Motion {
+    /// Builds the model; `read` loads a trace file's text.
+    pub fn new(
+        params: &MotionParams,
+        read: impl Fn(&str) -> Result<(String, String), String>,
+    ) -> Result<Self, String> {
+        Ok(match params {
             MotionParams::Circle {
                 center_m,
                 radius_m,
                 period_s,
                 phase_rad,
             } => Motion::Circle(Circle {
-                center_m: Vector3::from(center_m),
-                radius_m,
-                period_s,
-                phase_rad,
+                center_m: Vector3::from(*center_m),
+                radius_m: *radius_m,
+                period_s: *period_s,
+                phase_rad: *phase_rad,
             }),
-            MotionParams::Static { position_m } => Motion::Static(Vector3::from(position_m)),
-        };
+            MotionParams::Breathing {
+                center_m,
+                direction,
+                amplitude_m,
+                period_s,
+                n,
+                phase_s,
+                drift_m_s,
+                amplitude_variation,
+                period_variation,
+                hysteresis_m,
+                hysteresis_direction,
+                seed,
+            } => {
+                let variation = (*amplitude_variation > 0.0 || *period_variation > 0.0).then_some(
+                    CycleVariation {
+                        amplitude_rel: *amplitude_variation,
+                        period_rel: *period_variation,
+                        seed: *seed,
+                        horizon_s: 4.0 * 3600.0,
+                    },
+                );
+                Motion::Breathing(Box::new(Breathing::new(
+                    Vector3::from(*center_m),
+                    Vector3::from(*direction),
+                    *amplitude_m,
+                    *period_s,
+                    *n,
+                    *phase_s,
+                    Vector3::from(*drift_m_s),
+                    *hysteresis_m,
+                    Vector3::from(*hysteresis_direction),
+                    variation,
+                )))
+            }
+            MotionParams::Trace {
+                file,
+                offset_m,
+                looped,
+            } => {
+                let (name, text) = read(file)?;
+                let trace = Trace::parse_csv(&text, &name, *looped).map_err(|e| e.to_string())?;
+                Motion::Trace(trace, Vector3::from(*offset_m))
+            }
+            MotionParams::Static { position_m } => Motion::Static(Vector3::from(*position_m)),
+        })
+    }
+
+    /// Position and velocity at `t_s`.
+    pub fn sample(&self, t_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+        match self {
+            Motion::Circle(c) => c.sample(t_s),
+            Motion::Breathing(b) => b.sample(t_s),
+            Motion::Trace(t, offset) => {
+                let (p, v) = t.sample(t_s);
+                (p + offset, v)
+            }
+            Motion::Static(p) => (*p, Vector3::zeros()),
+        }
+    }
+}
+
+/// What one step produces.
+#[derive(Debug, Default)]
+pub struct Due {
+    /// A truth sample, if one is due.
+    pub truth: Option<Target>,
+    /// Observations that became available (stamped at acquisition).
+    pub observed: Vec<Target>,
+}
+
+/// The pure logic: which samples are due at a given time, and their values.
+pub struct TargetMotion {
+    motion: Motion,
+    period_ns: u64,
+    next_k: u64,
+    obs_period_ns: u64,
+    latency_ns: u64,
+    next_obs: u64,
+    noise_m: f64,
+    rng: rand_chacha::ChaCha8Rng,
+    frame: String,
+}
+
+impl TargetMotion {
+    /// A generator for `params` with its motion model.
+    pub fn new(params: &Params, motion: Motion) -> Self {
         Self {
             motion,
             period_ns: ((1e9 / params.rate_hz).round() as u64).max(1),
             next_k: 0,
+            obs_period_ns: ((1e9 / params.observed.rate_hz).round() as u64).max(1),
+            latency_ns: (params.observed.latency_s * 1e9).round() as u64,
+            next_obs: 0,
+            noise_m: params.observed.noise_m,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(params.observed.seed),
             frame: params.frame.clone(),
         }
     }
 
-    /// Sample period, ns.
+    /// Truth sample period, ns.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
     }
 
-    /// The target at time `t_ns`.
+    /// The true target at `t_ns`.
     pub fn at(&self, t_ns: u64) -> Target {
-        let t_s = t_ns as f64 * 1e-9;
-        let (p, v) = match &self.motion {
-            Motion::Circle(c) => c.sample(t_s),
-            Motion::Static(p) => (*p, Vector3::zeros()),
-        };
+        let (p, v) = self.motion.sample(t_ns as f64 * 1e-9);
         Target {
             header: Header::new(t_ns, self.frame.clone()),
             position: p.into(),
@@ -185,35 +445,59 @@ impl TargetMotion {
         }
     }
 
-    /// Advances to clock time `now_ns`: the newest sample due at or before it, stamped at its own
-    /// due time, or `None` if none is due. Samples skipped by a clock jump are not replayed.
-    pub fn step(&mut self, now_ns: u64) -> Option<Target> {
-        let due_ns = self.next_k.checked_mul(self.period_ns)?;
-        if now_ns < due_ns {
-            return None;
+    /// Advances to clock time `now_ns`: the newest truth sample due at or before it (stamped at
+    /// its own due time), and every observation whose acquisition time plus the latency has
+    /// passed. Truth samples skipped by a clock jump are not replayed.
+    pub fn step(&mut self, now_ns: u64) -> Due {
+        let mut due = Due::default();
+        if let Some(due_ns) = self.next_k.checked_mul(self.period_ns)
+            && now_ns >= due_ns
+        {
+            let k = now_ns / self.period_ns;
+            self.next_k = k + 1;
+            due.truth = Some(self.at(k * self.period_ns));
         }
-        let k = now_ns / self.period_ns;
-        self.next_k = k + 1;
-        Some(self.at(k * self.period_ns))
+        loop {
+            let acquired = self.next_obs.saturating_mul(self.obs_period_ns);
+            if acquired.saturating_add(self.latency_ns) > now_ns {
+                break;
+            }
+            let mut t = self.at(acquired);
+            for p in &mut t.position {
+                *p += self.noise_m * gaussian(&mut self.rng);
+            }
+            due.observed.push(t);
+            self.next_obs += 1;
+        }
+        due
     }
 }
 
 /// The kind's declaration.
 pub static SPEC: KindSpec = KindSpec {
     kind: "target-motion",
-    summary: "target (tumour) motion: circle, static",
+    summary: "target (tumour) motion: circle, breathing, trace, static; truth and observed",
     inputs: &[PortSpec {
         name: "clock",
         schema: JointState::SCHEMA,
         required: false,
         doc: "simulation clock (the arm plant's state); unwired: own timer",
     }],
-    outputs: &[PortSpec {
-        name: "truth",
-        schema: Target::SCHEMA,
-        required: false,
-        doc: "true target position and velocity, world frame",
-    }],
+    outputs: &[
+        PortSpec {
+            name: "truth",
+            schema: Target::SCHEMA,
+            required: false,
+            doc: "true target position and velocity, world frame",
+        },
+        PortSpec {
+            name: "observed",
+            schema: Target::SCHEMA,
+            required: false,
+            doc: "as imaged: sampled, delayed by the latency, noisy; stamped at acquisition",
+        },
+    ],
+    clock: None,
     check_params,
     run,
 };
@@ -228,10 +512,34 @@ fn run(
     Box::pin(run_node(node))
 }
 
+async fn publish(
+    due: Due,
+    truth: &mut beamflow_kit::Output<Target>,
+    observed: &mut beamflow_kit::Output<Target>,
+) -> anyhow::Result<()> {
+    if let Some(mut t) = due.truth {
+        truth.publish(&mut t).await?;
+    }
+    for mut o in due.observed {
+        observed.publish(&mut o).await?;
+    }
+    Ok(())
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let params = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut motion = TargetMotion::new(&params);
+    let env = node.env().clone();
+    let motion = Motion::new(&params.motion, |file| {
+        let path = env.resolve_path(file);
+        let name = path.display().to_string();
+        std::fs::read_to_string(&path)
+            .map(|t| (name.clone(), t))
+            .map_err(|e| format!("{name}: {e}"))
+    })
+    .map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
+    let mut generator = TargetMotion::new(&params, motion);
     let mut truth = node.output::<Target>("truth").await?;
+    let mut observed = node.output::<Target>("observed").await?;
     let clock = node.input_opt::<JointState>("clock").await?;
     let stop = node.shutdown().clone();
     match clock {
@@ -241,12 +549,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 _ = stop.wait() => return Ok(()),
             };
             let Some(state) = state else { return Ok(()) };
-            if let Some(mut target) = motion.step(state.header.stamp_ns) {
-                truth.publish(&mut target).await?;
-            }
+            publish(
+                generator.step(state.header.stamp_ns),
+                &mut truth,
+                &mut observed,
+            )
+            .await?;
         },
         None => {
-            let period = std::time::Duration::from_nanos(motion.period_ns());
+            let period = std::time::Duration::from_nanos(generator.period_ns());
             let mut tick = tokio::time::interval(period);
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
             let mut k: u64 = 0;
@@ -255,9 +566,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                     _ = tick.tick() => {}
                     _ = stop.wait() => return Ok(()),
                 }
-                if let Some(mut target) = motion.step(k * motion.period_ns()) {
-                    truth.publish(&mut target).await?;
-                }
+                let now = k * generator.period_ns();
+                publish(generator.step(now), &mut truth, &mut observed).await?;
                 k += 1;
             }
         }
@@ -272,12 +582,18 @@ mod tests {
         Params::parse(&v)
     }
 
+    fn generator(p: &Params) -> TargetMotion {
+        TargetMotion::new(
+            p,
+            Motion::new(&p.motion, |_| Err("no files".into())).expect("motion"),
+        )
+    }
+
     #[test]
     fn defaults_are_the_report_circle_at_100_hz() {
         let p = params(serde_json::json!({})).expect("defaults");
         assert_eq!(p.rate_hz, 100.0);
-        let m = TargetMotion::new(&p);
-        let t0 = m.at(0);
+        let t0 = generator(&p).at(0);
         assert!(
             (t0.position[2] - 0.6).abs() < 1e-12,
             "starts at the top: {:?}",
@@ -296,16 +612,17 @@ mod tests {
         assert_eq!(err.path, "rate_hz");
         let err = params(serde_json::json!({"motion": {"mode": "spiral"}})).expect_err("mode");
         assert!(err.message.contains("spiral"), "{err}");
+        let err =
+            params(serde_json::json!({"observed": {"latency_s": -1.0}})).expect_err("latency");
+        assert_eq!(err.path, "observed.latency_s");
     }
 
     #[test]
     fn clock_driven_samples_are_due_on_the_grid_and_stamped_there() {
-        let p = params(serde_json::json!({"rate_hz": 100.0, "motion": {"mode": "static", "position_m": [1, 2, 3]}}))
-            .expect("p");
-        let mut m = TargetMotion::new(&p);
-        // A 1 kHz clock: one sample every 10 ticks, stamped at multiples of 10 ms.
+        let p = params(serde_json::json!({"rate_hz": 100.0, "motion": {"mode": "static", "position_m": [1, 2, 3]}})).expect("p");
+        let mut m = generator(&p);
         let stamps: Vec<u64> = (0..100u64)
-            .filter_map(|tick| m.step(tick * 1_000_000).map(|t| t.header.stamp_ns))
+            .filter_map(|tick| m.step(tick * 1_000_000).truth.map(|t| t.header.stamp_ns))
             .collect();
         assert_eq!(stamps.len(), 10);
         assert!(
@@ -314,9 +631,47 @@ mod tests {
                 .enumerate()
                 .all(|(k, &s)| s == k as u64 * 10_000_000)
         );
-        // A clock jump yields the newest due sample once, not a backlog.
-        let t = m.step(1_000_000_000).expect("due");
+        let t = m.step(1_000_000_000).truth.expect("due");
         assert_eq!(t.header.stamp_ns, 1_000_000_000);
-        assert!(m.step(1_000_000_001).is_none());
+        assert!(m.step(1_000_000_001).truth.is_none());
+    }
+
+    #[test]
+    fn observations_are_delayed_sampled_noisy_and_stamped_at_acquisition() {
+        let p = params(serde_json::json!({
+            "motion": {"mode": "breathing", "center_m": [0.0, 0.0, 0.5], "amplitude_m": 0.02, "period_s": 4.0, "n": 2},
+            "observed": {"latency_s": 0.115, "rate_hz": 26.0, "noise_m": 1e-4, "seed": 3}
+        }))
+        .expect("p");
+        let mut m = generator(&p);
+        let mut obs = Vec::new();
+        for tick in 0..60_000u64 {
+            let now = tick * 1_000_000;
+            for o in m.step(now).observed {
+                // Available exactly when acquisition + latency has passed (at 1 ms resolution).
+                assert!(o.header.stamp_ns + 115_000_000 <= now);
+                assert!(o.header.stamp_ns + 116_000_000 > now);
+                obs.push(o);
+            }
+        }
+        // The imaging period is 1/26 s rounded to whole nanoseconds.
+        let period: u64 = 38_461_538;
+        let available = (0..)
+            .take_while(|k| k * period + 115_000_000 <= 59_999_000_000)
+            .count();
+        assert_eq!(obs.len(), available);
+        let noise: Vec<f64> = obs
+            .iter()
+            .enumerate()
+            .map(|(k, o)| {
+                assert_eq!(o.header.stamp_ns, k as u64 * period);
+                o.position[2] - m.at(o.header.stamp_ns).position[2]
+            })
+            .collect();
+        let mean = noise.iter().sum::<f64>() / noise.len() as f64;
+        let sd =
+            (noise.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / noise.len() as f64).sqrt();
+        assert!(mean.abs() < 1.5e-5, "noise mean {mean}");
+        assert!((sd - 1e-4).abs() < 1e-5, "noise sd {sd}");
     }
 }

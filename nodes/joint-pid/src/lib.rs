@@ -1,0 +1,498 @@
+//! `joint-pid`: per-joint PID with gravity feed-forward from the arm model.
+//!
+//! `τ = Kp e + Ki ∫e + Kd (q̇_d − q̇) + g(q)`, clamped to each joint's torque limit, with
+//! - derivative on measurement (the D term acts on −q̇ plus the setpoint's own velocity, so a
+//!   step of the setpoint gives no derivative kick);
+//! - anti-windup by conditional integration (the integral stops growing while the output is
+//!   saturated in the error's direction) and by a bound on the integral's torque;
+//! - a stale setpoint (older than `setpoint_timeout_s` of simulation time) holds the last
+//!   commanded position at zero velocity; before any setpoint, it holds where the arm is.
+//!
+//! It answers every state with an effort stamped like the state. In lockstep the setpoint used
+//! for state k is the tracker's answer to state k−1 (one tick of pipeline, deterministic).
+//! The report tuned "high proportional, small integral"; the defaults here do the same, scaled
+//! per joint to the arm's inertia.
+
+use std::time::Duration;
+
+use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_messages::{Header, JointEffort, JointSetpoint, JointState, Message};
+use beamflow_robots::arm::{ArmModel, JVec, gravity_torques, load_model};
+use serde::Deserialize;
+
+/// Parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Arm description (relative to the dataflow file's folder).
+    pub model: String,
+    /// Proportional gains, N·m/rad, one per joint.
+    pub kp: Vec<f64>,
+    /// Integral gains, N·m/(rad·s).
+    pub ki: Vec<f64>,
+    /// Derivative gains, N·m·s/rad.
+    pub kd: Vec<f64>,
+    /// Bound of the integral term, as a fraction of each torque limit.
+    #[serde(default = "default_i_fraction")]
+    pub integral_limit_fraction: f64,
+    /// Add the model's gravity torques.
+    #[serde(default = "default_true")]
+    pub gravity_feedforward: bool,
+    /// Simulation time after which a setpoint is stale, s.
+    #[serde(default = "default_timeout")]
+    pub setpoint_timeout_s: f64,
+    /// Lockstep: wait (wall time, ms) for the setpoint answering the previous tick.
+    #[serde(default = "default_wait_ms")]
+    pub lockstep_wait_ms: f64,
+    /// Use the lockstep pipeline (set it like the plant's `time`).
+    #[serde(default = "default_true")]
+    pub lockstep: bool,
+}
+
+fn default_i_fraction() -> f64 {
+    0.2
+}
+fn default_true() -> bool {
+    true
+}
+fn default_timeout() -> f64 {
+    0.1
+}
+fn default_wait_ms() -> f64 {
+    100.0
+}
+
+impl Params {
+    /// Parses and range-checks (gain lengths are checked against the model when it loads).
+    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
+        let p: Params = parse_params(value)?;
+        let bad = |path: &str, message: String| ParamError {
+            path: path.into(),
+            message,
+        };
+        for (name, g) in [("kp", &p.kp), ("ki", &p.ki), ("kd", &p.kd)] {
+            if g.iter().any(|v| !v.is_finite() || *v < 0.0) {
+                return Err(bad(name, "gains must be finite and ≥ 0".into()));
+            }
+        }
+        if !(p.kp.len() == p.ki.len() && p.ki.len() == p.kd.len()) {
+            return Err(bad(
+                "kp",
+                format!(
+                    "kp, ki, kd have {}, {}, {} values",
+                    p.kp.len(),
+                    p.ki.len(),
+                    p.kd.len()
+                ),
+            ));
+        }
+        if !(0.0..=1.0).contains(&p.integral_limit_fraction) || p.setpoint_timeout_s <= 0.0 {
+            return Err(bad(
+                "",
+                "integral_limit_fraction in [0, 1], setpoint_timeout_s > 0".into(),
+            ));
+        }
+        Ok(p)
+    }
+}
+
+/// Why an effort was computed the way it was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PidMode {
+    /// Following a fresh setpoint.
+    Tracking,
+    /// Holding the last commanded position (stale or no setpoint).
+    Holding,
+}
+
+/// The pure controller.
+pub struct JointPid {
+    model: ArmModel,
+    kp: JVec,
+    ki: JVec,
+    kd: JVec,
+    i_limit: JVec,
+    gravity_ff: bool,
+    timeout_ns: u64,
+    integral: JVec,
+    last_stamp: Option<u64>,
+    hold: Option<JVec>,
+}
+
+impl JointPid {
+    /// A controller for `model` with `params` (gains must have one value per joint).
+    pub fn new(model: ArmModel, params: &Params) -> Result<Self, String> {
+        let n = model.dof();
+        if params.kp.len() != n {
+            return Err(format!(
+                "{} gains per term for a {n}-joint model",
+                params.kp.len()
+            ));
+        }
+        let g = |v: &[f64]| model.jvec(v).unwrap_or_default();
+        Ok(Self {
+            kp: g(&params.kp),
+            ki: g(&params.ki),
+            kd: g(&params.kd),
+            i_limit: model.effort_limits() * params.integral_limit_fraction,
+            gravity_ff: params.gravity_feedforward,
+            timeout_ns: (params.setpoint_timeout_s * 1e9) as u64,
+            integral: JVec::zeros(),
+            last_stamp: None,
+            hold: None,
+            model,
+        })
+    }
+
+    /// The effort for `state`, following `setpoint` if it is fresh. An invalid state (wrong
+    /// length) gives `None`: no effort is better than a wild one (the plant reuses its last).
+    pub fn step(
+        &mut self,
+        state: &JointState,
+        setpoint: Option<&JointSetpoint>,
+    ) -> Option<(JointEffort, PidMode)> {
+        let n = self.model.dof();
+        if state.position.len() != n || state.velocity.len() != n {
+            return None;
+        }
+        let q = self.model.jvec(&state.position)?;
+        let qd = self.model.jvec(&state.velocity)?;
+        let t = state.header.stamp_ns;
+        let dt = self
+            .last_stamp
+            .map(|l| t.saturating_sub(l) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        self.last_stamp = Some(t);
+        let fresh = setpoint.filter(|s| {
+            s.position.len() == n
+                && s.velocity.len() == n
+                && t.saturating_sub(s.header.stamp_ns) <= self.timeout_ns
+        });
+        let (q_d, qd_d, mode) = match fresh {
+            Some(s) => {
+                let q_d = self.model.jvec(&s.position)?;
+                self.hold = Some(q_d);
+                (q_d, self.model.jvec(&s.velocity)?, PidMode::Tracking)
+            }
+            None => (*self.hold.get_or_insert(q), JVec::zeros(), PidMode::Holding),
+        };
+        let g = if self.gravity_ff {
+            gravity_torques(&self.model, &q)
+        } else {
+            JVec::zeros()
+        };
+        let limits = self.model.effort_limits();
+        let mut tau = vec![0.0; n];
+        for i in 0..n {
+            let e = q_d[i] - q[i];
+            let unsat = self.kp[i] * e
+                + self.ki[i] * self.integral[i]
+                + self.kd[i] * (qd_d[i] - qd[i])
+                + g[i];
+            // Conditional integration: not while saturated in the error's direction.
+            let saturated_same_way = unsat.abs() >= limits[i] && unsat.signum() == e.signum();
+            if !saturated_same_way && self.ki[i] > 0.0 {
+                let bound = self.i_limit[i] / self.ki[i];
+                self.integral[i] = (self.integral[i] + e * dt).clamp(-bound, bound);
+            }
+            let u = self.kp[i] * e
+                + self.ki[i] * self.integral[i]
+                + self.kd[i] * (qd_d[i] - qd[i])
+                + g[i];
+            tau[i] = u.clamp(-limits[i], limits[i]);
+        }
+        Some((
+            JointEffort {
+                header: Header::new(t, "world"),
+                effort: tau,
+            },
+            mode,
+        ))
+    }
+}
+
+/// The kind's declaration.
+pub static SPEC: KindSpec = KindSpec {
+    kind: "joint-pid",
+    summary: "per-joint PID with gravity feed-forward, anti-windup, torque limits",
+    inputs: &[
+        PortSpec {
+            name: "state",
+            schema: JointState::SCHEMA,
+            required: true,
+            doc: "measured joint state",
+        },
+        PortSpec {
+            name: "setpoint",
+            schema: JointSetpoint::SCHEMA,
+            required: true,
+            doc: "desired joint positions and velocities",
+        },
+    ],
+    outputs: &[PortSpec {
+        name: "effort",
+        schema: JointEffort::SCHEMA,
+        required: false,
+        doc: "joint torques, stamped like the state they answer",
+    }],
+    clock: None,
+    check_params,
+    run,
+};
+
+fn check_params(value: &serde_json::Value) -> Result<(), ParamError> {
+    Params::parse(value).map(|_| ())
+}
+
+fn run(
+    node: Node,
+) -> std::pin::Pin<Box<dyn std::future::Future<Output = anyhow::Result<()>> + Send>> {
+    Box::pin(run_node(node))
+}
+
+const SPIN: Duration = Duration::from_micros(150);
+
+async fn run_node(node: Node) -> anyhow::Result<()> {
+    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model =
+        load_model(&node.env().resolve_path(&p.model)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let dt_hint_ns = 1_000_000u64;
+    let mut pid =
+        JointPid::new(model, &p).map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
+    let mut state_in = node.input::<JointState>("state").await?;
+    let mut setpoint_in = node.input::<JointSetpoint>("setpoint").await?;
+    let mut effort_out = node.output::<JointEffort>("effort").await?;
+    let stop = node.shutdown().clone();
+    let wait = Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3);
+    let mut latest: Option<JointSetpoint> = None;
+    let mut last_state_stamp: Option<u64> = None;
+    loop {
+        let state = tokio::select! {
+            s = state_in.recv_spin(SPIN) => s,
+            _ = stop.wait() => return Ok(()),
+        };
+        let Some(state) = state else { return Ok(()) };
+        let t = state.header.stamp_ns;
+        let step_ns = last_state_stamp
+            .map(|l| t.saturating_sub(l))
+            .filter(|d| *d > 0)
+            .unwrap_or(dt_hint_ns);
+        last_state_stamp = Some(t);
+        if let Some(s) = setpoint_in.latest() {
+            latest = Some(s);
+        }
+        // Lockstep: the setpoint answering the previous tick must be in before this one is
+        // answered (once the tracker runs at all).
+        if p.lockstep
+            && let Some(have) = &latest
+            && have.header.stamp_ns + step_ns < t
+        {
+            let until = tokio::time::Instant::now() + wait;
+            while latest
+                .as_ref()
+                .is_some_and(|s| s.header.stamp_ns + step_ns < t)
+            {
+                match tokio::time::timeout_at(until, setpoint_in.recv_spin(SPIN)).await {
+                    Ok(Some(s)) => latest = Some(s),
+                    _ => break,
+                }
+            }
+        }
+        if let Some((mut effort, _)) = pid.step(&state, latest.as_ref()) {
+            effort_out.publish(&mut effort).await?;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model() -> ArmModel {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/lbr-iiwa-report.yaml");
+        load_model(&path).expect("model")
+    }
+
+    fn params(kp: f64, ki: f64, kd: f64) -> Params {
+        Params {
+            model: String::new(),
+            kp: vec![kp; 6],
+            ki: vec![ki; 6],
+            kd: vec![kd; 6],
+            integral_limit_fraction: 0.2,
+            gravity_feedforward: true,
+            setpoint_timeout_s: 0.1,
+            lockstep_wait_ms: 100.0,
+            lockstep: true,
+        }
+    }
+
+    fn state(t_ns: u64, q: &[f64], qd: &[f64]) -> JointState {
+        JointState {
+            header: Header::new(t_ns, "world"),
+            position: q.to_vec(),
+            velocity: qd.to_vec(),
+            effort: vec![0.0; q.len()],
+        }
+    }
+
+    fn setpoint(t_ns: u64, q: &[f64]) -> JointSetpoint {
+        JointSetpoint {
+            header: Header::new(t_ns, "world"),
+            position: q.to_vec(),
+            velocity: vec![0.0; q.len()],
+        }
+    }
+
+    /// Step response of PID + the report arm (RK4, 1 kHz, gravity feed-forward), one joint at a
+    /// time while the others hold: a 5 mrad step (inside the linear range: no torque
+    /// saturates) overshoots less than 10 % and settles within 2 % in under 1 s on every joint.
+    /// The slow integrator (zero at 2 rad/s, "small integral" as the report tuned it) leaves
+    /// a tail: measured ≈ 8 % overshoot and ≈ 0.86 s to 2 % (figures in the node's README). (Stepping all joints at once, the light θ5 is pushed by the heavy joints through
+    /// M's off-diagonal terms and overshoots ~30 %: a setpoint generator must not send steps.)
+    #[test]
+    fn step_response_overshoot_and_settling_time() {
+        const STEP: f64 = 0.005;
+        let m = model();
+        let q0 = m.jvec(&[0.0, 0.5, -0.8, 0.0, 1.3, 0.0]).expect("q0");
+        for j in 0..6 {
+            let mut plant = beamflow_node_arm_plant_like::Plant::new(m.clone(), q0);
+            let mut pid = JointPid::new(
+                m.clone(),
+                &Params {
+                    // The gains of dataflows/tracking.yaml: ω_n = 40 rad/s, ζ = 1 on the diagonal of
+                    // M at the start pose (kp = Iω², kd = 2ζIω), integral zero at 2 rad/s.
+                    kp: vec![6228.3, 9928.8, 2630.2, 110.9, 105.1, 11.5],
+                    ki: vec![12456.6, 19857.6, 5260.4, 221.9, 210.1, 23.0],
+                    kd: vec![311.415, 496.441, 131.509, 5.547, 5.253, 0.576],
+                    ..params(0.0, 0.0, 0.0)
+                },
+            )
+            .expect("pid");
+            let mut target = m.slice(&q0).to_vec();
+            target[j] += STEP;
+            let (mut overshoot, mut settled_at) = (0.0f64, None::<f64>);
+            for k in 0..2000u64 {
+                let s = state(k * 1_000_000, m.slice(&plant.q), m.slice(&plant.qd));
+                let (e, _) = pid
+                    .step(&s, Some(&setpoint(k * 1_000_000, &target)))
+                    .expect("effort");
+                plant.step(&e.effort);
+                let rel = (plant.q[j] - target[j]) / STEP;
+                overshoot = overshoot.max(rel);
+                if rel.abs() > 0.02 {
+                    settled_at = None;
+                } else if settled_at.is_none() {
+                    settled_at = Some(k as f64 * 1e-3);
+                }
+            }
+            let settled = settled_at.expect("settles");
+            println!(
+                "PID step 5 mrad, joint {}: overshoot {:.1} %, 2 % settling {settled:.3} s",
+                m.joints[j].name,
+                overshoot * 100.0
+            );
+            assert!(overshoot < 0.10, "joint {j}: overshoot {overshoot}");
+            assert!(settled < 1.0, "joint {j}: settling {settled} s");
+        }
+    }
+
+    #[test]
+    fn anti_windup_bounds_the_integral_when_the_output_saturates() {
+        let m = model();
+        let mut pid = JointPid::new(m.clone(), &params(100.0, 1000.0, 0.0)).expect("pid");
+        let q = [0.0, 0.5, -0.8, 0.0, 1.3, 0.0];
+        // An unreachable setpoint for 5 s: the output saturates and the integral must stop.
+        let far: Vec<f64> = q.iter().map(|v| v + 2.0).collect();
+        for k in 0..5000u64 {
+            pid.step(
+                &state(k * 1_000_000, &q, &[0.0; 6]),
+                Some(&setpoint(k * 1_000_000, &far)),
+            );
+        }
+        let limits = m.effort_limits();
+        for i in 0..6 {
+            assert!(
+                pid.ki[i] * pid.integral[i].abs() <= 0.2 * limits[i] + 1e-9,
+                "joint {i}"
+            );
+        }
+        // Back on target: the effort is not pinned at the limit by a wound-up integral.
+        let (e, _) = pid
+            .step(
+                &state(5_000_000_000, &q, &[0.0; 6]),
+                Some(&setpoint(5_000_000_000, &q)),
+            )
+            .expect("e");
+        let g = gravity_torques(&m, &m.jvec(&q).expect("q"));
+        for i in 0..6 {
+            assert!(
+                (e.effort[i] - g[i]).abs() <= 0.2 * limits[i] + 1e-9,
+                "joint {i}: {}",
+                e.effort[i]
+            );
+        }
+    }
+
+    #[test]
+    fn stale_setpoint_holds_the_last_commanded_position_and_invalid_state_gives_nothing() {
+        let m = model();
+        let mut pid = JointPid::new(m, &params(100.0, 0.0, 10.0)).expect("pid");
+        let q = [0.0, 0.5, -0.8, 0.0, 1.3, 0.0];
+        let sp: Vec<f64> = q.iter().map(|v| v + 0.01).collect();
+        let (_, mode) = pid
+            .step(&state(0, &q, &[0.0; 6]), Some(&setpoint(0, &sp)))
+            .expect("e");
+        assert_eq!(mode, PidMode::Tracking);
+        let (e, mode) = pid
+            .step(&state(200_000_000, &q, &[0.0; 6]), Some(&setpoint(0, &q)))
+            .expect("e");
+        assert_eq!(mode, PidMode::Holding);
+        // Still pulling toward the last fresh setpoint (q + 0.01), not toward the stale one.
+        let g = gravity_torques(pid_model(), &pid_model().jvec(&q).expect("q"));
+        assert!((e.effort[0] - g[0] - 1.0).abs() < 1e-9);
+        assert!(
+            pid.step(&state(300_000_000, &q[..3], &[0.0; 3]), None)
+                .is_none()
+        );
+    }
+
+    fn pid_model() -> &'static ArmModel {
+        static M: std::sync::OnceLock<ArmModel> = std::sync::OnceLock::new();
+        M.get_or_init(model)
+    }
+
+    /// A minimal plant for the unit tests (the real node is `arm-plant`).
+    mod beamflow_node_arm_plant_like {
+        use beamflow_robots::arm::{ArmModel, ArmState, JVec, rk4_step};
+        pub struct Plant {
+            m: ArmModel,
+            pub q: JVec,
+            pub qd: JVec,
+        }
+        impl Plant {
+            pub fn new(m: ArmModel, q: JVec) -> Self {
+                Self {
+                    m,
+                    q,
+                    qd: JVec::zeros(),
+                }
+            }
+            pub fn step(&mut self, tau: &[f64]) {
+                let t = self.m.jvec(tau).unwrap_or_default();
+                let s = rk4_step(
+                    &self.m,
+                    &ArmState {
+                        q: self.q,
+                        qd: self.qd,
+                    },
+                    &t,
+                    1e-3,
+                );
+                self.q = s.q;
+                self.qd = s.qd;
+            }
+        }
+    }
+}
