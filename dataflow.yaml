@@ -2,18 +2,57 @@
 #
 #   cargo run --release -- run dataflow.yaml
 #
-# Today it holds the target-motion node of the tracking system (the report's circle). The IK
-# tracker, joint PID, arm plant, the mapping half and the Rerun mirror join it as their issues
-# land; see README.md and ARCHITECTURE.md.
+# Today it is the tumour-tracking system of the report (dataflows/tracking.yaml: breathing
+# target, 115 ms imaging latency, the report's 6-DOF arm, 1 kHz loop over Zenoh in lockstep);
+# 20 s of simulated time. It writes out/tracking-summary.json (beam-to-target error) and
+# out/plant-summary.json (real-time factor, per-tick latency). The mapping half and the Rerun
+# mirror join it as their issues land; see README.md and ARCHITECTURE.md.
 namespace: demo
-duration: 10s
+duration: 20s
 nodes:
+  - id: plant
+    node: arm-plant
+    params:
+      model: &model models/lbr-iiwa-report.yaml   # or models/lbr-iiwa7-r800.urdf (see dataflows/tracking.yaml)
+      q0_deg: [0, 30, -45, 0, 75, 0]
+      time: lockstep
+      summary_path: out/plant-summary.json
+    inputs:
+      effort: pid/effort
+  - id: pid
+    node: joint-pid
+    params:
+      model: *model
+      kp: [38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0]
+      ki: [77853.8, 124110.2, 32877.2, 1386.8, 1313.4, 144.0]
+      kd: [778.538, 1241.102, 328.773, 13.867, 13.133, 1.44]
+    inputs:
+      state: plant/state
+      setpoint: tracker/setpoint
+  - id: tracker
+    node: ik-tracker
+    params:
+      model: *model
+      position_gain: 30
+      orientation_gain: 30
+      sad_m: 0.8
+      score_after_s: 2.0
+      summary_path: out/tracking-summary.json
+    inputs:
+      state: plant/state
+      target: target/observed
+      truth: target/truth
   - id: target
     node: target-motion
     params:
       rate_hz: 100
       motion:
-        mode: circle      # the report's validation motion
-        center_m: [0.5, 0.0, 0.5]
-        radius_m: 0.1     # 100 mm
-        period_s: 5.0     # one turn in 5 s
+        mode: breathing
+        center_m: [1.0986374, 0.0, -0.0436597]
+        direction: [0.0, 1.0, 0.0]
+        amplitude_m: 0.02
+        period_s: 4.0
+        n: 2
+      observed: { latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }
+    inputs:
+      clock: plant/state

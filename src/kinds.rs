@@ -2,7 +2,12 @@
 
 use beamflow_kit::KindSpec;
 
-static ALL: &[&KindSpec] = &[&beamflow_node_target_motion::SPEC];
+static ALL: &[&KindSpec] = &[
+    &beamflow_node_target_motion::SPEC,
+    &beamflow_node_ik_tracker::SPEC,
+    &beamflow_node_joint_pid::SPEC,
+    &beamflow_node_arm_plant::SPEC,
+];
 
 /// Every built-in kind.
 pub fn all() -> &'static [&'static KindSpec] {

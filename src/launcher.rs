@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use beamflow_kit::{Shutdown, ZenohScope, open_session};
-use beamflow_messages::{NodeStats, decode};
+use beamflow_messages::{JointState, NodeStats, decode};
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use tokio::task::JoinSet;
@@ -354,13 +354,45 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     stop.install(None)?;
     let started = Instant::now();
     let duration = opts.duration.or_else(|| df.duration());
-    if let Some(d) = duration {
-        let s = stop.clone();
-        tokio::spawn(async move {
-            tokio::time::sleep(d).await;
-            s.trigger(format!("--for {d:?} reached"));
-        });
-    }
+    // A plant in the dataflow is its clock: `--for` is then simulated time, read from its stamps.
+    // The plant also publishes its time at 10 Hz on `<ns>/@beamflow/<id>/clock`, so the
+    // launcher is not woken by every 1 kHz state.
+    let clock_key = df.nodes.iter().find_map(|n| {
+        let spec = n.node.as_deref().and_then(crate::kinds::find)?;
+        spec.clock
+            .map(|_| format!("{}/@beamflow/{}/clock", df.namespace, n.id))
+    });
+    let _clock_sub = match (duration, &clock_key) {
+        (Some(d), Some(key)) => {
+            let s = stop.clone();
+            let limit_ns = d.as_nanos() as u64;
+            println!("beamflow: --for {d:?} of simulated time, clock {key}");
+            Some(
+                session
+                    .declare_subscriber(key.clone())
+                    .callback(move |sample| {
+                        let encoding = sample.encoding().to_string();
+                        if let Ok(st) =
+                            decode::<JointState>(&encoding, &sample.payload().to_bytes())
+                            && st.header.stamp_ns >= limit_ns
+                        {
+                            s.trigger(format!("--for {d:?} of simulated time reached"));
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow::anyhow!("subscribing to the clock {key}: {e}"))?,
+            )
+        }
+        (Some(d), None) => {
+            let s = stop.clone();
+            tokio::spawn(async move {
+                tokio::time::sleep(d).await;
+                s.trigger(format!("--for {d:?} reached"));
+            });
+            None
+        }
+        _ => None,
+    };
     let timed_out = Arc::new(std::sync::atomic::AtomicBool::new(false));
     if let Some(t) = opts.timeout {
         let (s, flag) = (stop.clone(), timed_out.clone());

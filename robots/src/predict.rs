@@ -11,13 +11,17 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// Default history window, s. Simulated on 20 mm, 4 s, n = 2 breathing at 26 Hz with 115 ms
 /// latency and 0.1 mm noise, windows of 0.15 / 0.25 / 0.35 / 0.5 s give 1.24 / 0.45 / 0.34 /
 /// 0.42 mm RMS for a quadratic, and the best linear (0.49 mm) and cubic (0.32 mm) fits are no
 /// better.
 pub const DEFAULT_WINDOW_S: f64 = 0.35;
+
+/// How much the principal axis's variance must exceed the others' for
+/// [`PrincipalAxisPredictor`] to use it.
+pub const DOMINANCE: f64 = 10.0;
 
 /// A sliding-window quadratic least-squares predictor.
 #[derive(Debug, Clone)]
@@ -93,6 +97,144 @@ impl QuadraticPredictor {
     }
 }
 
+/// Least-squares polynomial (order 1 or 2) through `(t, y)` evaluated at `t_eval`: value and
+/// derivative. `None` with too few points.
+fn poly_eval(points: &[(f64, f64)], order: usize, t_eval: f64) -> Option<(f64, f64)> {
+    let &(t_last, _) = points.last()?;
+    let h = t_eval - t_last;
+    if order >= 2 && points.len() >= 3 {
+        let mut ata = Matrix3::zeros();
+        let mut atb = Vector3::zeros();
+        for &(t, y) in points {
+            let tau = t - t_last;
+            let phi = Vector3::new(1.0, tau, tau * tau);
+            ata += phi * phi.transpose();
+            atb += phi * y;
+        }
+        let c = ata.try_inverse()? * atb;
+        return Some((c[0] + c[1] * h + c[2] * h * h, c[1] + 2.0 * c[2] * h));
+    }
+    if points.len() >= 2 {
+        let mut ata = Matrix2::zeros();
+        let mut atb = Vector2::zeros();
+        for &(t, y) in points {
+            let phi = Vector2::new(1.0, t - t_last);
+            ata += phi * phi.transpose();
+            atb += phi * y;
+        }
+        let c = ata.try_inverse()? * atb;
+        return Some((c[0] + c[1] * h, c[1]));
+    }
+    Some((points[0].1, 0.0))
+}
+
+/// A predictor for motion that is mostly along one direction, as breathing is (mostly
+/// superior–inferior; Seppenwoolde et al. 2002). The principal axis of the last `axis_window_s`
+/// of observations is found from their covariance. Along it, a quadratic over `window_s`
+/// follows the breathing, as [`QuadraticPredictor`] does. Across it, a line over
+/// `axis_window_s` follows slow drift and hysteresis with ~6× less noise than the quadratic
+/// would let through on axes that barely move. With too little history, or motion that is not
+/// dominated by one axis (a circle, a still target), it falls back to the plain quadratic.
+#[derive(Debug, Clone)]
+pub struct PrincipalAxisPredictor {
+    /// Short window (along the principal axis), s.
+    pub window_s: f64,
+    /// Long window (principal axis, across-axis fit), s.
+    pub axis_window_s: f64,
+    history: VecDeque<(f64, Vector3<f64>)>,
+    quadratic: QuadraticPredictor,
+}
+
+impl PrincipalAxisPredictor {
+    /// A predictor with a short and a long window.
+    pub fn new(window_s: f64, axis_window_s: f64) -> Self {
+        Self {
+            window_s,
+            axis_window_s,
+            history: VecDeque::new(),
+            quadratic: QuadraticPredictor::new(window_s),
+        }
+    }
+
+    /// Adds an observation acquired at `t_s`.
+    pub fn observe(&mut self, t_s: f64, p: Vector3<f64>) {
+        if self.history.back().is_some_and(|&(t, _)| t_s <= t) {
+            return;
+        }
+        self.quadratic.observe(t_s, p);
+        self.history.push_back((t_s, p));
+        while self
+            .history
+            .front()
+            .is_some_and(|&(t, _)| t < t_s - self.axis_window_s)
+        {
+            self.history.pop_front();
+        }
+    }
+
+    /// The newest observation.
+    pub fn last(&self) -> Option<Vector3<f64>> {
+        self.quadratic.last()
+    }
+
+    /// Position and velocity predicted at `t_s`.
+    pub fn predict(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let (&(t_first, _), &(t_last, _)) = (self.history.front()?, self.history.back()?);
+        if t_last - t_first < 0.5 * self.axis_window_s || self.history.len() < 8 {
+            return self.quadratic.predict(t_s);
+        }
+        let n = self.history.len() as f64;
+        let mean = self
+            .history
+            .iter()
+            .fold(Vector3::zeros(), |a, (_, p)| a + p)
+            / n;
+        let cov = self.history.iter().fold(Matrix3::zeros(), |a, (_, p)| {
+            let d = p - mean;
+            a + d * d.transpose()
+        }) / n;
+        let eig = cov.symmetric_eigen();
+        let (k, top) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .fold((0, f64::MIN), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
+        // Only for motion that really is along one axis (variance ≥ 10× any other's): a circle
+        // or a still target falls back to the plain quadratic.
+        let second = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != k)
+            .map(|(_, &v)| v)
+            .fold(0.0, f64::max);
+        if top < DOMINANCE * second {
+            return self.quadratic.predict(t_s);
+        }
+        let u = eig.eigenvectors.column(k).into_owned();
+        let basis = [
+            u,
+            eig.eigenvectors.column((k + 1) % 3).into_owned(),
+            eig.eigenvectors.column((k + 2) % 3).into_owned(),
+        ];
+        let mut p = mean;
+        let mut v = Vector3::zeros();
+        for (axis, e) in basis.iter().enumerate() {
+            let series: Vec<(f64, f64)> = self
+                .history
+                .iter()
+                .filter(|(t, _)| axis > 0 || *t >= t_last - self.window_s)
+                .map(|(t, q)| (*t, (q - mean).dot(e)))
+                .collect();
+            let order = if axis == 0 { 2 } else { 1 };
+            let (value, rate) = poly_eval(&series, order, t_s)?;
+            p += e * value;
+            v += e * rate;
+        }
+        Some((p, v))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,6 +271,73 @@ mod tests {
             rms_hold > 10.0 * rms_pred,
             "hold {rms_hold} vs prediction {rms_pred}"
         );
+    }
+
+    /// Breathing along one axis with 0.1 mm noise on all three: projecting on the principal
+    /// axis keeps the noise of the still axes out of the prediction.
+    #[test]
+    fn principal_axis_prediction_beats_the_plain_quadratic_on_3d_noise() {
+        use rand::SeedableRng;
+        let b = crate::motion::Breathing::new(
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::y(),
+            0.02,
+            4.0,
+            2,
+            0.0,
+            Vector3::zeros(),
+            0.0,
+            Vector3::x(),
+            None,
+        );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let (mut plain, mut axis) = (
+            QuadraticPredictor::new(DEFAULT_WINDOW_S),
+            PrincipalAxisPredictor::new(DEFAULT_WINDOW_S, 2.0),
+        );
+        let (latency, dt_obs) = (0.115, 1.0 / 26.0);
+        let (mut k, mut se_plain, mut se_axis, mut n) = (0u32, 0.0, 0.0, 0u32);
+        for i in 0..40_000 {
+            let now = i as f64 * 1e-3;
+            while k as f64 * dt_obs + latency <= now {
+                let ta = k as f64 * dt_obs;
+                let noise = Vector3::from_fn(|_, _| 1e-4 * crate::motion::gaussian(&mut rng));
+                let p = b.sample(ta).0 + noise;
+                plain.observe(ta, p);
+                axis.observe(ta, p);
+                k += 1;
+            }
+            if now < 4.0 {
+                continue;
+            }
+            let truth = b.sample(now).0;
+            se_plain += (plain.predict(now).expect("p").0 - truth).norm_squared();
+            se_axis += (axis.predict(now).expect("p").0 - truth).norm_squared();
+            n += 1;
+        }
+        let (rp, ra) = ((se_plain / n as f64).sqrt(), (se_axis / n as f64).sqrt());
+        println!(
+            "3-D breathing: plain quadratic RMS {:.3} mm, principal axis {:.3} mm",
+            rp * 1e3,
+            ra * 1e3
+        );
+        assert!(ra < 0.8 * rp, "{ra} vs {rp}");
+    }
+
+    #[test]
+    fn planar_motion_falls_back_to_the_quadratic() {
+        let c = crate::motion::Circle::report(Vector3::zeros());
+        let (mut plain, mut axis) = (
+            QuadraticPredictor::new(DEFAULT_WINDOW_S),
+            PrincipalAxisPredictor::new(DEFAULT_WINDOW_S, 2.0),
+        );
+        for k in 0..200 {
+            let t = k as f64 / 26.0;
+            plain.observe(t, c.sample(t).0);
+            axis.observe(t, c.sample(t).0);
+        }
+        let t = 199.0 / 26.0 + 0.12;
+        assert_eq!(plain.predict(t), axis.predict(t));
     }
 
     #[test]

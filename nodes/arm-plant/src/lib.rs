@@ -51,6 +51,10 @@ pub struct Params {
     /// Lockstep: wall time to wait for a tick's effort before reusing the last one, ms.
     #[serde(default = "default_timeout_ms")]
     pub effort_timeout_ms: f64,
+    /// Waiting for a tick's effort polls this long before blocking, µs (a blocked thread's
+    /// wake-up costs ~200 µs here; spinning longer starves the other nodes on 2 cores).
+    #[serde(default = "default_spin_us")]
+    pub spin_us: u64,
     /// Lockstep: wall time to wait for the controller's first effort, s.
     #[serde(default = "default_startup_s")]
     pub startup_timeout_s: f64,
@@ -70,6 +74,11 @@ fn default_dt() -> f64 {
 }
 fn default_speed() -> f64 {
     1.0
+}
+fn default_spin_us() -> u64 {
+    // Measured on the 2-vCPU VM with the four tracking nodes: 0 µs → 3.75× real time,
+    // 50 µs → 3.4×, 150 µs → 2.8× (spinning takes the core Zenoh's receive thread needs).
+    0
 }
 fn default_timeout_ms() -> f64 {
     200.0
@@ -254,8 +263,22 @@ fn run(
     Box::pin(run_node(node))
 }
 
-/// How long a waiting input spins before it blocks (see the README's latency figures).
-const SPIN: Duration = Duration::from_micros(150);
+/// The simulation clock also goes, every this many ticks, to `<ns>/@beamflow/<id>/clock` (the
+/// launcher's `--for` in simulated time listens there, not to the 1 kHz state).
+const CLOCK_DECIMATION: u64 = 100;
+
+async fn publish_clock(node: &Node, stamp_ns: u64) {
+    let key = format!("{}/@beamflow/{}/clock", node.env().namespace, node.id());
+    let mut state = JointState {
+        header: Header::new(stamp_ns, "world"),
+        ..Default::default()
+    };
+    state.header.seq = stamp_ns;
+    if let Ok(bytes) = beamflow_messages::encode(&state) {
+        let encoding = format!("{};{}", beamflow_messages::MEDIA_TYPE, JointState::SCHEMA);
+        let _ = node.session().put(key, bytes).encoding(encoding).await;
+    }
+}
 
 fn percentile(sorted: &[u32], p: f64) -> u32 {
     if sorted.is_empty() {
@@ -286,6 +309,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let stop = node.shutdown().clone();
     let dt_ns = (p.dt_s * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(p.effort_timeout_ms * 1e-3);
+    let spin = Duration::from_micros(p.spin_us);
     let mut latencies_us: Vec<u32> = Vec::new();
     let started = Instant::now();
     let mut k: u64 = 0;
@@ -319,10 +343,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             let mut s = plant.state_message(k);
             let sent = Instant::now();
             state_out.publish(&mut s).await?;
+            if k.is_multiple_of(CLOCK_DECIMATION) {
+                publish_clock(&node, stamp).await;
+            }
             let until = sent + timeout;
             loop {
                 let wait = until.saturating_duration_since(Instant::now());
-                match tokio::time::timeout(wait, effort_in.recv_spin(SPIN)).await {
+                match tokio::time::timeout(wait, effort_in.recv_spin(spin)).await {
                     Ok(Some(e)) if e.header.stamp_ns == stamp => {
                         plant.command(&e);
                         latencies_us.push(sent.elapsed().as_micros().min(u32::MAX as u128) as u32);
@@ -351,6 +378,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             let mut s = plant.state_message(k);
             let sent = Instant::now();
             state_out.publish(&mut s).await?;
+            if k.is_multiple_of(CLOCK_DECIMATION) {
+                publish_clock(&node, stamp).await;
+            }
             let deadline = t0 + tick * (k as u32 + 1);
             let mut answered = false;
             loop {
@@ -393,6 +423,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     println!("arm-plant summary: {summary}");
     if let Some(path) = &p.summary_path {
         let path = node.env().resolve_path(path);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        }
         std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
