@@ -253,15 +253,7 @@ pub static SPEC: KindSpec = KindSpec {
     run,
 };
 
-fn check_params(value: &serde_json::Value) -> Result<(), ParamError> {
-    Params::parse(value).map(|_| ())
-}
-
-fn run(
-    node: Node,
-) -> std::pin::Pin<Box<dyn std::future::Future<Output = anyhow::Result<()>> + Send>> {
-    Box::pin(run_node(node))
-}
+beamflow_kit::kind_entry_points!(Params, run_node);
 
 /// The simulation clock also goes, every this many ticks, to `<ns>/@beamflow/<id>/clock` (the
 /// launcher's `--for` in simulated time listens there, not to the 1 kHz state).

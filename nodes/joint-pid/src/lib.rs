@@ -270,15 +270,7 @@ pub static SPEC: KindSpec = KindSpec {
     run,
 };
 
-fn check_params(value: &serde_json::Value) -> Result<(), ParamError> {
-    Params::parse(value).map(|_| ())
-}
-
-fn run(
-    node: Node,
-) -> std::pin::Pin<Box<dyn std::future::Future<Output = anyhow::Result<()>> + Send>> {
-    Box::pin(run_node(node))
-}
+beamflow_kit::kind_entry_points!(Params, run_node);
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;

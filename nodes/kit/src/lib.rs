@@ -23,7 +23,7 @@ pub use params::{ParamError, parse_params};
 pub use ports::{Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config};
 pub use shutdown::Shutdown;
-pub use spec::{KindSpec, PortSpec, RunFn};
+pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
 
 /// Re-export of the Zenoh crate the kit is built against, for nodes that need more.
 pub use zenoh;

@@ -18,8 +18,27 @@ pub struct PortSpec {
     pub doc: &'static str,
 }
 
+/// The future a node kind's entry point returns.
+pub type RunFuture = Pin<Box<dyn Future<Output = anyhow::Result<()>> + Send>>;
+
 /// The async entry point of a node kind.
-pub type RunFn = fn(Node) -> Pin<Box<dyn Future<Output = anyhow::Result<()>> + Send>>;
+pub type RunFn = fn(Node) -> RunFuture;
+
+/// Defines the `check_params` and `run` functions a [`KindSpec`] points at, from a parameter
+/// type with `fn parse(&serde_json::Value) -> Result<Self, ParamError>` and an
+/// `async fn(Node) -> anyhow::Result<()>`.
+#[macro_export]
+macro_rules! kind_entry_points {
+    ($params:ty, $run:path) => {
+        fn check_params(value: &serde_json::Value) -> Result<(), $crate::ParamError> {
+            <$params>::parse(value).map(|_| ())
+        }
+
+        fn run(node: $crate::Node) -> $crate::RunFuture {
+            Box::pin($run(node))
+        }
+    };
+}
 
 /// A built-in node kind.
 #[derive(Debug, Clone, Copy)]
