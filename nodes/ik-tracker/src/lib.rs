@@ -171,6 +171,9 @@ struct Scores {
     states: u64,
     max_speed_ratio: f64,
     max_torque_ratio: f64,
+    /// Beam point when the input went stale, and the largest drift from it while stale, m.
+    stale_anchor: Option<Vector3<f64>>,
+    max_stale_drift: f64,
 }
 
 /// The pure tracker.
@@ -334,6 +337,15 @@ impl Tracker {
             let p = Vector3::from(tr.position) + Vector3::from(tr.velocity) * dt_truth;
             (beam_point - p).norm()
         });
+        if code == TrackingCode::Stale {
+            let anchor = *self.scores.stale_anchor.get_or_insert(beam_point);
+            self.scores.max_stale_drift = self
+                .scores
+                .max_stale_drift
+                .max((beam_point - anchor).norm());
+        } else {
+            self.scores.stale_anchor = None;
+        }
         let cmd_beam = self.beam_point(&forward(&self.model, &self.q_cmd).world_from_tool);
         let prediction_error = predicted.zip(self.truth.as_ref()).map(|((p, _), tr)| {
             let p_true =
@@ -428,6 +440,7 @@ impl Tracker {
             },
             "status_s": s.status_s,
             "limit_violations": s.limit_violations,
+            "max_drift_while_stale_mm": s.max_stale_drift * 1e3,
             "max_speed_fraction_of_limit": s.max_speed_ratio,
             "max_torque_fraction_of_limit": s.max_torque_ratio,
             "prediction": self.p.prediction,
