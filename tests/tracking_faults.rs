@@ -5,13 +5,13 @@
 mod common;
 
 use std::path::Path;
-use std::sync::Mutex;
 use std::time::Duration;
 
 use beamflow_messages::{Header, JointEffort, NodeStats, Target, decode, encode};
 use common::*;
 
-static SERIAL: Mutex<()> = Mutex::new(());
+/// One run at a time (an async lock: the second test holds it across awaits).
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn flow(s: &Scratch) -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -31,7 +31,7 @@ fn summary(s: &Scratch) -> serde_json::Value {
 
 #[test]
 fn when_the_target_stream_stops_the_tracker_goes_stale_and_the_arm_holds() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = SERIAL.blocking_lock();
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--for", "30s", "--timeout", "300s"]);
     let mut pids = std::collections::HashMap::new();
@@ -72,7 +72,7 @@ fn when_the_target_stream_stops_the_tracker_goes_stale_and_the_arm_holds() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn garbage_and_nan_on_effort_and_target_are_counted_and_ignored() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = SERIAL.lock().await;
     let s = Scratch::new();
     let run = Running::start(&flow(&s), &["--for", "20s", "--timeout", "300s"]);
     let session = join_scope(&run.endpoint()).await;
