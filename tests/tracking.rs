@@ -85,3 +85,29 @@ fn breathing_meets_the_clinical_bar_and_prediction_is_what_gets_it_there() {
     assert_eq!(with["prediction"], true);
     assert_eq!(without["prediction"], false);
 }
+
+#[test]
+fn a_recorded_trace_is_tracked_within_limits() {
+    // `tests/fixtures/breathing_trace.csv` (synthetic, irregular cycles, drift and hysteresis;
+    // its script says how it was made), offset to 800 mm along the beam.
+    let s = Scratch::new();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/breathing_trace.csv");
+    let v = run_tracking(&s, "trace", 30, |t| {
+        let start = t.find("      motion:\n").expect("motion");
+        let end = t.find("      observed:").expect("observed");
+        format!(
+            "{}      motion: {{ mode: trace, file: \"{}\", offset_m: [1.0986374, 0.0, -0.0436597], looped: true }}\n{}",
+            &t[..start],
+            fixture.display(),
+            &t[end..]
+        )
+    });
+    println!("trace: {}", v["error_to_truth_mm"]);
+    assert!(v["samples"].as_u64().expect("n") >= 27_000, "{v}");
+    assert_eq!(v["limit_violations"], 0, "{v}");
+    // No bar is given for traces: the error must stay within 10 % of the motion's 15 mm peak to
+    // peak (measured: 1.06 mm RMS, 1.63 mm p95; irregular cycles and a 30 Hz piecewise-linear
+    // truth are harder than the regular Lujan cycle's 0.48 mm).
+    assert!(mm(&v, "rms") <= 1.5, "RMS {} mm", mm(&v, "rms"));
+    assert!(v["status_s"]["tracking"].as_f64().expect("t") > 29.0, "{v}");
+}
