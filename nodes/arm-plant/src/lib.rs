@@ -97,20 +97,19 @@ impl Params {
     /// Parses and range-checks.
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
         let p: Params = parse_params(value)?;
-        let bad = |path: &str, message: String| ParamError {
-            path: path.into(),
-            message,
-        };
         if !(p.dt_s > 0.0 && p.dt_s <= 0.01) {
-            return Err(bad("dt_s", format!("{} is not in (0, 0.01] s", p.dt_s)));
+            return Err(ParamError::at(
+                "dt_s",
+                format!("{} is not in (0, 0.01] s", p.dt_s),
+            ));
         }
         if !(p.speed > 0.0 && p.speed.is_finite()) {
-            return Err(bad("speed", format!("{} must be > 0", p.speed)));
+            return Err(ParamError::at("speed", format!("{} must be > 0", p.speed)));
         }
         if !(p.effort_timeout_ms > 0.0 && p.friction_nms_rad >= 0.0 && p.reject_factor >= 1.0) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "",
-                "effort_timeout_ms > 0, friction_nms_rad ≥ 0 and reject_factor ≥ 1".into(),
+                "effort_timeout_ms > 0, friction_nms_rad ≥ 0 and reject_factor ≥ 1",
             ));
         }
         Ok(p)

@@ -128,25 +128,21 @@ impl Params {
     /// Parses and range-checks.
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
         let p: Params = parse_params(value)?;
-        let bad = |path: &str, message: String| ParamError {
-            path: path.into(),
-            message,
-        };
         if !(p.sad_m >= 0.0
             && p.predictor_window_s > 0.0
             && p.stale_timeout_s > 0.0
             && p.lookahead_s >= 0.0)
         {
-            return Err(bad(
+            return Err(ParamError::at(
                 "",
-                "sad_m ≥ 0, predictor_window_s > 0, stale_timeout_s > 0, lookahead_s ≥ 0".into(),
+                "sad_m ≥ 0, predictor_window_s > 0, stale_timeout_s > 0, lookahead_s ≥ 0",
             ));
         }
         if !(p.position_gain > 0.0 && p.orientation_gain > 0.0) {
-            return Err(bad("position_gain", "gains must be > 0".into()));
+            return Err(ParamError::at("position_gain", "gains must be > 0"));
         }
         if !(p.decelerate_condition >= 1.0 && p.halt_condition > p.decelerate_condition) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "halt_condition",
                 format!(
                     "need 1 ≤ decelerate_condition < halt_condition, got {} and {}",

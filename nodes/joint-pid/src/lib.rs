@@ -76,17 +76,13 @@ impl Params {
     /// Parses and range-checks (gain lengths are checked against the model when it loads).
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
         let p: Params = parse_params(value)?;
-        let bad = |path: &str, message: String| ParamError {
-            path: path.into(),
-            message,
-        };
         for (name, g) in [("kp", &p.kp), ("ki", &p.ki), ("kd", &p.kd)] {
             if g.iter().any(|v| !v.is_finite() || *v < 0.0) {
-                return Err(bad(name, "gains must be finite and ≥ 0".into()));
+                return Err(ParamError::at(name, "gains must be finite and ≥ 0"));
             }
         }
         if !(p.kp.len() == p.ki.len() && p.ki.len() == p.kd.len()) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "kp",
                 format!(
                     "kp, ki, kd have {}, {}, {} values",
@@ -97,9 +93,9 @@ impl Params {
             ));
         }
         if !(0.0..=1.0).contains(&p.integral_limit_fraction) || p.setpoint_timeout_s <= 0.0 {
-            return Err(bad(
+            return Err(ParamError::at(
                 "",
-                "integral_limit_fraction in [0, 1], setpoint_timeout_s > 0".into(),
+                "integral_limit_fraction in [0, 1], setpoint_timeout_s > 0",
             ));
         }
         Ok(p)

@@ -13,6 +13,14 @@ pub struct ParamError {
 }
 
 impl ParamError {
+    /// An error at parameter `path` (e.g. `motion.radius_m`), for range checks after parsing.
+    pub fn at(path: &str, message: impl Into<String>) -> Self {
+        Self {
+            path: path.to_owned(),
+            message: message.into(),
+        }
+    }
+
     /// The field the message names between backticks (`unknown field \`x\``), if any.
     pub fn named_field(&self) -> Option<&str> {
         let start = self.message.find('`')? + 1;

@@ -208,31 +208,27 @@ impl Params {
     /// Parses and range-checks the parameters.
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
         let p: Params = parse_params(value)?;
-        let bad = |path: &str, message: String| ParamError {
-            path: path.to_owned(),
-            message,
-        };
         if !(p.rate_hz.is_finite() && p.rate_hz > 0.0 && p.rate_hz <= 10_000.0) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "rate_hz",
                 format!("{} is not in (0, 10000] Hz", p.rate_hz),
             ));
         }
         let o = &p.observed;
         if !(o.latency_s.is_finite() && o.latency_s >= 0.0) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "observed.latency_s",
                 format!("{} must be ≥ 0", o.latency_s),
             ));
         }
         if !(o.rate_hz.is_finite() && o.rate_hz > 0.0 && o.rate_hz <= 1000.0) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "observed.rate_hz",
                 format!("{} is not in (0, 1000] Hz", o.rate_hz),
             ));
         }
         if !(o.noise_m.is_finite() && o.noise_m >= 0.0) {
-            return Err(bad(
+            return Err(ParamError::at(
                 "observed.noise_m",
                 format!("{} must be ≥ 0", o.noise_m),
             ));
@@ -245,13 +241,16 @@ impl Params {
                 phase_rad,
             } => {
                 if !finite(center_m) || !finite(&[*radius_m, *period_s, *phase_rad]) {
-                    return Err(bad("motion", "every value must be finite".into()));
+                    return Err(ParamError::at("motion", "every value must be finite"));
                 }
                 if *radius_m < 0.0 {
-                    return Err(bad("motion.radius_m", format!("{radius_m} < 0")));
+                    return Err(ParamError::at("motion.radius_m", format!("{radius_m} < 0")));
                 }
                 if *period_s <= 0.0 {
-                    return Err(bad("motion.period_s", format!("{period_s} must be > 0")));
+                    return Err(ParamError::at(
+                        "motion.period_s",
+                        format!("{period_s} must be > 0"),
+                    ));
                 }
             }
             MotionParams::Breathing {
@@ -265,16 +264,19 @@ impl Params {
                 ..
             } => {
                 if !finite(center_m) || !finite(direction) || !finite(&[*amplitude_m, *period_s]) {
-                    return Err(bad("motion", "every value must be finite".into()));
+                    return Err(ParamError::at("motion", "every value must be finite"));
                 }
                 if Vector3::from(*direction).norm() < 1e-9 {
-                    return Err(bad("motion.direction", "must not be zero".into()));
+                    return Err(ParamError::at("motion.direction", "must not be zero"));
                 }
                 if *period_s <= 0.0 {
-                    return Err(bad("motion.period_s", format!("{period_s} must be > 0")));
+                    return Err(ParamError::at(
+                        "motion.period_s",
+                        format!("{period_s} must be > 0"),
+                    ));
                 }
                 if *amplitude_m < 0.0 || *n == 0 || *n > 10 {
-                    return Err(bad(
+                    return Err(ParamError::at(
                         "motion",
                         format!("amplitude {amplitude_m} must be ≥ 0 and n {n} in 1..=10"),
                     ));
@@ -282,17 +284,17 @@ impl Params {
                 if !(0.0..=0.5).contains(amplitude_variation)
                     || !(0.0..=0.5).contains(period_variation)
                 {
-                    return Err(bad("motion", "variations must be in [0, 0.5]".into()));
+                    return Err(ParamError::at("motion", "variations must be in [0, 0.5]"));
                 }
             }
             MotionParams::Trace { offset_m, .. } => {
                 if !finite(offset_m) {
-                    return Err(bad("motion.offset_m", "must be finite".into()));
+                    return Err(ParamError::at("motion.offset_m", "must be finite"));
                 }
             }
             MotionParams::Static { position_m } => {
                 if !finite(position_m) {
-                    return Err(bad("motion.position_m", "must be finite".into()));
+                    return Err(ParamError::at("motion.position_m", "must be finite"));
                 }
             }
         }
