@@ -531,3 +531,92 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model() -> ArmModel {
+        load_model(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../models/lbr-iiwa-report.yaml"),
+        )
+        .expect("model")
+    }
+
+    fn tracker() -> Tracker {
+        let p = Params::parse(&serde_json::json!({"model": "x", "sad_m": 0.0})).expect("params");
+        Tracker::new(model(), p)
+    }
+
+    fn state(m: &ArmModel, t_ns: u64, q_deg: &[f64]) -> JointState {
+        let q: Vec<f64> = q_deg.iter().map(|d| d.to_radians()).collect();
+        JointState {
+            header: Header::new(t_ns, "world"),
+            velocity: vec![0.0; m.dof()],
+            effort: vec![0.0; m.dof()],
+            position: q,
+        }
+    }
+
+    fn target(t_ns: u64, p: Vector3<f64>) -> Target {
+        Target {
+            header: Header::new(t_ns, "world"),
+            position: p.into(),
+            velocity: [0.0; 3],
+        }
+    }
+
+    #[test]
+    fn without_a_fresh_target_the_setpoint_holds_still() {
+        let m = model();
+        let mut tr = tracker();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let (sp, st) = tr.step(&state(&m, 0, &q0)).expect("step");
+        assert_eq!(st.status, TrackingCode::Stale, "no target yet");
+        assert!(sp.velocity.iter().all(|v| *v == 0.0));
+        let tool = forward(&m, &m.jvec(&q0.map(f64::to_radians)).expect("q"))
+            .world_from_tool
+            .translation;
+        // A target 5 mm away: tracking moves the command toward it.
+        tr.observe(&target(0, tool + Vector3::new(0.0, 0.005, 0.0)), 1_000_000);
+        let (sp1, st1) = tr.step(&state(&m, 1_000_000, &q0)).expect("step");
+        assert_eq!(st1.status, TrackingCode::Tracking);
+        assert!(sp1.velocity.iter().any(|v| v.abs() > 1e-6));
+        // 200 ms without an observation: stale, and the command stops where it is.
+        let (sp2, st2) = tr.step(&state(&m, 201_000_000, &q0)).expect("step");
+        assert_eq!(st2.status, TrackingCode::Stale);
+        assert!(sp2.velocity.iter().all(|v| *v == 0.0));
+        let (sp3, _) = tr.step(&state(&m, 202_000_000, &q0)).expect("step");
+        assert_eq!(sp3.position, sp2.position, "holds still");
+    }
+
+    #[test]
+    fn near_a_singularity_it_halts_toward_it_and_may_move_away() {
+        let m = model();
+        // Elbow 2° from straight: condition number well above the halt threshold.
+        let q = [0.0, 30.0, -2.0, 0.0, 75.0, 0.0];
+        let qv = m.jvec(&q.map(f64::to_radians)).expect("q");
+        assert!(condition_number(&m, &qv) > 100.0);
+        let tool = forward(&m, &qv).world_from_tool.translation;
+        let shoulder = Vector3::new(0.0, 0.0, 0.36);
+        let outward = (tool - shoulder).normalize();
+        for (dir, expect_halt) in [(outward, true), (-outward, false)] {
+            let mut tr = tracker();
+            tr.observe(&target(0, tool + dir * 0.05), 0);
+            tr.step(&state(&m, 0, &q)).expect("step");
+            let (sp, st) = tr.step(&state(&m, 1_000_000, &q)).expect("step");
+            if expect_halt {
+                assert_eq!(
+                    st.status,
+                    TrackingCode::Halted,
+                    "stretching further: halted"
+                );
+                assert!(sp.velocity.iter().all(|v| *v == 0.0));
+            } else {
+                assert_ne!(st.status, TrackingCode::Halted, "bending back: allowed");
+                assert!(sp.velocity.iter().any(|v| v.abs() > 1e-6));
+            }
+        }
+    }
+}
