@@ -230,7 +230,8 @@ pub struct TraceError {
 }
 
 impl Trace {
-    /// Parses a CSV of `t_s, x_mm, y_mm, z_mm` (one header line allowed, `#` comments skipped);
+    /// Parses a CSV of `t_s, x_mm, y_mm, z_mm` (`#` comments skipped, the first other line may
+    /// be a header);
     /// times must increase strictly.
     pub fn parse_csv(text: &str, file: &str, looped: bool) -> Result<Trace, TraceError> {
         let err = |line: usize, reason: String| TraceError {
@@ -239,6 +240,7 @@ impl Trace {
             reason,
         };
         let (mut t_s, mut p_m) = (Vec::new(), Vec::new());
+        let mut header_allowed = true;
         for (i, raw) in text.lines().enumerate() {
             let line = raw.trim();
             if line.is_empty() || line.starts_with('#') {
@@ -246,10 +248,11 @@ impl Trace {
             }
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let nums: Result<Vec<f64>, _> = fields.iter().map(|f| f.parse::<f64>()).collect();
-            let nums = match nums {
-                Ok(n) => n,
-                Err(_) if t_s.is_empty() && i == 0 => continue, // header
-                Err(_) => {
+            // The first non-comment line may be a header.
+            let nums = match (nums, std::mem::take(&mut header_allowed)) {
+                (Ok(n), _) => n,
+                (Err(_), true) => continue,
+                (Err(_), false) => {
                     return Err(err(
                         i + 1,
                         format!("`{line}` is not four numbers t_s,x_mm,y_mm,z_mm"),

@@ -19,6 +19,13 @@ use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 /// better.
 pub const DEFAULT_WINDOW_S: f64 = 0.35;
 
+/// Below this span of history the predictor holds the mean of what it has, s.
+pub const MIN_LINEAR_SPAN_S: f64 = 0.1;
+
+/// An observation this far from the prediction restarts the history (breathing moves a
+/// tumour 5–20 mm per cycle, never 20 mm between two 38 ms frames).
+pub const JUMP_M: f64 = 0.02;
+
 /// How much the principal axis's variance must exceed the others' for
 /// [`PrincipalAxisPredictor`] to use it.
 pub const DOMINANCE: f64 = 10.0;
@@ -74,10 +81,28 @@ impl QuadraticPredictor {
             return Some((p_last, Vector3::zeros()));
         }
         let h = t_s - t_last;
-        if n == 2 {
-            let (t0, p0) = self.history[0];
-            let v = (p_last - p0) / (t_last - t0);
-            return Some((p_last + v * h, v));
+        let span = t_last - self.history[0].0;
+        // A short history (just after start or a jump) extrapolates noise: below 0.1 s of
+        // span, hold the mean; below half the window, fit a line.
+        if span < MIN_LINEAR_SPAN_S {
+            let mean = self
+                .history
+                .iter()
+                .fold(Vector3::zeros(), |a, (_, p)| a + p)
+                / n as f64;
+            return Some((mean, Vector3::zeros()));
+        }
+        if n == 2 || span < 0.5 * self.window_s {
+            let pts: Vec<(f64, Vector3<f64>)> = self.history.iter().copied().collect();
+            let mut p = Vector3::zeros();
+            let mut v = Vector3::zeros();
+            for axis in 0..3 {
+                let series: Vec<(f64, f64)> = pts.iter().map(|(t, q)| (*t, q[axis])).collect();
+                let (value, rate) = poly_eval(&series, 1, t_s)?;
+                p[axis] = value;
+                v[axis] = rate;
+            }
+            return Some((p, v));
         }
         // Normal equations of the basis [1, τ, τ²], shared by the three axes.
         let mut ata = Matrix3::zeros();
@@ -156,10 +181,20 @@ impl PrincipalAxisPredictor {
         }
     }
 
-    /// Adds an observation acquired at `t_s`.
+    /// Adds an observation acquired at `t_s`. One that lands [`JUMP_M`] or more from the local
+    /// quadratic's prediction is a jump (the target was moved, or re-registered): the history restarts
+    /// from it, so no fit is made across the jump.
     pub fn observe(&mut self, t_s: f64, p: Vector3<f64>) {
         if self.history.back().is_some_and(|&(t, _)| t_s <= t) {
             return;
+        }
+        if self
+            .quadratic
+            .predict(t_s)
+            .is_some_and(|(q, _)| (q - p).norm() >= JUMP_M)
+        {
+            self.history.clear();
+            self.quadratic = QuadraticPredictor::new(self.window_s);
         }
         self.quadratic.observe(t_s, p);
         self.history.push_back((t_s, p));
@@ -322,6 +357,23 @@ mod tests {
             ra * 1e3
         );
         assert!(ra < 0.8 * rp, "{ra} vs {rp}");
+    }
+
+    #[test]
+    fn a_jump_restarts_the_history_instead_of_being_fitted_through() {
+        let mut p = PrincipalAxisPredictor::new(DEFAULT_WINDOW_S, 2.0);
+        for k in 0..100 {
+            p.observe(k as f64 / 26.0, Vector3::zeros());
+        }
+        let after = Vector3::new(0.0, 0.2, 0.0);
+        p.observe(100.0 / 26.0, after);
+        // One sample after the jump: the prediction is the new position, not an extrapolated
+        // 200 mm-per-frame ramp.
+        let (q, v) = p.predict(100.0 / 26.0 + 0.15).expect("p");
+        assert!(
+            (q - after).norm() < 1e-12 && v.norm() < 1e-12,
+            "{q:?} {v:?}"
+        );
     }
 
     #[test]
