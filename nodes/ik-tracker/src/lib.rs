@@ -28,7 +28,7 @@ use beamflow_messages::{
     Header, JointSetpoint, JointState, Message, Target, TrackingCode, TrackingStatus,
 };
 use beamflow_robots::arm::{
-    ArmModel, IkParams, JVec, Pose, RateIk, forward, jacobian, load_model, log_so3,
+    ArmModel, IkParams, JVec, Jac, Pose, RateIk, forward, jacobian, load_model, log_so3,
 };
 use beamflow_robots::predict::PrincipalAxisPredictor;
 use nalgebra::{Vector3, Vector6};
@@ -197,18 +197,18 @@ fn code_name(c: TrackingCode) -> &'static str {
     }
 }
 
-/// Condition number of J (6 largest singular values).
+/// Condition number of a Jacobian: largest over smallest of its 6 singular values.
+pub fn condition_of(jac: &Jac) -> f64 {
+    let sv = jac.svd(false, false).singular_values;
+    let (max, min) = sv
+        .iter()
+        .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
+    if min <= 0.0 { f64::INFINITY } else { max / min }
+}
+
+/// Condition number of J at `q`.
 pub fn condition_number(model: &ArmModel, q: &JVec) -> f64 {
-    let (j, _) = jacobian(model, q);
-    let sv = j.svd(false, false).singular_values;
-    let mut v: Vec<f64> = sv.iter().copied().collect();
-    v.sort_by(|a, b| b.total_cmp(a));
-    let min = v.get(5).copied().unwrap_or(0.0);
-    if min <= 0.0 {
-        f64::INFINITY
-    } else {
-        v[0] / min
-    }
+    condition_of(&jacobian(model, q).0)
 }
 
 impl Tracker {
@@ -281,13 +281,14 @@ impl Tracker {
         let mut code = TrackingCode::Tracking;
         let mut qdot = JVec::zeros();
         let mut command_error = None;
-        let cond = condition_number(&self.model, &self.q_cmd);
+        // One Jacobian (and its FK) at the command per cycle, for the condition number and the IK.
+        let (jac, frames) = jacobian(&self.model, &self.q_cmd);
+        let cond = condition_of(&jac);
         match predicted {
             None => code = TrackingCode::Stale,
             Some((p_target, v_target)) => {
                 let beam = start.rotation.column(2).into_owned();
                 let p_desired = p_target - beam * self.p.sad_m;
-                let frames = forward(&self.model, &self.q_cmd);
                 let tool = frames.world_from_tool;
                 let e_p = p_desired - tool.translation;
                 command_error = Some(e_p.norm());
@@ -295,7 +296,6 @@ impl Tracker {
                 let v = v_target + e_p * self.p.position_gain;
                 let w = e_o * self.p.orientation_gain;
                 let twist = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
-                let (jac, _) = jacobian(&self.model, &self.q_cmd);
                 let ik = self.ik.as_ref()?;
                 let step = ik.step(&self.model, &self.q_cmd, &jac, &twist, dt.max(1e-4));
                 qdot = step.qdot;
