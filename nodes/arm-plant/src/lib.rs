@@ -12,9 +12,12 @@
 //! torque limit are rejected and counted; the plant keeps the last valid effort. Valid efforts
 //! beyond the limit are saturated (counted).
 
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use anyhow::Context;
+use beamflow_kit::zenoh::Wait;
+use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointEffort, JointState, Message};
 use beamflow_robots::arm::{ArmModel, ArmState, JVec, load_model, rk4_step};
 use serde::Deserialize;
@@ -51,10 +54,6 @@ pub struct Params {
     /// Lockstep: wall time to wait for a tick's effort before reusing the last one, ms.
     #[serde(default = "default_timeout_ms")]
     pub effort_timeout_ms: f64,
-    /// Waiting for a tick's effort polls this long before blocking, µs (a blocked thread's
-    /// wake-up costs ~200 µs here; spinning longer starves the other nodes on 2 cores).
-    #[serde(default = "default_spin_us")]
-    pub spin_us: u64,
     /// Lockstep: wall time to wait for the controller's first effort, s.
     #[serde(default = "default_startup_s")]
     pub startup_timeout_s: f64,
@@ -74,11 +73,6 @@ fn default_dt() -> f64 {
 }
 fn default_speed() -> f64 {
     1.0
-}
-fn default_spin_us() -> u64 {
-    // Measured on the 2-vCPU VM with the four tracking nodes: 0 µs → 3.75× real time,
-    // 50 µs → 3.4×, 150 µs → 2.8× (spinning takes the core Zenoh's receive thread needs).
-    0
 }
 fn default_timeout_ms() -> f64 {
     200.0
@@ -278,6 +272,91 @@ fn percentile(sorted: &[u32], p: f64) -> u32 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
+/// The plant's 10 Hz clock for the launcher's `--for`, published from the effort callback.
+struct ClockOut {
+    session: beamflow_kit::zenoh::Session,
+    key: String,
+    encoding: String,
+}
+
+impl ClockOut {
+    fn new(node: &Node) -> Self {
+        Self {
+            session: node.session().clone(),
+            key: format!("{}/@beamflow/{}/clock", node.env().namespace, node.id()),
+            encoding: format!("{};{}", beamflow_messages::MEDIA_TYPE, JointState::SCHEMA),
+        }
+    }
+
+    fn publish(&self, stamp_ns: u64) {
+        let mut state = JointState {
+            header: Header::new(stamp_ns, "world"),
+            ..Default::default()
+        };
+        state.header.seq = stamp_ns;
+        if let Ok(bytes) = beamflow_messages::encode(&state) {
+            let _ = self
+                .session
+                .put(&self.key, bytes)
+                .encoding(self.encoding.as_str())
+                .wait();
+        }
+    }
+}
+
+/// Lockstep ticks, driven from Zenoh's receive thread: the effort answering tick k steps the
+/// plant and publishes state k+1 at once (one wake-up per hop; see `Node::input_callback`).
+struct Lockstep {
+    plant: ArmPlant,
+    state_out: Output<JointState>,
+    clock: ClockOut,
+    k: u64,
+    dt_ns: u64,
+    /// When state k went out.
+    sent: Instant,
+    /// State 0 has been answered.
+    started: bool,
+    stopped: bool,
+    latencies_us: Vec<u32>,
+    failed: Option<String>,
+}
+
+impl Lockstep {
+    fn on_effort(&mut self, e: &JointEffort) {
+        if self.stopped || e.header.stamp_ns != self.k * self.dt_ns {
+            return; // an answer to an older tick, or one after the end
+        }
+        self.plant.command(e);
+        if self.started {
+            let us = self.sent.elapsed().as_micros().min(u32::MAX as u128) as u32;
+            self.latencies_us.push(us);
+        }
+        self.started = true;
+        self.advance();
+    }
+
+    /// Steps to tick k+1 and publishes its state.
+    fn advance(&mut self) {
+        if self.stopped {
+            return;
+        }
+        self.plant.step();
+        self.k += 1;
+        if let Err(e) = self.publish_state() {
+            self.failed.get_or_insert(e.to_string());
+        }
+        if self.k.is_multiple_of(CLOCK_DECIMATION) {
+            self.clock.publish(self.k * self.dt_ns);
+        }
+    }
+
+    fn publish_state(&mut self) -> anyhow::Result<()> {
+        let mut s = self.plant.state_message(self.k);
+        self.sent = Instant::now();
+        self.state_out.publish_now(&mut s)
+    }
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model_path = node.env().resolve_path(&p.model);
@@ -296,72 +375,76 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     };
     let mut plant = ArmPlant::new(model, q0, p.friction_nms_rad, p.dt_s, p.reject_factor);
     let mut state_out = node.output::<JointState>("state").await?;
-    let mut effort_in = node.input::<JointEffort>("effort").await?;
     let stop = node.shutdown().clone();
     let dt_ns = (p.dt_s * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(p.effort_timeout_ms * 1e-3);
-    let spin = Duration::from_micros(p.spin_us);
-    let mut latencies_us: Vec<u32> = Vec::new();
     let started = Instant::now();
-    let mut k: u64 = 0;
-
-    if p.time == TimeMode::Lockstep {
-        // Start-up: offer state 0 until the controller answers it.
+    let (counters, k, mut latencies_us) = if p.time == TimeMode::Lockstep {
+        let clock = ClockOut::new(&node);
+        let stepper = Arc::new(Mutex::new(Lockstep {
+            plant,
+            state_out,
+            clock,
+            k: 0,
+            dt_ns,
+            sent: Instant::now(),
+            started: false,
+            stopped: false,
+            latencies_us: Vec::new(),
+            failed: None,
+        }));
+        let s = stepper.clone();
+        let _effort_in = node
+            .input_callback::<JointEffort, _>("effort", move |e| {
+                if let Ok(mut s) = s.lock() {
+                    s.on_effort(&e);
+                }
+            })
+            .await?
+            .with_context(|| format!("node `{}`: input `effort` is not wired", node.id()))?;
+        // Start-up: offer state 0 until the controller answers it; then the effort callback
+        // drives the ticks and this task only watches for missed answers.
         let deadline = Instant::now() + Duration::from_secs_f64(p.startup_timeout_s);
-        'startup: loop {
-            let mut s = plant.state_message(0);
-            state_out.publish(&mut s).await?;
-            let until = Instant::now() + Duration::from_millis(100);
-            while let Ok(Some(e)) = tokio::time::timeout_at(until.into(), effort_in.recv()).await {
-                if e.header.stamp_ns == 0 {
-                    plant.command(&e);
-                    break 'startup;
-                }
-            }
-            if stop.is_set() {
-                return Ok(());
-            }
-            anyhow::ensure!(
-                Instant::now() < deadline,
-                "no effort answered the first state within {} s",
-                p.startup_timeout_s
-            );
-        }
+        let offer = Duration::from_millis(100);
+        let period = (timeout / 4).clamp(Duration::from_millis(1), offer);
+        let mut last_offer: Option<Instant> = None;
         loop {
-            plant.step();
-            k += 1;
-            let stamp = k * dt_ns;
-            let mut s = plant.state_message(k);
-            let sent = Instant::now();
-            state_out.publish(&mut s).await?;
-            if k.is_multiple_of(CLOCK_DECIMATION) {
-                publish_clock(&node, stamp).await;
-            }
-            let until = sent + timeout;
-            loop {
-                let wait = until.saturating_duration_since(Instant::now());
-                match tokio::time::timeout(wait, effort_in.recv_spin(spin)).await {
-                    Ok(Some(e)) if e.header.stamp_ns == stamp => {
-                        plant.command(&e);
-                        latencies_us.push(sent.elapsed().as_micros().min(u32::MAX as u128) as u32);
-                        break;
+            {
+                let mut s = stepper
+                    .lock()
+                    .map_err(|_| anyhow::anyhow!("the plant state was poisoned by a panic"))?;
+                if let Some(e) = s.failed.take() {
+                    anyhow::bail!(e);
+                }
+                if !s.started {
+                    anyhow::ensure!(
+                        Instant::now() < deadline,
+                        "no effort answered the first state within {} s",
+                        p.startup_timeout_s
+                    );
+                    if last_offer.is_none_or(|t| t.elapsed() >= offer) {
+                        s.publish_state()?;
+                        last_offer = Some(Instant::now());
                     }
-                    Ok(Some(_)) => continue, // an answer to an older tick
-                    Ok(None) => return Ok(()),
-                    Err(_) => {
-                        plant.counters.missed += 1;
-                        break;
-                    }
+                } else if s.sent.elapsed() >= timeout {
+                    s.plant.counters.missed += 1;
+                    s.advance();
                 }
             }
-            if stop.is_set() {
-                break;
-            }
-            if k.is_multiple_of(1000) {
-                tokio::task::yield_now().await;
+            tokio::select! {
+                _ = stop.wait() => break,
+                _ = tokio::time::sleep(period) => {}
             }
         }
+        let mut s = stepper
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the plant state was poisoned by a panic"))?;
+        s.stopped = true;
+        (s.plant.counters, s.k, std::mem::take(&mut s.latencies_us))
     } else {
+        let mut effort_in = node.input::<JointEffort>("effort").await?;
+        let mut latencies_us: Vec<u32> = Vec::new();
+        let mut k: u64 = 0;
         let t0 = Instant::now();
         let tick = Duration::from_secs_f64(p.dt_s / p.speed);
         loop {
@@ -396,7 +479,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 break;
             }
         }
-    }
+        (plant.counters, k, latencies_us)
+    };
 
     let wall_s = started.elapsed().as_secs_f64();
     let sim_s = k as f64 * p.dt_s;
@@ -404,12 +488,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let summary = serde_json::json!({
         "node": node.id(),
         "mode": format!("{:?}", p.time).to_lowercase(),
-        "ticks": plant.counters.ticks,
+        "ticks": counters.ticks,
         "sim_s": sim_s,
         "wall_s": wall_s,
         "real_time_factor": if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
         "tick_latency_us": { "p50": percentile(&latencies_us, 0.5), "p99": percentile(&latencies_us, 0.99), "max": latencies_us.last().copied().unwrap_or(0) },
-        "counters": plant.counters,
+        "counters": counters,
     });
     println!("arm-plant summary: {summary}");
     if let Some(path) = &p.summary_path {

@@ -23,7 +23,11 @@
 
 use std::collections::BTreeMap;
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context;
+use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{
     Header, JointSetpoint, JointState, Message, Target, TrackingCode, TrackingStatus,
 };
@@ -490,36 +494,87 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
+fn lock(io: &Mutex<TrackerIo>) -> anyhow::Result<std::sync::MutexGuard<'_, TrackerIo>> {
+    io.lock()
+        .map_err(|_| anyhow::anyhow!("the tracker state was poisoned by a panic"))
+}
+
+/// The tracker and its outputs, shared by the input callbacks.
+struct TrackerIo {
+    tracker: Tracker,
+    setpoint_out: Output<JointSetpoint>,
+    status_out: Output<TrackingStatus>,
+    last_state_ns: u64,
+    failed: Option<String>,
+}
+
+impl TrackerIo {
+    fn on_state(&mut self, state: &JointState) {
+        self.last_state_ns = state.header.stamp_ns;
+        if let Some((mut sp, mut st)) = self.tracker.step(state)
+            && let Err(e) = self
+                .setpoint_out
+                .publish_now(&mut sp)
+                .and_then(|()| self.status_out.publish_now(&mut st))
+        {
+            self.failed.get_or_insert(e.to_string());
+        }
+    }
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model =
         load_model(&node.env().resolve_path(&p.model)).map_err(|e| anyhow::anyhow!("{e}"))?;
     let summary_path = p.summary_path.clone().map(|s| node.env().resolve_path(&s));
-    let mut tracker = Tracker::new(model, p);
-    let mut state_in = node.input::<JointState>("state").await?;
-    let mut target_in = node.input::<Target>("target").await?;
-    let mut truth_in = node.input_opt::<Target>("truth").await?;
-    let mut setpoint_out = node.output::<JointSetpoint>("setpoint").await?;
-    let mut status_out = node.output::<TrackingStatus>("status").await?;
+    // Every input is served on Zenoh's receive thread (`Node::input_callback`): the state is
+    // answered where it lands, without waking the node's task.
+    let io = Arc::new(Mutex::new(TrackerIo {
+        tracker: Tracker::new(model, p),
+        setpoint_out: node.output::<JointSetpoint>("setpoint").await?,
+        status_out: node.output::<TrackingStatus>("status").await?,
+        last_state_ns: 0,
+        failed: None,
+    }));
+    let i = io.clone();
+    let _target_in = node
+        .input_callback::<Target, _>("target", move |t| {
+            if let Ok(mut io) = i.lock() {
+                let now = io.last_state_ns;
+                io.tracker.observe(&t, now);
+            }
+        })
+        .await?
+        .with_context(|| format!("node `{}`: input `target` is not wired", node.id()))?;
+    let i = io.clone();
+    let _truth_in = node
+        .input_callback::<Target, _>("truth", move |t| {
+            if let Ok(mut io) = i.lock() {
+                io.tracker.truth(t);
+            }
+        })
+        .await?;
+    let i = io.clone();
+    let _state_in = node
+        .input_callback::<JointState, _>("state", move |s| {
+            if let Ok(mut io) = i.lock() {
+                io.on_state(&s);
+            }
+        })
+        .await?
+        .with_context(|| format!("node `{}`: input `state` is not wired", node.id()))?;
     let stop = node.shutdown().clone();
     loop {
-        let state = tokio::select! {
-            // Not on the critical path (the controller uses the previous tick's setpoint): block.
-            s = state_in.recv() => s,
+        tokio::select! {
             _ = stop.wait() => break,
-        };
-        let Some(state) = state else { break };
-        while let Some(t) = target_in.try_recv() {
-            tracker.observe(&t, state.header.stamp_ns);
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
         }
-        if let Some(truth) = truth_in.as_mut().and_then(|t| t.latest()) {
-            tracker.truth(truth);
-        }
-        if let Some((mut sp, mut st)) = tracker.step(&state) {
-            setpoint_out.publish(&mut sp).await?;
-            status_out.publish(&mut st).await?;
+        if let Some(e) = lock(&io)?.failed.take() {
+            anyhow::bail!(e);
         }
     }
+    let io = lock(&io)?;
+    let tracker = &io.tracker;
     let summary = tracker.summary();
     println!("ik-tracker summary: {summary}");
     if let Some(path) = summary_path {

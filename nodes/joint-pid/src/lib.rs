@@ -15,9 +15,13 @@
 //! The report tuned "high proportional, small integral"; the defaults here do the same, scaled
 //! per joint to the arm's inertia.
 
-use std::time::Duration;
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use anyhow::Context;
+
+use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointEffort, JointSetpoint, JointState, Message};
 use beamflow_robots::arm::{ArmModel, JVec, gravity_torques, load_model};
 use serde::Deserialize;
@@ -49,9 +53,6 @@ pub struct Params {
     /// Use the lockstep pipeline (set it like the plant's `time`).
     #[serde(default = "default_true")]
     pub lockstep: bool,
-    /// Waiting for a state polls this long before blocking, µs.
-    #[serde(default = "default_spin_us")]
-    pub spin_us: u64,
 }
 
 fn default_i_fraction() -> f64 {
@@ -62,11 +63,6 @@ fn default_true() -> bool {
 }
 fn default_timeout() -> f64 {
     0.1
-}
-fn default_spin_us() -> u64 {
-    // Measured on the 2-vCPU VM with the four tracking nodes: 0 µs → 3.75× real time,
-    // 50 µs → 3.4×, 150 µs → 2.8× (spinning takes the core Zenoh's receive thread needs).
-    0
 }
 fn default_wait_ms() -> f64 {
     100.0
@@ -268,55 +264,140 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
+/// The PID's answer to each state, run on Zenoh's receive thread (see
+/// `Node::input_callback`): a state and the setpoint it needs are joined, whichever comes last
+/// triggers the effort, so the critical path of the loop costs one wake-up per hop.
+struct Reactor {
+    pid: JointPid,
+    effort_out: Output<JointEffort>,
+    lockstep: bool,
+    latest: Option<JointSetpoint>,
+    /// Setpoints that came before the state preceding them, oldest first.
+    early: VecDeque<JointSetpoint>,
+    /// A state waiting for the setpoint of the previous tick (lockstep), and when it came.
+    pending: Option<(JointState, Instant)>,
+    last_state_stamp: Option<u64>,
+    step_ns: u64,
+    failed: Option<String>,
+}
+
+impl Reactor {
+    fn on_state(&mut self, state: JointState) {
+        let t = state.header.stamp_ns;
+        while let Some(e) = self.early.pop_front_if(|e| e.header.stamp_ns < t) {
+            self.latest = Some(e);
+        }
+        if let Some(l) = self.last_state_stamp
+            && t > l
+        {
+            self.step_ns = t - l;
+        }
+        self.last_state_stamp = Some(t);
+        // Lockstep: the setpoint answering the previous tick must be in before this one is
+        // answered (once the tracker runs at all).
+        if self.lockstep && self.waits_for_setpoint(t) {
+            self.pending = Some((state, Instant::now()));
+        } else {
+            self.pending = None;
+            self.answer(&state);
+        }
+    }
+
+    fn on_setpoint(&mut self, setpoint: JointSetpoint) {
+        // A setpoint already answering a state the PID has not seen yet (the tracker was
+        // faster) waits for that state: each state is answered with the setpoint of the
+        // tick before it, whatever the order of arrival.
+        if self
+            .last_state_stamp
+            .is_some_and(|t| setpoint.header.stamp_ns >= t && self.latest.is_some())
+        {
+            self.early.push_back(setpoint);
+            return;
+        }
+        self.latest = Some(setpoint);
+        if let Some((state, _)) = &self.pending
+            && !self.waits_for_setpoint(state.header.stamp_ns)
+            && let Some((state, _)) = self.pending.take()
+        {
+            self.answer(&state);
+        }
+    }
+
+    /// Answers a state whose setpoint did not come within `wait` with the newest one.
+    fn on_timer(&mut self, wait: Duration) {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|(_, at)| at.elapsed() >= wait)
+            && let Some((state, _)) = self.pending.take()
+        {
+            self.answer(&state);
+        }
+    }
+
+    fn waits_for_setpoint(&self, t: u64) -> bool {
+        self.latest
+            .as_ref()
+            .is_some_and(|s| s.header.stamp_ns + self.step_ns < t)
+    }
+
+    fn answer(&mut self, state: &JointState) {
+        if let Some((mut effort, _)) = self.pid.step(state, self.latest.as_ref())
+            && let Err(e) = self.effort_out.publish_now(&mut effort)
+        {
+            self.failed.get_or_insert(e.to_string());
+        }
+    }
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model =
         load_model(&node.env().resolve_path(&p.model)).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let dt_hint_ns = 1_000_000u64;
-    let mut pid =
-        JointPid::new(model, &p).map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
-    let mut state_in = node.input::<JointState>("state").await?;
-    let mut setpoint_in = node.input::<JointSetpoint>("setpoint").await?;
-    let mut effort_out = node.output::<JointEffort>("effort").await?;
-    let stop = node.shutdown().clone();
-    let wait = Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3);
-    let spin = Duration::from_micros(p.spin_us);
-    let mut latest: Option<JointSetpoint> = None;
-    let mut last_state_stamp: Option<u64> = None;
-    loop {
-        let state = tokio::select! {
-            s = state_in.recv_spin(spin) => s,
-            _ = stop.wait() => return Ok(()),
-        };
-        let Some(state) = state else { return Ok(()) };
-        let t = state.header.stamp_ns;
-        let step_ns = last_state_stamp
-            .map(|l| t.saturating_sub(l))
-            .filter(|d| *d > 0)
-            .unwrap_or(dt_hint_ns);
-        last_state_stamp = Some(t);
-        if let Some(s) = setpoint_in.latest() {
-            latest = Some(s);
-        }
-        // Lockstep: the setpoint answering the previous tick must be in before this one is
-        // answered (once the tracker runs at all).
-        if p.lockstep
-            && let Some(have) = &latest
-            && have.header.stamp_ns + step_ns < t
-        {
-            let until = tokio::time::Instant::now() + wait;
-            while latest
-                .as_ref()
-                .is_some_and(|s| s.header.stamp_ns + step_ns < t)
-            {
-                match tokio::time::timeout_at(until, setpoint_in.recv_spin(spin)).await {
-                    Ok(Some(s)) => latest = Some(s),
-                    _ => break,
-                }
+    let pid = JointPid::new(model, &p).map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
+    let reactor = Arc::new(Mutex::new(Reactor {
+        pid,
+        effort_out: node.output::<JointEffort>("effort").await?,
+        lockstep: p.lockstep,
+        latest: None,
+        early: VecDeque::new(),
+        pending: None,
+        last_state_stamp: None,
+        step_ns: 1_000_000,
+        failed: None,
+    }));
+    let r = reactor.clone();
+    let _setpoint_in = node
+        .input_callback::<JointSetpoint, _>("setpoint", move |m| {
+            if let Ok(mut r) = r.lock() {
+                r.on_setpoint(m);
             }
+        })
+        .await?
+        .with_context(|| format!("node `{}`: input `setpoint` is not wired", node.id()))?;
+    let r = reactor.clone();
+    let _state_in = node
+        .input_callback::<JointState, _>("state", move |m| {
+            if let Ok(mut r) = r.lock() {
+                r.on_state(m);
+            }
+        })
+        .await?
+        .with_context(|| format!("node `{}`: input `state` is not wired", node.id()))?;
+    let wait = Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3);
+    let stop = node.shutdown().clone();
+    let period = (wait / 4).max(Duration::from_millis(1));
+    loop {
+        tokio::select! {
+            _ = stop.wait() => return Ok(()),
+            _ = tokio::time::sleep(period) => {}
         }
-        if let Some((mut effort, _)) = pid.step(&state, latest.as_ref()) {
-            effort_out.publish(&mut effort).await?;
+        let mut r = reactor
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the PID state was poisoned by a panic"))?;
+        r.on_timer(wait);
+        if let Some(e) = r.failed.take() {
+            anyhow::bail!(e);
         }
     }
 }
@@ -342,7 +423,6 @@ mod tests {
             setpoint_timeout_s: 0.1,
             lockstep_wait_ms: 100.0,
             lockstep: true,
-            spin_us: 50,
         }
     }
 

@@ -20,7 +20,7 @@ mod spec;
 pub use env::{NodeEnv, env_vars};
 pub use node::{Node, init_tracing, run_node};
 pub use params::{ParamError, parse_params};
-pub use ports::{Input, Output, PortCounters};
+pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};

@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use beamflow_messages::{Header, MEDIA_TYPE, Message, NodeStats, encode};
 use serde::de::DeserializeOwned;
 
-use crate::ports::{Input, Output, PortCounters};
+use crate::ports::{CallbackInput, Checker, Input, Output, PortCounters};
 use crate::{KindSpec, NodeEnv, Shutdown, open_session, parse_params};
 
 /// Capacity of each input's queue: at 1 kHz, a quarter second of samples.
@@ -113,6 +113,46 @@ impl Node {
         let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
         self.register(&counters);
         Ok(Some(Input::new(&self.env.id, subscriber, counters)))
+    }
+
+    /// Opens input `port` with `on_sample` called for each valid sample on Zenoh's receive
+    /// thread, or `None` when the port is unwired. Invalid samples are counted and logged as
+    /// for [`Node::input`].
+    ///
+    /// For the critical path of a closed loop: the work runs where the sample lands, so the hop
+    /// costs one thread wake-up instead of two (the receive thread, then the node's task). Keep
+    /// `on_sample` short and non-blocking, and publish from it with [`Output::publish_now`].
+    pub async fn input_callback<M, F>(
+        &self,
+        port: &str,
+        on_sample: F,
+    ) -> anyhow::Result<Option<CallbackInput>>
+    where
+        M: Message + 'static,
+        F: FnMut(M) + Send + 'static,
+    {
+        self.check_port(self.spec.input(port), port, M::SCHEMA)?;
+        let Some(key) = self.env.inputs.get(port) else {
+            return Ok(None);
+        };
+        let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
+        self.register(&counters);
+        let handler = Mutex::new((Checker::<M>::new(&self.env.id, counters.clone()), on_sample));
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let Ok(mut guard) = handler.lock() else {
+                    return;
+                };
+                let (checker, on_sample) = &mut *guard;
+                if let Some(message) = checker.accept(&sample) {
+                    on_sample(message);
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+        Ok(Some(CallbackInput::new(subscriber, counters)))
     }
 
     /// Opens input `port`, which must be wired.

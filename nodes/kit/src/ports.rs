@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use beamflow_messages::{DecodeError, MEDIA_TYPE, Message, PortStats, decode, encode_into};
+use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -111,13 +112,68 @@ impl BurstLog {
     }
 }
 
-/// A typed input port: a Zenoh subscriber that decodes and checks every sample.
-pub struct Input<M: Message> {
+/// Decodes and checks the samples of one input port, counting and logging rejections.
+pub(crate) struct Checker<M: Message> {
     node: String,
-    subscriber: Subscriber<FifoChannelHandler<Sample>>,
     counters: Arc<PortCounters>,
     log: BurstLog,
     _message: PhantomData<fn() -> M>,
+}
+
+impl<M: Message> Checker<M> {
+    pub(crate) fn new(node: &str, counters: Arc<PortCounters>) -> Self {
+        Self {
+            node: node.to_owned(),
+            counters,
+            log: BurstLog::default(),
+            _message: PhantomData,
+        }
+    }
+
+    /// `Some` if `sample` is a valid `M`, else counted, logged and `None`.
+    pub(crate) fn accept(&mut self, sample: &Sample) -> Option<M> {
+        let encoding = sample.encoding().to_string();
+        let payload = sample.payload().to_bytes();
+        match decode::<M>(&encoding, &payload) {
+            Ok(message) => {
+                self.counters.received.fetch_add(1, Ordering::Relaxed);
+                Some(message)
+            }
+            Err(error) => {
+                self.counters.reject(error.to_string());
+                self.log.report(&self.node, &self.counters.port, &error);
+                None
+            }
+        }
+    }
+}
+
+/// An input port served by a callback on Zenoh's receive thread (see
+/// [`crate::Node::input_callback`]); the subscription lasts as long as this handle.
+pub struct CallbackInput {
+    _subscriber: Subscriber<()>,
+    counters: Arc<PortCounters>,
+}
+
+impl CallbackInput {
+    pub(crate) fn new(subscriber: Subscriber<()>, counters: Arc<PortCounters>) -> Self {
+        Self {
+            _subscriber: subscriber,
+            counters,
+        }
+    }
+
+    /// The port's counters.
+    pub fn counters(&self) -> &Arc<PortCounters> {
+        &self.counters
+    }
+}
+
+/// A typed input port: a Zenoh subscriber that decodes and checks every sample.
+pub struct Input<M: Message> {
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    counters: Arc<PortCounters>,
+    checker: Checker<M>,
 }
 
 impl<M: Message> Input<M> {
@@ -127,11 +183,9 @@ impl<M: Message> Input<M> {
         counters: Arc<PortCounters>,
     ) -> Self {
         Self {
-            node: node.to_owned(),
             subscriber,
+            checker: Checker::new(node, counters.clone()),
             counters,
-            log: BurstLog::default(),
-            _message: PhantomData,
         }
     }
 
@@ -147,19 +201,7 @@ impl<M: Message> Input<M> {
 
     /// Checks one raw sample: `Some` if it is a valid `M`, else counted, logged and `None`.
     fn accept(&mut self, sample: &Sample) -> Option<M> {
-        let encoding = sample.encoding().to_string();
-        let payload = sample.payload().to_bytes();
-        match decode::<M>(&encoding, &payload) {
-            Ok(message) => {
-                self.counters.received.fetch_add(1, Ordering::Relaxed);
-                Some(message)
-            }
-            Err(error) => {
-                self.counters.reject(error.to_string());
-                self.log.report(&self.node, &self.counters.port, &error);
-                None
-            }
-        }
+        self.checker.accept(sample)
     }
 
     /// The next valid sample; `None` when the session closed. Invalid samples are skipped.
@@ -247,6 +289,20 @@ impl<M: Message> Output<M> {
         self.publisher
             .put(self.buffer.as_slice())
             .await
+            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
+        self.seq += 1;
+        self.counters.published.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// [`Output::publish`] without an executor: for a Zenoh callback, which must not await.
+    /// The publisher is express, so the sample goes to the link at once.
+    pub fn publish_now(&mut self, message: &mut M) -> anyhow::Result<()> {
+        message.header_mut().seq = self.seq;
+        encode_into(message, &mut self.buffer)?;
+        self.publisher
+            .put(self.buffer.as_slice())
+            .wait()
             .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
         self.seq += 1;
         self.counters.published.fetch_add(1, Ordering::Relaxed);

@@ -10,6 +10,8 @@
 //! With its `clock` input wired (the arm plant's state) it follows simulation time; unwired, it
 //! runs on its own timer. The logic is [`TargetMotion::step`]: pure, time in, samples out.
 
+use std::sync::{Arc, Mutex};
+
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointState, Message, Target};
 use beamflow_robots::motion::{Breathing, Circle, CycleVariation, Trace, gaussian};
@@ -506,6 +508,20 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
+fn publish_now(
+    due: Due,
+    truth: &mut beamflow_kit::Output<Target>,
+    observed: &mut beamflow_kit::Output<Target>,
+) -> anyhow::Result<()> {
+    if let Some(mut t) = due.truth {
+        truth.publish_now(&mut t)?;
+    }
+    for mut o in due.observed {
+        observed.publish_now(&mut o)?;
+    }
+    Ok(())
+}
+
 async fn publish(
     due: Due,
     truth: &mut beamflow_kit::Output<Target>,
@@ -534,37 +550,44 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut generator = TargetMotion::new(&params, motion);
     let mut truth = node.output::<Target>("truth").await?;
     let mut observed = node.output::<Target>("observed").await?;
-    let clock = node.input_opt::<JointState>("clock").await?;
     let stop = node.shutdown().clone();
-    match clock {
-        Some(mut clock) => loop {
-            let state = tokio::select! {
-                s = clock.recv() => s,
-                _ = stop.wait() => return Ok(()),
-            };
-            let Some(state) = state else { return Ok(()) };
-            publish(
-                generator.step(state.header.stamp_ns),
-                &mut truth,
-                &mut observed,
-            )
-            .await?;
-        },
-        None => {
-            let period = std::time::Duration::from_nanos(generator.period_ns());
-            let mut tick = tokio::time::interval(period);
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
-            let mut k: u64 = 0;
-            loop {
-                tokio::select! {
-                    _ = tick.tick() => {}
-                    _ = stop.wait() => return Ok(()),
+    if node.env().inputs.contains_key("clock") {
+        // Follow the plant: each state is answered on Zenoh's receive thread
+        // (`Node::input_callback`), so the 1 kHz clock costs one wake-up per tick.
+        let failed = Arc::new(Mutex::new(None::<String>));
+        let f = failed.clone();
+        let _clock = node
+            .input_callback::<JointState, _>("clock", move |state| {
+                let due = generator.step(state.header.stamp_ns);
+                if let Err(e) = publish_now(due, &mut truth, &mut observed)
+                    && let Ok(mut f) = f.lock()
+                {
+                    f.get_or_insert(e.to_string());
                 }
-                let now = k * generator.period_ns();
-                publish(generator.step(now), &mut truth, &mut observed).await?;
-                k += 1;
+            })
+            .await?;
+        loop {
+            tokio::select! {
+                _ = stop.wait() => return Ok(()),
+                _ = tokio::time::sleep(std::time::Duration::from_millis(100)) => {}
+            }
+            if let Some(e) = failed.lock().ok().and_then(|mut f| f.take()) {
+                anyhow::bail!(e);
             }
         }
+    }
+    let period = std::time::Duration::from_nanos(generator.period_ns());
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    let mut k: u64 = 0;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = stop.wait() => return Ok(()),
+        }
+        let now = k * generator.period_ns();
+        publish(generator.step(now), &mut truth, &mut observed).await?;
+        k += 1;
     }
 }
 
