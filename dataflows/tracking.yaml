@@ -23,7 +23,9 @@ nodes:
     params:
       model: *model
       # ω_n = 100 rad/s, ζ = 1 on M's diagonal at the start pose (kp = Iω², kd = 2Iω), integral
-      # zero at 2 rad/s (nodes/joint-pid/README.md).
+      # zero at 2 rad/s. The PID scales the PD part down each tick to keep its sampled loop
+      # stable on the coupled arm (about ×0.45 here), and feeds the model's inverse dynamics
+      # forward (nodes/joint-pid/README.md).
       kp: [38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0]
       ki: [77853.8, 124110.2, 32877.2, 1386.8, 1313.4, 144.0]
       kd: [778.538, 1241.102, 328.773, 13.867, 13.133, 1.44]

@@ -111,3 +111,180 @@ fn a_recorded_trace_is_tracked_within_limits() {
     assert!(mm(&v, "rms") <= 1.5, "RMS {} mm", mm(&v, "rms"));
     assert!(v["status_s"]["tracking"].as_f64().expect("t") > 29.0, "{v}");
 }
+
+/// The run's states and statuses recorded by the probe (a `command:` node on the plant's
+/// `state` and the tracker's `status`), each sorted by stamp.
+fn recorded(s: &Scratch) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
+    let rows = read_jsonl(&s.path("recorded.jsonl"));
+    let by_port = |port: &str| {
+        let mut v: Vec<serde_json::Value> = rows
+            .iter()
+            .filter(|r| r["port"] == port)
+            .map(|r| r["value"].clone())
+            .collect();
+        v.sort_by_key(|x| x["header"]["stamp_ns"].as_u64().expect("stamp"));
+        v
+    };
+    (by_port("state"), by_port("status"))
+}
+
+/// The dataflow text with `motion` (a YAML flow map) and `observed` replaced, and the probe
+/// recording `plant/state` and `tracker/status`.
+fn with_motion(s: &Scratch, t: String, motion: &str, observed: &str) -> String {
+    let start = t.find("      motion:\n").expect("motion");
+    let end = t.find("    inputs:\n      clock:").expect("target inputs");
+    format!(
+        "{}      motion: {motion}\n      observed: {observed}\n{}  - id: probe\n    command: [\"{}\", \"{}\"]\n    inputs:\n      state: {{ from: plant/state, schema: beamflow/JointState/v1 }}\n      status: {{ from: tracker/status, schema: beamflow/TrackingStatus/v1 }}\n",
+        &t[..start],
+        &t[end..],
+        probe().display(),
+        s.path("recorded.jsonl").display()
+    )
+}
+
+fn positions(state: &serde_json::Value) -> Vec<f64> {
+    state["position"]
+        .as_array()
+        .expect("position")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
+}
+
+#[test]
+fn the_report_circle_is_drawn_within_a_tenth_of_a_millimetre() {
+    // The report's validation: r = 100 mm, 5 s per turn, XZ plane, starting at the top (θ = π/2),
+    // so the circle's top is the beam point of the start pose. As in the report, the target is
+    // known exactly (no imaging latency, no noise), here at 100 Hz.
+    let s = Scratch::new();
+    let beam0 = [1.0986374, 0.0, -0.0436597];
+    let center = [beam0[0], beam0[1], beam0[2] - 0.1];
+    let v = run_tracking(&s, "circle", 15, |t| {
+        with_motion(
+            &s,
+            t,
+            &format!(
+                "{{ mode: circle, center_m: [{}, {}, {}], radius_m: 0.1, period_s: 5.0 }}",
+                center[0], center[1], center[2]
+            ),
+            "{ latency_s: 0.0, rate_hz: 100, noise_m: 0.0, seed: 1 }",
+        )
+    });
+    println!("circle: tracker breakdown {}", v["breakdown_mm"]);
+    assert_eq!(v["limit_violations"], 0, "{v}");
+    let (states, _) = recorded(&s);
+    assert!(states.len() >= 14_900, "{} states recorded", states.len());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model =
+        beamflow_robots::arm::load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
+    let tool = |st: &serde_json::Value| {
+        let q = model.jvec(&positions(st)).expect("q");
+        beamflow_robots::arm::forward(&model, &q).world_from_tool
+    };
+    // The tool translates with the target, orientation held: its path is the target circle
+    // shifted back along the start pose's beam axis by the 800 mm source-to-target distance.
+    let start = tool(&states[0]);
+    let axis = start.rotation.column(2).into_owned();
+    let c = nalgebra::Vector3::from(center) - axis * 0.8;
+    let (mut se, mut n, mut worst) = (0.0, 0usize, 0.0f64);
+    let (mut xmin, mut xmax, mut zmin, mut zmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for st in &states {
+        let t = st["header"]["stamp_ns"].as_u64().expect("stamp") as f64 * 1e-9;
+        if t < 5.0 {
+            continue;
+        }
+        let d = tool(st).translation - c;
+        let radial = (d.x * d.x + d.z * d.z).sqrt() - 0.1;
+        se += radial * radial + d.y * d.y;
+        worst = worst.max((radial * radial + d.y * d.y).sqrt());
+        n += 1;
+        (xmin, xmax) = (xmin.min(d.x), xmax.max(d.x));
+        (zmin, zmax) = (zmin.min(d.z), zmax.max(d.z));
+    }
+    let rms_mm = (se / n as f64).sqrt() * 1e3;
+    println!(
+        "circle: tool-path radius error {rms_mm:.4} mm RMS, {:.4} mm max over {n} states; \
+         span x {:.1} mm, z {:.1} mm",
+        worst * 1e3,
+        (xmax - xmin) * 1e3,
+        (zmax - zmin) * 1e3
+    );
+    // The arm really drew the circle: two full turns, 200 mm across in both axes.
+    assert!(n >= 9_900, "{n} states after the first period");
+    assert!((xmax - xmin - 0.2).abs() < 0.002, "x span {}", xmax - xmin);
+    assert!((zmax - zmin - 0.2).abs() < 0.002, "z span {}", zmax - zmin);
+    assert!(rms_mm <= 0.1, "radius error {rms_mm} mm RMS");
+}
+
+/// A 200 mm step of the target at 3 s (a trace with the step in it), along `step_mm`.
+fn jump_run(s: &Scratch, name: &str, step_mm: [f64; 3]) -> (serde_json::Value, Vec<(f64, f64)>) {
+    let [x, y, z] = step_mm;
+    let csv = s.write(
+        &format!("{name}.csv"),
+        &format!("t_s,x_mm,y_mm,z_mm\n0,0,0,0\n2.999,0,0,0\n3.0,{x},{y},{z}\n60,{x},{y},{z}\n"),
+    );
+    let v = run_tracking(s, name, 8, |t| {
+        with_motion(
+            s,
+            t,
+            &format!(
+                "{{ mode: trace, file: \"{}\", offset_m: [1.0986374, 0.0, -0.0436597], looped: false }}",
+                csv.display()
+            ),
+            "{ latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }",
+        )
+    });
+    let (_, statuses) = recorded(s);
+    let errors = statuses
+        .iter()
+        .filter_map(|st| {
+            let t = st["header"]["stamp_ns"].as_u64()? as f64 * 1e-9;
+            Some((t, st["error_to_truth_m"].as_f64()? * 1e3))
+        })
+        .collect();
+    (v, errors)
+}
+
+#[test]
+fn a_200_mm_target_jump_is_caught_within_limits_and_without_overshoot() {
+    // Down and toward the base. (Up or sideways by 200 mm the report's arm cannot hold the tool
+    // at all: joint 2 or 4 sits at its torque limit against gravity; see nodes/ik-tracker.)
+    for (name, step) in [("down", [0.0, 0.0, -200.0]), ("back", [-200.0, 0.0, 0.0])] {
+        let s = Scratch::new();
+        let (v, errors) = jump_run(&s, name, step);
+        assert!(errors.len() >= 7_900, "{name}: {} statuses", errors.len());
+        // Before the jump: a still target, held to the noise level.
+        let before = errors
+            .iter()
+            .filter(|(t, _)| (1.0..3.0).contains(t))
+            .map(|e| e.1)
+            .fold(0.0, f64::max);
+        // The jump is seen 115 ms late; the arm then runs to it.
+        let peak = errors
+            .iter()
+            .filter(|(t, _)| *t > 3.0)
+            .map(|e| e.1)
+            .fold(0.0, f64::max);
+        let caught = errors
+            .iter()
+            .find(|(t, e)| *t > 3.2 && *e < 1.0)
+            .map(|e| e.0)
+            .unwrap_or_else(|| panic!("{name}: never caught up: {v}"));
+        let after = errors
+            .iter()
+            .filter(|(t, _)| *t >= caught)
+            .map(|e| e.1)
+            .fold(0.0, f64::max);
+        println!(
+            "jump {name}: error before {before:.3} mm, peak {peak:.1} mm, caught at {caught:.3} s, \
+             max after {after:.3} mm, speed {:.3} of limit",
+            v["max_speed_fraction_of_limit"]
+        );
+        assert!(before < 0.5, "{name}: {before} mm on a still target");
+        assert!(peak > 190.0, "{name}: the jump was not seen ({peak} mm)");
+        assert!(caught < 4.5, "{name}: caught only at {caught} s");
+        assert!(after <= 1.0, "{name}: {after} mm after catching up");
+        assert_eq!(v["limit_violations"], 0, "{name}: {v}");
+        assert!(v["max_speed_fraction_of_limit"].as_f64().expect("f") <= 1.0);
+    }
+}

@@ -27,8 +27,16 @@ pub const MIN_LINEAR_SPAN_S: f64 = 0.1;
 pub const JUMP_M: f64 = 0.02;
 
 /// How much the principal axis's variance must exceed the others' for
-/// [`PrincipalAxisPredictor`] to use it.
-pub const DOMINANCE: f64 = 10.0;
+/// [`PrincipalAxisPredictor`] to use it: 100, a spread across the axis under a tenth of the
+/// spread along it. (At 10, a 72° arc of a circle, ratio ~35, passed for a line, and the
+/// across-axis line fit then missed the curve by 16–40 mm.)
+pub const DOMINANCE: f64 = 100.0;
+/// Default spread below which a target is still, m: 5× the 0.1 mm imaging noise of the issue's
+/// breathing case, and well below any breathing motion (a 2 s window of the 20 mm Lujan cycle
+/// spreads ≥ 1.5 mm even across the end-exhale plateau).
+pub const DEFAULT_STILL_M: f64 = 0.0005;
+/// Observations needed before a target can be called still (~0.2 s at 26 Hz).
+pub const STILL_MIN_SAMPLES: usize = 5;
 
 /// A sliding-window quadratic least-squares predictor.
 #[derive(Debug, Clone)]
@@ -166,6 +174,9 @@ pub struct PrincipalAxisPredictor {
     pub window_s: f64,
     /// Long window (principal axis, across-axis fit), s.
     pub axis_window_s: f64,
+    /// A target whose observations over the long window spread less than this (RMS distance
+    /// from their mean, m) is still: its mean is the prediction.
+    pub still_m: f64,
     history: VecDeque<(f64, Vector3<f64>)>,
     quadratic: QuadraticPredictor,
 }
@@ -176,9 +187,16 @@ impl PrincipalAxisPredictor {
         Self {
             window_s,
             axis_window_s,
+            still_m: DEFAULT_STILL_M,
             history: VecDeque::new(),
             quadratic: QuadraticPredictor::new(window_s),
         }
+    }
+
+    /// The same with `still_m` as the spread below which a target is still (0 turns it off).
+    pub fn with_still(mut self, still_m: f64) -> Self {
+        self.still_m = still_m;
+        self
     }
 
     /// Adds an observation acquired at `t_s`. One that lands [`JUMP_M`] or more from the local
@@ -215,6 +233,25 @@ impl PrincipalAxisPredictor {
     /// Position and velocity predicted at `t_s`.
     pub fn predict(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let (&(t_first, _), &(t_last, _)) = (self.history.front()?, self.history.back()?);
+        // A still target: any fit would only extrapolate the imaging noise (a quadratic
+        // 115 ms ahead of 0.35 s of 26 Hz samples multiplies it ~5×); hold the mean.
+        if self.history.len() >= STILL_MIN_SAMPLES {
+            let n = self.history.len() as f64;
+            let mean = self
+                .history
+                .iter()
+                .fold(Vector3::zeros(), |a, (_, p)| a + p)
+                / n;
+            let var = self
+                .history
+                .iter()
+                .map(|(_, p)| (p - mean).norm_squared())
+                .sum::<f64>()
+                / n;
+            if var.sqrt() < self.still_m {
+                return Some((mean, Vector3::zeros()));
+            }
+        }
         if t_last - t_first < 0.5 * self.axis_window_s || self.history.len() < 8 {
             return self.quadratic.predict(t_s);
         }

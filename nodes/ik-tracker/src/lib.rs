@@ -57,6 +57,14 @@ pub struct Params {
     /// Long window of the predictor (principal axis and across-axis drift), s.
     #[serde(default = "default_axis_window")]
     pub predictor_axis_window_s: f64,
+    /// Observations spreading less than this over the long window (RMS, m) are a still
+    /// target: the prediction is their mean, not an extrapolation of their noise.
+    #[serde(default = "default_still")]
+    pub predictor_still_m: f64,
+    /// Joint speeds are commanded up to this fraction of each limit: below the joint PID's
+    /// speed guard (0.6), so the arm can follow the command and never runs behind it.
+    #[serde(default = "default_speed_fraction")]
+    pub speed_fraction: f64,
     /// Predict this far past the current state's time (the controller's pipeline), s.
     #[serde(default = "default_lookahead")]
     pub lookahead_s: f64,
@@ -100,6 +108,12 @@ fn default_true() -> bool {
 fn default_window() -> f64 {
     beamflow_robots::predict::DEFAULT_WINDOW_S
 }
+fn default_speed_fraction() -> f64 {
+    0.5
+}
+fn default_still() -> f64 {
+    beamflow_robots::predict::DEFAULT_STILL_M
+}
 fn default_axis_window() -> f64 {
     2.0
 }
@@ -134,12 +148,16 @@ impl Params {
         let p: Params = parse_params(value)?;
         if !(p.sad_m >= 0.0
             && p.predictor_window_s > 0.0
+            && p.predictor_still_m >= 0.0
+            && p.speed_fraction > 0.0
+            && p.speed_fraction <= 1.0
             && p.stale_timeout_s > 0.0
             && p.lookahead_s >= 0.0)
         {
             return Err(ParamError::at(
                 "",
-                "sad_m ≥ 0, predictor_window_s > 0, stale_timeout_s > 0, lookahead_s ≥ 0",
+                "sad_m ≥ 0, predictor_window_s > 0, predictor_still_m ≥ 0, 0 < speed_fraction ≤ 1, stale_timeout_s > 0, \
+                 lookahead_s ≥ 0",
             ));
         }
         if !(p.position_gain > 0.0 && p.orientation_gain > 0.0) {
@@ -219,7 +237,8 @@ impl Tracker {
     /// A tracker for `model`.
     pub fn new(model: ArmModel, p: Params) -> Self {
         Self {
-            predictor: PrincipalAxisPredictor::new(p.predictor_window_s, p.predictor_axis_window_s),
+            predictor: PrincipalAxisPredictor::new(p.predictor_window_s, p.predictor_axis_window_s)
+                .with_still(p.predictor_still_m),
             model,
             p,
             ik: None,
@@ -267,6 +286,7 @@ impl Tracker {
             let mut ikp = IkParams::new(q);
             ikp.posture_gain = self.p.posture_gain;
             ikp.limit_margin_rad = self.p.limit_margin_deg.to_radians();
+            ikp.speed_fraction = self.p.speed_fraction;
             self.ik = Some(RateIk::new(ikp));
         }
 

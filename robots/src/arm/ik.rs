@@ -59,6 +59,8 @@ pub struct IkParams {
     pub posture_gain: f64,
     /// Posture the null space pulls toward, rad.
     pub q_rest: JVec,
+    /// Joint speeds are scaled to this fraction of each joint's limit (1: the limit itself).
+    pub speed_fraction: f64,
     /// Joints are kept this far inside their position limits, rad.
     pub limit_margin_rad: f64,
 }
@@ -74,6 +76,7 @@ impl IkParams {
             posture_gain: 1.0,
             q_rest,
             limit_margin_rad: 5f64.to_radians(),
+            speed_fraction: 1.0,
         }
     }
 }
@@ -209,8 +212,9 @@ impl RateIk {
                 scale = 0.0;
                 continue;
             }
-            if v.abs() > l.velocity_rad_s {
-                scale = scale.min(l.velocity_rad_s / v.abs());
+            let vmax = l.velocity_rad_s * p.speed_fraction;
+            if v.abs() > vmax {
+                scale = scale.min(vmax / v.abs());
                 velocity_limited = true;
             }
             let room = if v > 0.0 {
