@@ -233,28 +233,6 @@ impl PrincipalAxisPredictor {
     /// Position and velocity predicted at `t_s`.
     pub fn predict(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let (&(t_first, _), &(t_last, _)) = (self.history.front()?, self.history.back()?);
-        // A still target: any fit would only extrapolate the imaging noise (a quadratic
-        // 115 ms ahead of 0.35 s of 26 Hz samples multiplies it ~5×); hold the mean.
-        if self.history.len() >= STILL_MIN_SAMPLES {
-            let n = self.history.len() as f64;
-            let mean = self
-                .history
-                .iter()
-                .fold(Vector3::zeros(), |a, (_, p)| a + p)
-                / n;
-            let var = self
-                .history
-                .iter()
-                .map(|(_, p)| (p - mean).norm_squared())
-                .sum::<f64>()
-                / n;
-            if var.sqrt() < self.still_m {
-                return Some((mean, Vector3::zeros()));
-            }
-        }
-        if t_last - t_first < 0.5 * self.axis_window_s || self.history.len() < 8 {
-            return self.quadratic.predict(t_s);
-        }
         let n = self.history.len() as f64;
         let mean = self
             .history
@@ -265,14 +243,22 @@ impl PrincipalAxisPredictor {
             let d = p - mean;
             a + d * d.transpose()
         }) / n;
+        // A still target: any fit would only extrapolate the imaging noise (a quadratic
+        // 115 ms ahead of 0.35 s of 26 Hz samples multiplies it ~5×); hold the mean.
+        if self.history.len() >= STILL_MIN_SAMPLES && cov.trace().sqrt() < self.still_m {
+            return Some((mean, Vector3::zeros()));
+        }
+        if t_last - t_first < 0.5 * self.axis_window_s || self.history.len() < 8 {
+            return self.quadratic.predict(t_s);
+        }
         let eig = cov.symmetric_eigen();
         let (k, top) = eig
             .eigenvalues
             .iter()
             .enumerate()
             .fold((0, f64::MIN), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
-        // Only for motion that really is along one axis (variance ≥ 10× any other's): a circle
-        // or a still target falls back to the plain quadratic.
+        // Only for motion that really is along one axis (variance ≥ DOMINANCE× any other's): a
+        // circle falls back to the plain quadratic.
         let second = eig
             .eigenvalues
             .iter()

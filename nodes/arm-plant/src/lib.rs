@@ -15,7 +15,6 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use beamflow_kit::zenoh::Wait;
 use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointEffort, JointState, Message};
@@ -252,19 +251,6 @@ beamflow_kit::kind_entry_points!(Params, run_node);
 /// launcher's `--for` in simulated time listens there, not to the 1 kHz state).
 const CLOCK_DECIMATION: u64 = 100;
 
-async fn publish_clock(node: &Node, stamp_ns: u64) {
-    let key = format!("{}/@beamflow/{}/clock", node.env().namespace, node.id());
-    let mut state = JointState {
-        header: Header::new(stamp_ns, "world"),
-        ..Default::default()
-    };
-    state.header.seq = stamp_ns;
-    if let Ok(bytes) = beamflow_messages::encode(&state) {
-        let encoding = format!("{};{}", beamflow_messages::MEDIA_TYPE, JointState::SCHEMA);
-        let _ = node.session().put(key, bytes).encoding(encoding).await;
-    }
-}
-
 fn percentile(sorted: &[u32], p: f64) -> u32 {
     if sorted.is_empty() {
         return 0;
@@ -300,6 +286,25 @@ impl ClockOut {
                 .put(&self.key, bytes)
                 .encoding(self.encoding.as_str())
                 .wait();
+        }
+    }
+}
+
+/// The answer to the current realtime tick, filled by the effort callback.
+struct RealtimeSlot {
+    expect_stamp: u64,
+    sent: Instant,
+    answer: Option<JointEffort>,
+    latency_us: u32,
+}
+
+impl Default for RealtimeSlot {
+    fn default() -> Self {
+        Self {
+            expect_stamp: u64::MAX,
+            sent: Instant::now(),
+            answer: None,
+            latency_us: 0,
         }
     }
 }
@@ -373,8 +378,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             })?,
         None => JVec::zeros(),
     };
-    let mut plant = ArmPlant::new(model, q0, p.friction_nms_rad, p.dt_s, p.reject_factor);
-    let mut state_out = node.output::<JointState>("state").await?;
+    let plant = ArmPlant::new(model, q0, p.friction_nms_rad, p.dt_s, p.reject_factor);
+    let state_out = node.output::<JointState>("state").await?;
     let stop = node.shutdown().clone();
     let dt_ns = (p.dt_s * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(p.effort_timeout_ms * 1e-3);
@@ -393,15 +398,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             latencies_us: Vec::new(),
             failed: None,
         }));
-        let s = stepper.clone();
         let _effort_in = node
-            .input_callback::<JointEffort, _>("effort", move |e| {
-                if let Ok(mut s) = s.lock() {
-                    s.on_effort(&e);
-                }
+            .input_into("effort", &stepper, |s: &mut Lockstep, e: JointEffort| {
+                s.on_effort(&e)
             })
-            .await?
-            .with_context(|| format!("node `{}`: input `effort` is not wired", node.id()))?;
+            .await?;
         // Start-up: offer state 0 until the controller answers it; then the effort callback
         // drives the ticks and this task only watches for missed answers.
         let deadline = Instant::now() + Duration::from_secs_f64(p.startup_timeout_s);
@@ -442,44 +443,72 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         s.stopped = true;
         (s.plant.counters, s.k, std::mem::take(&mut s.latencies_us))
     } else {
-        let mut effort_in = node.input::<JointEffort>("effort").await?;
-        let mut latencies_us: Vec<u32> = Vec::new();
-        let mut k: u64 = 0;
-        let t0 = Instant::now();
-        let tick = Duration::from_secs_f64(p.dt_s / p.speed);
-        loop {
-            let stamp = k * dt_ns;
-            let mut s = plant.state_message(k);
-            let sent = Instant::now();
-            state_out.publish(&mut s).await?;
-            if k.is_multiple_of(CLOCK_DECIMATION) {
-                publish_clock(&node, stamp).await;
-            }
-            let deadline = t0 + tick * (k as u32 + 1);
-            let mut answered = false;
-            loop {
-                match tokio::time::timeout_at(deadline.into(), effort_in.recv()).await {
-                    Ok(Some(e)) => {
-                        if e.header.stamp_ns == stamp {
-                            answered = plant.command(&e) || answered;
-                            latencies_us
-                                .push(sent.elapsed().as_micros().min(u32::MAX as u128) as u32);
-                        }
-                    }
-                    Ok(None) => return Ok(()),
-                    Err(_) => break,
+        // Realtime: a dedicated thread paces the ticks with the OS's high-resolution sleep
+        // (tokio's timers have a 1 ms grain: at 1 kHz they made every deadline a coin toss),
+        // and the effort callback drops each tick's answer into a slot.
+        let slot = Arc::new(Mutex::new(RealtimeSlot::default()));
+        let _effort_in = node
+            .input_into("effort", &slot, |s: &mut RealtimeSlot, e: JointEffort| {
+                if e.header.stamp_ns == s.expect_stamp && s.answer.is_none() {
+                    s.latency_us = s.sent.elapsed().as_micros().min(u32::MAX as u128) as u32;
+                    s.answer = Some(e);
                 }
-            }
-            if !answered {
-                plant.counters.missed += 1;
-            }
-            plant.step();
-            k += 1;
-            if stop.is_set() {
-                break;
-            }
-        }
-        (plant.counters, k, latencies_us)
+            })
+            .await?;
+        let clock = ClockOut::new(&node);
+        let tick_ns = (p.dt_s / p.speed * 1e9).round() as u64;
+        let stop_flag = stop.clone();
+        let ticker =
+            std::thread::spawn(move || -> anyhow::Result<(PlantCounters, u64, Vec<u32>)> {
+                let mut plant = plant;
+                let mut state_out = state_out;
+                let mut latencies_us: Vec<u32> = Vec::new();
+                let mut k: u64 = 0;
+                let t0 = Instant::now();
+                loop {
+                    let stamp = k * dt_ns;
+                    let mut st = plant.state_message(k);
+                    {
+                        let mut s = slot.lock().map_err(|_| anyhow::anyhow!("slot poisoned"))?;
+                        s.expect_stamp = stamp;
+                        s.answer = None;
+                        s.sent = Instant::now();
+                    }
+                    state_out.publish_now(&mut st)?;
+                    if k.is_multiple_of(CLOCK_DECIMATION) {
+                        clock.publish(stamp);
+                    }
+                    let deadline = t0 + Duration::from_nanos(tick_ns * (k + 1));
+                    let now = Instant::now();
+                    if deadline > now {
+                        std::thread::sleep(deadline - now);
+                    }
+                    let answer = {
+                        let mut s = slot.lock().map_err(|_| anyhow::anyhow!("slot poisoned"))?;
+                        s.expect_stamp = u64::MAX;
+                        s.answer.take().map(|e| (e, s.latency_us))
+                    };
+                    match answer {
+                        Some((e, us)) => {
+                            latencies_us.push(us);
+                            if !plant.command(&e) {
+                                plant.counters.missed += 1;
+                            }
+                        }
+                        None => plant.counters.missed += 1,
+                    }
+                    plant.step();
+                    k += 1;
+                    if stop_flag.is_set() {
+                        break;
+                    }
+                }
+                Ok((plant.counters, k, latencies_us))
+            });
+        stop.wait().await;
+        ticker
+            .join()
+            .map_err(|_| anyhow::anyhow!("the realtime ticker panicked"))??
     };
 
     let wall_s = started.elapsed().as_secs_f64();

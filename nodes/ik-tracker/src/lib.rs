@@ -26,7 +26,6 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::Context;
 use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{
     Header, JointSetpoint, JointState, Message, Target, TrackingCode, TrackingStatus,
@@ -556,33 +555,22 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         last_state_ns: 0,
         failed: None,
     }));
-    let i = io.clone();
     let _target_in = node
-        .input_callback::<Target, _>("target", move |t| {
-            if let Ok(mut io) = i.lock() {
-                let now = io.last_state_ns;
-                io.tracker.observe(&t, now);
-            }
-        })
-        .await?
-        .with_context(|| format!("node `{}`: input `target` is not wired", node.id()))?;
-    let i = io.clone();
-    let _truth_in = node
-        .input_callback::<Target, _>("truth", move |t| {
-            if let Ok(mut io) = i.lock() {
-                io.tracker.truth(t);
-            }
+        .input_into("target", &io, |io: &mut TrackerIo, t: Target| {
+            let now = io.last_state_ns;
+            io.tracker.observe(&t, now);
         })
         .await?;
-    let i = io.clone();
-    let _state_in = node
-        .input_callback::<JointState, _>("state", move |s| {
-            if let Ok(mut io) = i.lock() {
-                io.on_state(&s);
-            }
+    let _truth_in = node
+        .input_into_opt("truth", &io, |io: &mut TrackerIo, t: Target| {
+            io.tracker.truth(t)
         })
-        .await?
-        .with_context(|| format!("node `{}`: input `state` is not wired", node.id()))?;
+        .await?;
+    let _state_in = node
+        .input_into("state", &io, |io: &mut TrackerIo, s: JointState| {
+            io.on_state(&s)
+        })
+        .await?;
     let stop = node.shutdown().clone();
     loop {
         tokio::select! {

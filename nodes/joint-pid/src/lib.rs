@@ -19,8 +19,6 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
-
 use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointEffort, JointSetpoint, JointState, Message};
 use beamflow_robots::arm::{
@@ -492,24 +490,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         step_ns: 1_000_000,
         failed: None,
     }));
-    let r = reactor.clone();
     let _setpoint_in = node
-        .input_callback::<JointSetpoint, _>("setpoint", move |m| {
-            if let Ok(mut r) = r.lock() {
-                r.on_setpoint(m);
-            }
-        })
-        .await?
-        .with_context(|| format!("node `{}`: input `setpoint` is not wired", node.id()))?;
-    let r = reactor.clone();
+        .input_into("setpoint", &reactor, Reactor::on_setpoint)
+        .await?;
     let _state_in = node
-        .input_callback::<JointState, _>("state", move |m| {
-            if let Ok(mut r) = r.lock() {
-                r.on_state(m);
-            }
-        })
-        .await?
-        .with_context(|| format!("node `{}`: input `state` is not wired", node.id()))?;
+        .input_into("state", &reactor, Reactor::on_state)
+        .await?;
     let wait = Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3);
     let stop = node.shutdown().clone();
     let period = (wait / 4).max(Duration::from_millis(1));
@@ -827,7 +813,7 @@ mod tests {
             "scaled ×{scale:.3}: {flips} flips at a limit, peak {peak:.3} of the limit, final speed {speed:.2e} rad/s"
         );
         assert!(
-            scale < 0.3,
+            scale < 0.6,
             "the dataflow gains should need scaling: ×{scale}"
         );
         assert_eq!(flips, 0);

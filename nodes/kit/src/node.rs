@@ -155,6 +155,45 @@ impl Node {
         Ok(Some(CallbackInput::new(subscriber, counters)))
     }
 
+    /// [`Node::input_callback`] for a wired port whose samples update `shared`: `on_sample`
+    /// runs with `shared` locked. A poisoned lock (a panic in an earlier call) drops the sample.
+    pub async fn input_into<M, T, F>(
+        &self,
+        port: &str,
+        shared: &Arc<Mutex<T>>,
+        on_sample: F,
+    ) -> anyhow::Result<CallbackInput>
+    where
+        M: Message + 'static,
+        T: Send + 'static,
+        F: Fn(&mut T, M) + Send + 'static,
+    {
+        self.input_into_opt(port, shared, on_sample)
+            .await?
+            .with_context(|| format!("node `{}`: input `{port}` is not wired", self.env.id))
+    }
+
+    /// [`Node::input_into`] for a port that may be unwired (`None`).
+    pub async fn input_into_opt<M, T, F>(
+        &self,
+        port: &str,
+        shared: &Arc<Mutex<T>>,
+        on_sample: F,
+    ) -> anyhow::Result<Option<CallbackInput>>
+    where
+        M: Message + 'static,
+        T: Send + 'static,
+        F: Fn(&mut T, M) + Send + 'static,
+    {
+        let shared = shared.clone();
+        self.input_callback::<M, _>(port, move |m| {
+            if let Ok(mut t) = shared.lock() {
+                on_sample(&mut t, m);
+            }
+        })
+        .await
+    }
+
     /// Opens input `port`, which must be wired.
     pub async fn input<M: Message>(&self, port: &str) -> anyhow::Result<Input<M>> {
         self.input_opt(port)
