@@ -13,8 +13,7 @@ nodes:
   - id: plant
     node: arm-plant
     params:
-      model: &model models/lbr-iiwa-report.yaml   # or models/lbr-iiwa7-r800.urdf (see dataflows/tracking.yaml)
-      q0_deg: [0, 30, -45, 0, 75, 0]
+      model: &model models/lbr-iiwa-report.yaml   # or models/lbr-iiwa7.yaml (the 7-DOF iiwa 7)
       time: lockstep
       summary_path: out/plant-summary.json
     inputs:
@@ -23,9 +22,8 @@ nodes:
     node: joint-pid
     params:
       model: *model
-      kp: [38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0]
-      ki: [77853.8, 124110.2, 32877.2, 1386.8, 1313.4, 144.0]
-      kd: [778.538, 1241.102, 328.773, 13.867, 13.133, 1.44]
+      omega_rad_s: 100           # gains tuned from the model (nodes/joint-pid/README.md)
+      integral_zero_rad_s: 2
     inputs:
       state: plant/state
       setpoint: tracker/setpoint

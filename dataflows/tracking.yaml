@@ -3,18 +3,17 @@
 #
 #   cargo run --release -- run dataflows/tracking.yaml            (20 s of simulated time)
 #
-# The report's 6-DOF arm by default. For the real 7-DOF iiwa, switch the `model` anchor below to
-# ../models/lbr-iiwa7-r800.urdf (and q0_deg, kp/ki/kd to the commented 7-joint lines).
+# The report's 6-DOF arm by default. The real 7-DOF iiwa 7 R800 is a one-line switch: set the
+# `model` anchor below to ../models/lbr-iiwa7.yaml. Each model gives its start pose (`home`),
+# and the PID tunes its gains from the model's mass matrix there.
 namespace: tracking
 duration: 20s
 nodes:
   - id: plant
     node: arm-plant
     params:
-      model: &model ../models/lbr-iiwa-report.yaml
-      q0_deg: [0, 30, -45, 0, 75, 0]          # the report's start pose
-      # q0_deg: [0, 30, 0, -60, 0, 60, 0]     # iiwa 7
-      time: lockstep
+      model: &model ../models/lbr-iiwa-report.yaml   # or ../models/lbr-iiwa7.yaml
+      time: lockstep                           # starts at the model's home pose
       summary_path: plant-summary.json
     inputs:
       effort: pid/effort
@@ -22,17 +21,12 @@ nodes:
     node: joint-pid
     params:
       model: *model
-      # ω_n = 100 rad/s, ζ = 1 on M's diagonal at the start pose (kp = Iω², kd = 2Iω), integral
-      # zero at 2 rad/s. The PID scales the PD part down each tick to keep its sampled loop
-      # stable on the coupled arm (about ×0.45 here), and feeds the model's inverse dynamics
-      # forward (nodes/joint-pid/README.md).
-      kp: [38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0]
-      ki: [77853.8, 124110.2, 32877.2, 1386.8, 1313.4, 144.0]
-      kd: [778.538, 1241.102, 328.773, 13.867, 13.133, 1.44]
-      # iiwa 7:
-      # kp: [18650.27, 31294.66, 5170.28, 6405.72, 154.0, 98.62, 4.06]
-      # ki: [37300.5, 62589.3, 10340.6, 12811.4, 308.0, 197.2, 8.1]
-      # kd: [373.0055, 625.8932, 103.4056, 128.1145, 3.0801, 1.9724, 0.0812]
+      # Gains tuned from the model: ω_n = 100 rad/s, ζ = 1 on M's diagonal at the home pose
+      # (kp = Iω², kd = 2Iω), integral zero at 2 rad/s; or list kp, ki, kd per joint. The PID
+      # scales its loop down each tick to keep it stable on the coupled arm (about ×0.45 here)
+      # and feeds the model's inverse dynamics forward (nodes/joint-pid/README.md).
+      omega_rad_s: 100
+      integral_zero_rad_s: 2
     inputs:
       state: plant/state
       setpoint: tracker/setpoint

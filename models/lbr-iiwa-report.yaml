@@ -32,3 +32,6 @@ joints:
 # The tool (linac) frame: the report's tool frame has its origin at the X-ray source with z along
 # the beam; it is DH frame 7.
 tool: { xyz: [0, 0, 0], rpy: [0, 0, 0] }
+# The start pose of the tracking dataflows (the report's, with the locked joint 3 left out); the
+# plant starts here unless its `q0_deg` says otherwise.
+home: [0, 30, -45, 0, 75, 0]

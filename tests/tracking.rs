@@ -288,3 +288,19 @@ fn a_200_mm_target_jump_is_caught_within_limits_and_without_overshoot() {
         assert!(v["max_speed_fraction_of_limit"].as_f64().expect("f") <= 1.0);
     }
 }
+
+#[test]
+fn the_7_dof_iiwa_is_a_one_line_switch_and_meets_the_same_bar() {
+    // The only edit: the `model` anchor (the plant starts at the model's home pose and the PID
+    // tunes its gains from the model).
+    let s = Scratch::new();
+    let v = run_tracking(&s, "iiwa7", 30, |t| {
+        let switched = t.replacen("models/lbr-iiwa-report.yaml", "models/lbr-iiwa7.yaml", 1);
+        assert_ne!(switched, t, "the model line moved");
+        switched
+    });
+    println!("iiwa 7: {}", v["error_to_truth_mm"]);
+    assert_eq!(v["limit_violations"], 0, "{v}");
+    assert!(mm(&v, "rms") <= 0.5, "RMS {} mm", mm(&v, "rms"));
+    assert!(mm(&v, "p95") <= 1.0, "p95 {} mm", mm(&v, "p95"));
+}

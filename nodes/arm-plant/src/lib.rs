@@ -376,7 +376,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                     model.dof()
                 )
             })?,
-        None => JVec::zeros(),
+        // The description's home pose, else all zeros.
+        None => model
+            .home_rad
+            .as_deref()
+            .and_then(|h| model.jvec(h))
+            .unwrap_or_else(JVec::zeros),
     };
     let plant = ArmPlant::new(model, q0, p.friction_nms_rad, p.dt_s, p.reject_factor);
     let state_out = node.output::<JointState>("state").await?;

@@ -32,12 +32,23 @@ use serde::Deserialize;
 pub struct Params {
     /// Arm description (relative to the dataflow file's folder).
     pub model: String,
-    /// Proportional gains, N·m/rad, one per joint.
+    /// Proportional gains, N·m/rad, one per joint. Leave `kp`, `ki` and `kd` out to have them
+    /// tuned from the model (see `omega_rad_s`).
+    #[serde(default)]
     pub kp: Vec<f64>,
     /// Integral gains, N·m/(rad·s).
+    #[serde(default)]
     pub ki: Vec<f64>,
     /// Derivative gains, N·m·s/rad.
+    #[serde(default)]
     pub kd: Vec<f64>,
+    /// Tuning without explicit gains: natural frequency on the diagonal of M at the model's
+    /// home pose, kp = M_ii ω², kd = 2 M_ii ω (critically damped), rad/s.
+    #[serde(default = "default_omega")]
+    pub omega_rad_s: f64,
+    /// Tuning without explicit gains: the integrator's zero, ki = kp · this, rad/s.
+    #[serde(default = "default_integral_zero")]
+    pub integral_zero_rad_s: f64,
     /// Bound of the integral term, as a fraction of each torque limit.
     #[serde(default = "default_i_fraction")]
     pub integral_limit_fraction: f64,
@@ -58,6 +69,12 @@ pub struct Params {
     pub lockstep: bool,
 }
 
+fn default_omega() -> f64 {
+    100.0
+}
+fn default_integral_zero() -> f64 {
+    2.0
+}
 fn default_i_fraction() -> f64 {
     0.2
 }
@@ -75,6 +92,16 @@ impl Params {
     /// Parses and range-checks (gain lengths are checked against the model when it loads).
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
         let p: Params = parse_params(value)?;
+        if !(p.omega_rad_s.is_finite()
+            && p.omega_rad_s > 0.0
+            && p.integral_zero_rad_s.is_finite()
+            && p.integral_zero_rad_s >= 0.0)
+        {
+            return Err(ParamError::at(
+                "omega_rad_s",
+                "omega_rad_s must be > 0 and integral_zero_rad_s ≥ 0",
+            ));
+        }
         for (name, g) in [("kp", &p.kp), ("ki", &p.ki), ("kd", &p.kd)] {
             if g.iter().any(|v| !v.is_finite() || *v < 0.0) {
                 return Err(ParamError::at(name, "gains must be finite and ≥ 0"));
@@ -154,17 +181,22 @@ impl JointPid {
     /// A controller for `model` with `params` (gains must have one value per joint).
     pub fn new(model: ArmModel, params: &Params) -> Result<Self, String> {
         let n = model.dof();
-        if params.kp.len() != n {
-            return Err(format!(
-                "{} gains per term for a {n}-joint model",
-                params.kp.len()
-            ));
-        }
-        let g = |v: &[f64]| model.jvec(v).unwrap_or_default();
+        let (kp, ki, kd) = if params.kp.is_empty() {
+            Self::tuned_gains(&model, params.omega_rad_s, params.integral_zero_rad_s)
+        } else {
+            if params.kp.len() != n {
+                return Err(format!(
+                    "{} gains per term for a {n}-joint model",
+                    params.kp.len()
+                ));
+            }
+            let g = |v: &[f64]| model.jvec(v).unwrap_or_default();
+            (g(&params.kp), g(&params.ki), g(&params.kd))
+        };
         Ok(Self {
-            kp: g(&params.kp),
-            ki: g(&params.ki),
-            kd: g(&params.kd),
+            kp,
+            ki,
+            kd,
             i_limit: model.effort_limits() * params.integral_limit_fraction,
             gravity_ff: params.gravity_feedforward,
             dynamics_ff: params.dynamics_feedforward,
@@ -181,6 +213,25 @@ impl JointPid {
             period_s: 1e-3,
             model,
         })
+    }
+
+    /// Gains tuned on the diagonal of M at the model's home pose (zeros if it has none):
+    /// kp = M_ii ω², kd = 2 M_ii ω, ki = kp · z. The stability scale then bounds them on the coupled
+    /// arm (see [`JointPid::damping_scale`]).
+    pub fn tuned_gains(model: &ArmModel, omega: f64, z: f64) -> (JVec, JVec, JVec) {
+        let home = model
+            .home_rad
+            .as_deref()
+            .and_then(|h| model.jvec(h))
+            .unwrap_or_else(JVec::zeros);
+        let m = mass_matrix(model, &home);
+        let (mut kp, mut ki, mut kd) = (JVec::zeros(), JVec::zeros(), JVec::zeros());
+        for i in 0..model.dof() {
+            kp[i] = m[(i, i)] * omega * omega;
+            kd[i] = 2.0 * m[(i, i)] * omega;
+            ki[i] = kp[i] * z;
+        }
+        (kp, ki, kd)
     }
 
     /// The factor (≤ 1) on the PD gains that keeps the sampled velocity loop stable at `q`.
@@ -548,6 +599,8 @@ mod tests {
             setpoint_timeout_s: 0.1,
             lockstep_wait_ms: 100.0,
             lockstep: true,
+            omega_rad_s: 100.0,
+            integral_zero_rad_s: 2.0,
         }
     }
 
@@ -825,6 +878,22 @@ mod tests {
             flips > 100,
             "unscaled gains did not chatter ({flips} flips)"
         );
+    }
+
+    /// Tuned from the model at its home pose, the gains are the ones the dataflows used to list
+    /// (computed the same way by hand): ω = 100 rad/s, integral zero at 2 rad/s.
+    #[test]
+    fn tuned_gains_follow_the_mass_matrix_at_home() {
+        let m = model();
+        assert_eq!(m.home_rad.as_ref().map(Vec::len), Some(6));
+        let (kp, ki, kd) = JointPid::tuned_gains(&m, 100.0, 2.0);
+        let listed_kp = [38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0];
+        let listed_kd = [778.538, 1241.102, 328.773, 13.867, 13.133, 1.44];
+        for i in 0..6 {
+            assert!((kp[i] - listed_kp[i]).abs() < 0.1, "kp[{i}] {}", kp[i]);
+            assert!((kd[i] - listed_kd[i]).abs() < 0.01, "kd[{i}] {}", kd[i]);
+            assert!((ki[i] - 2.0 * kp[i]).abs() < 1e-9);
+        }
     }
 
     mod beamflow_node_arm_plant_like {

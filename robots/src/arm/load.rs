@@ -72,6 +72,7 @@ fn merge(
         joints,
         last_from_tool: acc.compose(&tool),
         gravity_m_s2,
+        home_rad: None,
     }
 }
 
@@ -96,6 +97,9 @@ struct DhFile {
     joints: Vec<DhJoint>,
     #[serde(default)]
     tool: DhTool,
+    /// A start pose for the moving joints, in `angle_unit`.
+    #[serde(default)]
+    home: Option<Vec<f64>>,
 }
 
 fn default_gravity() -> f64 {
@@ -230,13 +234,14 @@ pub fn parse_dh_yaml(text: &str, file: &str) -> Result<ArmModel, ModelError> {
         f.tool.xyz.map(|v| v * length),
         f.tool.rpy.map(|v| v * angle),
     ));
-    let model = merge(
+    let mut model = merge(
         f.name,
         f.source,
         raws,
         tool,
         Vector3::new(0.0, 0.0, -f.gravity_m_s2),
     );
+    model.home_rad = f.home.map(|h| h.iter().map(|v| v * angle).collect());
     model.validate(file)?;
     Ok(model)
 }
@@ -371,7 +376,43 @@ pub fn parse_urdf(text: &str, file: &str, tip: Option<&str>) -> Result<ArmModel,
     Ok(model)
 }
 
-/// Loads a description file: `.yaml`/`.yml` (standard DH) or `.urdf`.
+/// An arm profile: a URDF (relative to the profile) and what URDF has no place for.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Profile {
+    /// The URDF file.
+    urdf: String,
+    /// Tip link, if the URDF has more than one leaf.
+    #[serde(default)]
+    tip: Option<String>,
+    /// A start pose for the moving joints, degrees.
+    #[serde(default)]
+    home_deg: Option<Vec<f64>>,
+}
+
+fn load_profile(path: &Path, text: &str, file: &str) -> Result<ArmModel, ModelError> {
+    let p: Profile = serde_yaml_ng::from_str(text).map_err(|e| ModelError {
+        file: file.to_owned(),
+        joint: None,
+        problem: e.to_string(),
+    })?;
+    let urdf = path.parent().unwrap_or(Path::new(".")).join(&p.urdf);
+    let urdf_file = urdf.display().to_string();
+    let urdf_text = std::fs::read_to_string(&urdf).map_err(|e| ModelError {
+        file: file.to_owned(),
+        joint: None,
+        problem: format!("urdf `{urdf_file}`: cannot read: {e}"),
+    })?;
+    let mut model = parse_urdf(&urdf_text, &urdf_file, p.tip.as_deref())?;
+    model.home_rad = p
+        .home_deg
+        .map(|h| h.iter().map(|v| v.to_radians()).collect());
+    model.validate(file)?;
+    Ok(model)
+}
+
+/// Loads an arm description by its extension: `.yaml` standard DH (or an arm profile, a YAML
+/// naming a `urdf:` file and its `home_deg`), `.urdf` URDF.
 pub fn load_model(path: &Path) -> Result<ArmModel, ModelError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| ModelError {
@@ -380,6 +421,9 @@ pub fn load_model(path: &Path) -> Result<ArmModel, ModelError> {
         problem: format!("cannot read: {e}"),
     })?;
     match path.extension().and_then(|e| e.to_str()) {
+        Some("yaml" | "yml") if text.lines().any(|l| l.starts_with("urdf:")) => {
+            load_profile(path, &text, &file)
+        }
         Some("yaml" | "yml") => parse_dh_yaml(&text, &file),
         Some("urdf") => parse_urdf(&text, &file, None),
         _ => Err(ModelError {

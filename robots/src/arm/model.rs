@@ -193,6 +193,8 @@ pub struct ArmModel {
     pub last_from_tool: Pose,
     /// Gravity in the world frame, m/s².
     pub gravity_m_s2: Vector3<f64>,
+    /// The start ("home") pose the description suggests, rad, if it gives one.
+    pub home_rad: Option<Vec<f64>>,
 }
 
 /// A description that cannot be loaded: names the file, the joint and the problem.
@@ -279,6 +281,26 @@ impl ArmModel {
                     self.joints.len()
                 ),
             ));
+        }
+        if let Some(home) = &self.home_rad {
+            if home.len() != self.joints.len() {
+                return Err(err(
+                    None,
+                    format!(
+                        "home has {} values for {} moving joints",
+                        home.len(),
+                        self.joints.len()
+                    ),
+                ));
+            }
+            for (j, q) in self.joints.iter().zip(home) {
+                if !(q.is_finite() && *q >= j.limits.lower_rad && *q <= j.limits.upper_rad) {
+                    return Err(err(
+                        Some(&j.name),
+                        format!("home {q} rad is outside the limits"),
+                    ));
+                }
+            }
         }
         for j in &self.joints {
             let n = Some(j.name.as_str());
