@@ -7,6 +7,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_ik_tracker::SPEC,
     &beamflow_node_joint_pid::SPEC,
     &beamflow_node_arm_plant::SPEC,
+    &beamflow_node_rerun_mirror::SPEC,
 ];
 
 /// Every built-in kind.

@@ -1,0 +1,193 @@
+//! End to end: the tracking dataflow with a `rerun-mirror` node saving a `.rrd`, read back with
+//! the `rerun` CLI of `rerun-sdk==0.36.3` (`./scripts/test` installs it in its venv and sets
+//! `BEAMFLOW_RERUN`). A schema the mirror does not know, published by the test itself, must show
+//! up too.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use common::*;
+
+fn rerun_cli() -> String {
+    let rerun = std::env::var("BEAMFLOW_RERUN").unwrap_or_else(|_| "rerun".to_owned());
+    let ok = Command::new(&rerun)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        ok,
+        "`{rerun}` is not a rerun CLI: run the tests with ./scripts/test, which installs \
+         rerun-sdk==0.36.3 (tests/python-requirements.txt) in a venv, or set BEAMFLOW_RERUN"
+    );
+    rerun
+}
+
+/// Rows per entity path, from `rerun rrd print` (one line per chunk).
+fn rows_per_entity(rerun: &str, rrd: &Path) -> BTreeMap<String, u64> {
+    let out = Command::new(rerun)
+        .args(["rrd", "print"])
+        .arg(rrd)
+        .output()
+        .expect("rerun rrd print");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut rows = BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        // Chunk(chunk_…) with 5 rows (968 B) - /a/b - data columns: [Scalars:scalars]
+        let Some(rest) = line.strip_prefix("Chunk(") else {
+            continue;
+        };
+        let n: u64 = rest
+            .split(" with ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("rows in `{line}`"));
+        let entity = rest
+            .split(" - ")
+            .nth(1)
+            .unwrap_or_else(|| panic!("entity in `{line}`"))
+            .to_owned();
+        *rows.entry(entity).or_insert(0) += n;
+    }
+    rows
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
+    let rerun = rerun_cli();
+    let s = Scratch::new();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("dataflows/tracking.yaml")).expect("yaml");
+    let text = text.replace("../models/", &format!("{}/models/", root.display()));
+    let rrd = s.path("run.rrd");
+    let summary_path = s.path("mirror-summary.json");
+    let file = s.write(
+        "flow.yaml",
+        &format!(
+            "{text}  - id: mirror\n    node: rerun-mirror\n    params:\n      sink: {{ save: \"{}\" }}\n      model: \"{}/models/lbr-iiwa-report.yaml\"\n      draw_hz: 50\n      summary_path: \"{}\"\n",
+            rrd.display(),
+            root.display(),
+            summary_path.display()
+        ),
+    );
+    let mut run = Running::start(&file, &["--for", "5s", "--timeout", "300s"]);
+    let session = join_scope(&run.endpoint()).await;
+    // Once the mirror publishes its stats it is subscribed: publish a schema it does not know.
+    let mirror_stats = session
+        .declare_subscriber("tracking/@beamflow/mirror/stats")
+        .await
+        .expect("sub");
+    tokio::time::timeout(Duration::from_secs(60), mirror_stats.recv_async())
+        .await
+        .expect("mirror stats")
+        .expect("sample");
+    for _ in 0..7 {
+        session
+            .put("tracking/acme/thing", b"\xa1\x61x\x01".to_vec())
+            .encoding("application/cbor;acme/Thing/v1")
+            .await
+            .expect("put");
+    }
+    let code = tokio::task::spawn_blocking(move || {
+        let code = run.wait(Duration::from_secs(300));
+        (code, run.stdout(), run.stderr())
+    })
+    .await
+    .expect("join");
+    assert_eq!(code.0, Some(0), "{}", code.2);
+    let stdout = code.1;
+    assert!(stdout.contains("rerun-mirror: saved to"), "{stdout}");
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary_path).expect("summary"))
+            .expect("json");
+    let keys = &summary["keys"];
+    let count = |key: &str, what: &str| keys[key][what].as_u64().unwrap_or(0);
+    let rows = rows_per_entity(&rerun, &rrd);
+    println!("mirror: {} entity paths; counts {keys}", rows.len());
+
+    // The layout: the arm in 3-D, the beam, per-joint series, targets with trails, tracking
+    // series and its log, the nodes' stats, and the unknown schema.
+    for entity in [
+        "/plant/state/arm/links",
+        "/plant/state/arm/joints",
+        "/plant/state/arm/tool",
+        "/plant/state/arm/beam",
+        "/plant/state/arm/beam_path",
+        "/plant/state/joints/theta1/position",
+        "/plant/state/joints/theta7/torque",
+        "/tracker/setpoint/joints/theta2/velocity",
+        "/pid/effort/joints/theta4/effort",
+        "/target/truth/point",
+        "/target/observed/trail",
+        "/tracker/status/error_mm",
+        "/tracker/status/error_to_truth_mm",
+        "/tracker/status/log",
+        "/stats/plant/state/published",
+        "/acme/thing",
+    ] {
+        assert!(
+            rows.contains_key(entity),
+            "{entity} missing from {:?}",
+            rows.keys()
+        );
+    }
+    // Rows per stream: each drawn sample is one row of each of its entities.
+    assert_eq!(
+        rows["/plant/state/arm/links"],
+        count("tracking/plant/state", "drawn")
+    );
+    assert_eq!(
+        rows["/plant/state/joints/theta1/position"],
+        count("tracking/plant/state", "drawn")
+    );
+    assert_eq!(
+        rows["/target/observed/point"],
+        count("tracking/target/observed", "received")
+    );
+    assert_eq!(rows["/acme/thing"], 7);
+    assert_eq!(count("tracking/acme/thing", "received"), 7);
+    // Decimation: 1 kHz state drawn at 50 Hz of simulated time over ~5 s.
+    let drawn = count("tracking/plant/state", "drawn");
+    let received = count("tracking/plant/state", "received");
+    assert!((245..=255).contains(&drawn), "drawn {drawn}");
+    assert!(received >= 4_900, "received {received}");
+    // The publishers' own counts (the launcher's table): the mirror saw each sample once.
+    let published = |line_key: &str| -> u64 {
+        stdout
+            .lines()
+            .find_map(|l| {
+                l.split(';')
+                    .find(|p| p.contains(line_key))
+                    .and_then(|p| p.split_whitespace().nth(2))
+                    .and_then(|n| n.parse().ok())
+            })
+            .unwrap_or_else(|| panic!("`{line_key}` in {stdout}"))
+    };
+    let observed = published("observed →");
+    assert!(
+        count("tracking/target/observed", "received") <= observed
+            && count("tracking/target/observed", "received") + 3 >= observed,
+        "observed: {} received of {observed} published",
+        count("tracking/target/observed", "received")
+    );
+
+    let verify = Command::new(&rerun)
+        .args(["rrd", "verify"])
+        .arg(&rrd)
+        .output()
+        .expect("rerun rrd verify");
+    assert!(
+        verify.status.success(),
+        "rerun rrd verify: {}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+}
