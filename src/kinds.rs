@@ -8,6 +8,12 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_joint_pid::SPEC,
     &beamflow_node_arm_plant::SPEC,
     &beamflow_node_rerun_mirror::SPEC,
+    &beamflow_node_base_plant::SPEC,
+    &beamflow_node_lidar_sim::SPEC,
+    &beamflow_node_grid_mapper::SPEC,
+    &beamflow_node_explorer::SPEC,
+    &beamflow_node_teleop::SPEC,
+    &beamflow_node_carmen_replay::SPEC,
 ];
 
 /// Every built-in kind.

@@ -355,43 +355,97 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     let started = Instant::now();
     let duration = opts.duration.or_else(|| df.duration());
     // A plant in the dataflow is its clock: `--for` is then simulated time, read from its stamps.
-    // The plant also publishes its time at 10 Hz on `<ns>/@beamflow/<id>/clock`, so the
-    // launcher is not woken by every 1 kHz state.
-    let clock_key = df.nodes.iter().find_map(|n| {
-        let spec = n.node.as_deref().and_then(crate::kinds::find)?;
-        spec.clock
-            .map(|_| format!("{}/@beamflow/{}/clock", df.namespace, n.id))
-    });
-    let _clock_sub = match (duration, &clock_key) {
-        (Some(d), Some(key)) => {
-            let s = stop.clone();
-            let limit_ns = d.as_nanos() as u64;
-            println!("beamflow: --for {d:?} of simulated time, clock {key}");
-            Some(
+    // Each plant also publishes its time at 10 Hz on `<ns>/@beamflow/<id>/clock`, so the
+    // launcher is not woken by every 1 kHz state. With several clocks (the arm and the base),
+    // the run ends when every one has reached `--for` or has been released: a node announces
+    // on `<ns>/@beamflow/<id>/done` that its work is over (the explorer, the map complete) and
+    // that releases the clocks it reads from. Without a clock, `--for` is wall time and a done
+    // announcement ends the run.
+    let clock_ids: Vec<String> = df
+        .nodes
+        .iter()
+        .filter(|n| {
+            n.node
+                .as_deref()
+                .and_then(crate::kinds::find)
+                .is_some_and(|spec| spec.clock.is_some())
+        })
+        .map(|n| n.id.clone())
+        .collect();
+    let upstream: BTreeMap<String, Vec<String>> = df
+        .nodes
+        .iter()
+        .map(|n| {
+            let from = n
+                .inputs
+                .values()
+                .filter_map(|i| i.from().split_once('/').map(|(id, _)| id.to_owned()))
+                .collect();
+            (n.id.clone(), from)
+        })
+        .collect();
+    let ending = Arc::new(Mutex::new(RunEnd::new(
+        clock_ids.clone(),
+        duration.map(|d| d.as_nanos() as u64),
+    )));
+    let mut _clock_subs = Vec::new();
+    if duration.is_some() {
+        for id in &clock_ids {
+            let key = format!("{}/@beamflow/{id}/clock", df.namespace);
+            println!(
+                "beamflow: --for {:?} of simulated time, clock {key}",
+                duration.unwrap_or_default()
+            );
+            let (s, e, id) = (stop.clone(), ending.clone(), id.clone());
+            _clock_subs.push(
                 session
                     .declare_subscriber(key.clone())
                     .callback(move |sample| {
                         let encoding = sample.encoding().to_string();
                         if let Ok(st) =
                             decode::<JointState>(&encoding, &sample.payload().to_bytes())
-                            && st.header.stamp_ns >= limit_ns
+                            && let Ok(mut e) = e.lock()
+                            && let Some(reason) = e.tick(&id, st.header.stamp_ns)
                         {
-                            s.trigger(format!("--for {d:?} of simulated time reached"));
+                            s.trigger(reason);
                         }
                     })
                     .await
                     .map_err(|e| anyhow::anyhow!("subscribing to the clock {key}: {e}"))?,
-            )
+            );
         }
-        (Some(d), None) => {
-            let s = stop.clone();
-            tokio::spawn(async move {
-                tokio::time::sleep(d).await;
-                s.trigger(format!("--for {d:?} reached"));
-            });
-            None
-        }
-        _ => None,
+    }
+    if let (Some(d), true) = (duration, clock_ids.is_empty()) {
+        let s = stop.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(d).await;
+            s.trigger(format!("--for {d:?} reached"));
+        });
+    }
+    let _done_sub = {
+        let (s, e) = (stop.clone(), ending.clone());
+        let prefix = format!("{}/@beamflow/", df.namespace);
+        session
+            .declare_subscriber(format!("{}/@beamflow/*/done", df.namespace))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let Some(id) = key
+                    .strip_prefix(&prefix)
+                    .and_then(|k| k.strip_suffix("/done"))
+                else {
+                    return;
+                };
+                let text = String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
+                println!("beamflow: node `{id}` is done: {text}");
+                let from = upstream.get(id).cloned().unwrap_or_default();
+                if let Ok(mut e) = e.lock()
+                    && let Some(reason) = e.done(id, &from, &text)
+                {
+                    s.trigger(reason);
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to done announcements: {e}"))?
     };
     let timed_out = Arc::new(std::sync::atomic::AtomicBool::new(false));
     if let Some(t) = opts.timeout {
@@ -479,4 +533,98 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         return Ok(1);
     }
     Ok(0)
+}
+
+/// When the run ends by itself: every clock at the duration or released by a done node.
+#[derive(Debug)]
+struct RunEnd {
+    clocks: BTreeMap<String, bool>,
+    limit_ns: Option<u64>,
+    last_done: Option<String>,
+    ended: bool,
+}
+
+impl RunEnd {
+    fn new(clocks: Vec<String>, limit_ns: Option<u64>) -> Self {
+        Self {
+            clocks: clocks.into_iter().map(|c| (c, false)).collect(),
+            limit_ns,
+            last_done: None,
+            ended: false,
+        }
+    }
+
+    fn finished(&mut self, why: String) -> Option<String> {
+        if self.ended || !self.clocks.values().all(|&v| v) {
+            return None;
+        }
+        self.ended = true;
+        Some(why)
+    }
+
+    /// Clock `id` reads `stamp_ns`.
+    fn tick(&mut self, id: &str, stamp_ns: u64) -> Option<String> {
+        let limit = self.limit_ns?;
+        if stamp_ns < limit || self.clocks.get(id).copied().unwrap_or(true) {
+            return None;
+        }
+        self.clocks.insert(id.to_owned(), true);
+        let d = Duration::from_nanos(limit);
+        let why = match &self.last_done {
+            Some(t) => format!("--for {d:?} of simulated time reached; {t}"),
+            None => format!("--for {d:?} of simulated time reached"),
+        };
+        self.finished(why)
+    }
+
+    /// Node `id`, which reads from `from`, is done.
+    fn done(&mut self, id: &str, from: &[String], text: &str) -> Option<String> {
+        let mut released = false;
+        for c in std::iter::once(id.to_owned()).chain(from.iter().cloned()) {
+            if let Some(v) = self.clocks.get_mut(&c) {
+                *v = true;
+                released = true;
+            }
+        }
+        let why = format!("{id}: {text}");
+        self.last_done = Some(why.clone());
+        if self.clocks.is_empty() || released {
+            self.finished(why)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod run_end_tests {
+    use super::RunEnd;
+
+    #[test]
+    fn every_clock_must_reach_the_duration_or_be_released() {
+        let mut e = RunEnd::new(vec!["arm".into(), "base".into()], Some(100));
+        assert!(e.tick("arm", 150).is_none(), "the base still runs");
+        assert!(
+            e.done("explorer", &["mapper".into()], "x").is_none(),
+            "not wired to a clock"
+        );
+        let why = e
+            .done("explorer2", &["base".into()], "map complete")
+            .expect("ends");
+        assert!(why.contains("map complete"));
+        assert!(e.tick("base", 500).is_none(), "ends once");
+
+        let mut e = RunEnd::new(vec![], None);
+        assert!(
+            e.done("replay", &[], "log over").is_some(),
+            "no clock: done ends the run"
+        );
+
+        let mut e = RunEnd::new(vec!["base".into()], None);
+        assert!(
+            e.tick("base", u64::MAX).is_none(),
+            "no duration: only a release ends it"
+        );
+        assert!(e.done("explorer", &["base".into()], "complete").is_some());
+    }
 }

@@ -18,7 +18,7 @@ mod shutdown;
 mod spec;
 
 pub use env::{NodeEnv, env_vars};
-pub use node::{Node, init_tracing, run_node};
+pub use node::{ClockOut, Node, init_tracing, run_node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config};

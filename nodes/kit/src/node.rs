@@ -220,6 +220,47 @@ impl Node {
         Ok(Output::new(publisher, counters))
     }
 
+    /// Writes `value` as pretty JSON to `path` (relative to the dataflow folder), creating its
+    /// folder; returns the path written.
+    pub fn write_summary<T: serde::Serialize>(
+        &self,
+        path: &str,
+        value: &T,
+    ) -> anyhow::Result<std::path::PathBuf> {
+        let path = self.env.resolve_path(path);
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        std::fs::write(&path, serde_json::to_string_pretty(value)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    /// The publisher of this node's clock on `<ns>/@beamflow/<id>/clock` (for clock kinds):
+    /// the launcher reads simulated time from it for `--for`.
+    pub fn clock_out(&self) -> ClockOut {
+        ClockOut {
+            session: self.session.clone(),
+            key: format!("{}/@beamflow/{}/clock", self.env.namespace, self.env.id),
+            encoding: format!("{MEDIA_TYPE};{}", beamflow_messages::JointState::SCHEMA),
+        }
+    }
+
+    /// Tells the launcher this node's work is done (`<ns>/@beamflow/<id>/done`, the reason as
+    /// text): the launcher releases the clocks this node reads from, and ends the run once
+    /// every clock is released or has reached the run's duration.
+    pub async fn announce_done(&self, reason: &str) {
+        let key = format!("{}/@beamflow/{}/done", self.env.namespace, self.env.id);
+        if let Err(e) = self
+            .session
+            .put(key, reason.to_owned())
+            .encoding("text/plain")
+            .await
+        {
+            tracing::warn!("announcing done: {e}");
+        }
+    }
+
     /// The node's current counters.
     pub fn stats(&self) -> NodeStats {
         let ports = match self.ports.lock() {
@@ -330,4 +371,31 @@ pub fn run_node(spec: &'static KindSpec, env: NodeEnv) -> anyhow::Result<()> {
             Err(join) => Err(anyhow::anyhow!("node task failed: {join}")),
         }
     })
+}
+
+/// Publishes a plant's simulated time (a `JointState` with only its header) for the launcher.
+#[derive(Clone)]
+pub struct ClockOut {
+    session: zenoh::Session,
+    key: String,
+    encoding: String,
+}
+
+impl ClockOut {
+    /// Publishes `stamp_ns` (call it at ~10 Hz of simulated time, not every tick).
+    pub fn publish(&self, stamp_ns: u64) {
+        use zenoh::Wait;
+        let mut state = beamflow_messages::JointState {
+            header: Header::new(stamp_ns, "world"),
+            ..Default::default()
+        };
+        state.header.seq = stamp_ns;
+        if let Ok(bytes) = encode(&state) {
+            let _ = self
+                .session
+                .put(&self.key, bytes)
+                .encoding(self.encoding.as_str())
+                .wait();
+        }
+    }
 }

@@ -1,0 +1,557 @@
+//! `explorer`: drives the base unattended until no reachable frontier is left, or to a `goal`.
+//!
+//! Every `odom` tick is answered with a `cmd_vel` stamped with the tick's time (the base's
+//! lockstep clock). The pose used is the mapper's latest `pose` carried forward by odometry
+//! (`map ← odom` from the pose's stamp, as a ROS `map → odom` transform is used). On each `map`
+//! it plans ([`plan`]): the nearest place from which to see a frontier (or the `goal`, by A*),
+//! on the inflated grid. A pure-pursuit controller follows the path; the newest `scan` is the
+//! last guard — it slows near obstacles ahead and stops before one, whatever the map says.
+//!
+//! When two maps in a row leave no reachable frontier the explorer stops the base, prints that
+//! the map is complete, and tells the launcher it is done (the run ends once every clock is
+//! released or at its duration).
+
+pub mod plan;
+pub mod sim;
+
+use std::collections::VecDeque;
+
+use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Pose2D, Twist};
+use beamflow_robots::base::{Pose2, wrap};
+use serde::Deserialize;
+
+use crate::plan::{PlanConfig, PlanGrid};
+
+/// Controller and behaviour settings.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExplorerConfig {
+    /// Cruise speed, m/s.
+    pub max_v: f64,
+    /// Largest turn rate commanded, rad/s.
+    pub max_omega: f64,
+    /// Pure-pursuit look-ahead, m.
+    pub lookahead_m: f64,
+    /// Turn in place when the heading error is above this, rad.
+    pub turn_in_place_rad: f64,
+    /// A path end this close is reached, m.
+    pub reached_m: f64,
+    /// Stop when an obstacle ahead is this close to the footprint, m.
+    pub stop_gap_m: f64,
+    /// Slow down from this gap ahead, m.
+    pub slow_gap_m: f64,
+    /// A goal without 0.1 m of progress in this long is given up, s.
+    pub stuck_s: f64,
+    /// Radius around a given-up goal where frontiers are ignored, m.
+    pub blacklist_m: f64,
+    /// Laser pose in the base frame (x, y, yaw), to place the scan's points.
+    pub laser_pose: [f64; 3],
+    /// Pose of the base at the start, in `map` (used until the mapper's first pose).
+    pub initial_pose: [f64; 3],
+    /// Explore when no goal is given.
+    pub explore: bool,
+}
+
+impl Default for ExplorerConfig {
+    fn default() -> Self {
+        Self {
+            max_v: 0.2,
+            max_omega: 1.5,
+            lookahead_m: 0.35,
+            turn_in_place_rad: 0.7,
+            reached_m: 0.12,
+            stop_gap_m: 0.06,
+            slow_gap_m: 0.45,
+            stuck_s: 12.0,
+            blacklist_m: 0.5,
+            laser_pose: [-0.032, 0.0, 0.0],
+            initial_pose: [0.0; 3],
+            explore: true,
+        }
+    }
+}
+
+/// What the explorer is doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// Waiting for a map.
+    Waiting,
+    /// Following a path to a frontier.
+    Frontier,
+    /// Following a path to the user's goal.
+    Goal(Pose2),
+    /// At the user's goal, turning to its heading, then holding.
+    AtGoal(Pose2),
+    /// No reachable frontier left.
+    Done,
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct ExplorerCounts {
+    /// Plans made.
+    pub plans: u64,
+    /// Frontier goals reached.
+    pub reached: u64,
+    /// Goals given up (stuck or unseeable).
+    pub given_up: u64,
+    /// Ticks the scan guard stopped forward motion.
+    pub guard_stops: u64,
+}
+
+/// The explorer's state (pure: time comes with the messages).
+#[derive(Debug, Clone)]
+pub struct Explorer {
+    /// Behaviour settings.
+    pub cfg: ExplorerConfig,
+    /// Planner settings.
+    pub plan_cfg: PlanConfig,
+    grid: Option<PlanGrid>,
+    map_odom: Pose2,
+    odoms: VecDeque<(u64, Pose2)>,
+    scan_pts: Vec<[f64; 2]>,
+    path: Vec<[f64; 2]>,
+    path_idx: usize,
+    /// Current mode.
+    pub mode: Mode,
+    blacklist: Vec<[f64; 2]>,
+    reached_at: Option<[f64; 2]>,
+    no_frontier_maps: u32,
+    progress: (u64, f64),
+    blocked_since: Option<u64>,
+    /// Counters.
+    pub counts: ExplorerCounts,
+    /// Newest pose estimate (map frame).
+    pub pose: Pose2,
+}
+
+impl Explorer {
+    /// A new explorer.
+    pub fn new(cfg: ExplorerConfig, plan_cfg: PlanConfig) -> Self {
+        Self {
+            cfg,
+            plan_cfg,
+            grid: None,
+            map_odom: Pose2::from_array(cfg.initial_pose),
+            odoms: VecDeque::new(),
+            scan_pts: Vec::new(),
+            path: Vec::new(),
+            path_idx: 0,
+            mode: Mode::Waiting,
+            blacklist: Vec::new(),
+            reached_at: None,
+            no_frontier_maps: 0,
+            progress: (0, f64::INFINITY),
+            blocked_since: None,
+            counts: ExplorerCounts::default(),
+            pose: Pose2::from_array(cfg.initial_pose),
+        }
+    }
+
+    /// The path being followed (map frame).
+    pub fn path(&self) -> &[[f64; 2]] {
+        &self.path
+    }
+
+    /// The mapper's pose at `stamp_ns`: re-anchors `map ← odom`.
+    pub fn on_pose(&mut self, stamp_ns: u64, pose: Pose2) {
+        let o = self
+            .odoms
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= stamp_ns)
+            .map(|(_, p)| *p);
+        if let Some(o) = o {
+            self.map_odom = pose.compose(&o.inverse());
+        }
+    }
+
+    /// The newest scan (laser frame).
+    pub fn on_scan(&mut self, scan: &LaserScan) {
+        let laser = Pose2::from_array(self.cfg.laser_pose);
+        self.scan_pts.clear();
+        for (i, &r) in scan.ranges.iter().enumerate() {
+            let r = r as f64;
+            if !(r >= scan.range_min && r <= scan.range_max) {
+                continue;
+            }
+            let a = scan.angle(i);
+            self.scan_pts.push(laser.apply([r * a.cos(), r * a.sin()]));
+        }
+    }
+
+    /// A goal from the user: drive there (A*), turn to its heading, hold.
+    pub fn on_goal(&mut self, goal: Pose2) {
+        self.mode = Mode::Goal(goal);
+        self.replan();
+    }
+
+    /// A new map (ROS cells).
+    pub fn on_map(&mut self, map: &OccupancyGrid) {
+        let cells = map.data.iter().map(|&b| b as i8).collect();
+        self.grid = Some(PlanGrid::new(
+            map.resolution,
+            [map.origin.x, map.origin.y],
+            map.width as usize,
+            map.height as usize,
+            cells,
+            &self.plan_cfg,
+        ));
+        match self.mode {
+            Mode::Waiting | Mode::Frontier if self.cfg.explore => self.replan(),
+            Mode::Goal(_) => self.replan(),
+            _ => {}
+        }
+    }
+
+    fn replan(&mut self) {
+        let Some(g) = &self.grid else { return };
+        let start = [self.pose.x, self.pose.y];
+        self.counts.plans += 1;
+        match self.mode {
+            Mode::Goal(goal) => {
+                if let Some(p) = g.plan_to(start, [goal.x, goal.y], &self.plan_cfg) {
+                    self.set_path(p);
+                }
+            }
+            Mode::Waiting | Mode::Frontier => {
+                let mut path = g.plan_to_frontier(
+                    start,
+                    &self.plan_cfg,
+                    &self.blacklist,
+                    self.cfg.blacklist_m,
+                );
+                // Just reached a place and the nearest frontier is still there: it cannot be
+                // seen from here; give it up.
+                if let (Some(r), Some(p)) = (self.reached_at, path.as_ref()) {
+                    let end = p.last().copied().unwrap_or(start);
+                    if (end[0] - r[0]).hypot(end[1] - r[1]) < 0.3 {
+                        self.blacklist.push(end);
+                        self.counts.given_up += 1;
+                        path = g.plan_to_frontier(
+                            start,
+                            &self.plan_cfg,
+                            &self.blacklist,
+                            self.cfg.blacklist_m,
+                        );
+                    }
+                }
+                self.reached_at = None;
+                match path {
+                    Some(p) => {
+                        self.no_frontier_maps = 0;
+                        self.mode = Mode::Frontier;
+                        self.set_path(p);
+                    }
+                    None => {
+                        self.path.clear();
+                        self.no_frontier_maps += 1;
+                        if self.no_frontier_maps >= 2 {
+                            self.mode = Mode::Done;
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn set_path(&mut self, p: Vec<[f64; 2]>) {
+        let end = p.last().copied().unwrap_or([0.0; 2]);
+        let d = (end[0] - self.pose.x).hypot(end[1] - self.pose.y);
+        // A new goal resets the progress watch.
+        let old_end = self.path.last().copied();
+        if old_end.is_none_or(|o| (o[0] - end[0]).hypot(o[1] - end[1]) > 0.3) {
+            self.progress = (u64::MAX, d);
+        }
+        self.path = p;
+        self.path_idx = 0;
+    }
+
+    /// Whether exploration is over.
+    pub fn done(&self) -> bool {
+        self.mode == Mode::Done
+    }
+
+    /// The answer to odometry tick `stamp_ns`: (v, ω).
+    pub fn on_odom(&mut self, stamp_ns: u64, odom: Pose2) -> (f64, f64) {
+        self.odoms.push_back((stamp_ns, odom));
+        while self.odoms.len() > 2000 {
+            self.odoms.pop_front();
+        }
+        self.pose = self.map_odom.compose(&odom);
+        match self.mode {
+            Mode::Waiting | Mode::Done => (0.0, 0.0),
+            Mode::AtGoal(g) => {
+                let e = wrap(g.theta - self.pose.theta);
+                if e.abs() < 0.02 {
+                    (0.0, 0.0)
+                } else {
+                    (
+                        0.0,
+                        (2.0 * e).clamp(-self.cfg.max_omega, self.cfg.max_omega),
+                    )
+                }
+            }
+            Mode::Frontier | Mode::Goal(_) => self.follow(stamp_ns),
+        }
+    }
+
+    fn follow(&mut self, t: u64) -> (f64, f64) {
+        if self.path.is_empty() {
+            return (0.0, 0.0);
+        }
+        let p = [self.pose.x, self.pose.y];
+        let dist = |a: [f64; 2]| (a[0] - p[0]).hypot(a[1] - p[1]);
+        let end = *self.path.last().expect("non-empty");
+        let d_end = dist(end);
+        // Progress watch.
+        if self.progress.0 == u64::MAX || d_end < self.progress.1 - 0.1 {
+            self.progress = (t, d_end);
+        } else if t.saturating_sub(self.progress.0) as f64 * 1e-9 > self.cfg.stuck_s {
+            self.give_up(end);
+            return (0.0, 0.0);
+        }
+        if d_end < self.cfg.reached_m {
+            self.path.clear();
+            match self.mode {
+                Mode::Goal(g) => self.mode = Mode::AtGoal(g),
+                _ => {
+                    self.counts.reached += 1;
+                    self.reached_at = Some(end);
+                    self.replan();
+                }
+            }
+            return (0.0, 0.0);
+        }
+        // Closest waypoint ahead, then the look-ahead point.
+        let window = (self.path_idx + 40).min(self.path.len());
+        let mut best = self.path_idx;
+        for i in self.path_idx..window {
+            if dist(self.path[i]) < dist(self.path[best]) {
+                best = i;
+            }
+        }
+        self.path_idx = best;
+        let mut target = end;
+        for q in &self.path[best..] {
+            if dist(*q) >= self.cfg.lookahead_m {
+                target = *q;
+                break;
+            }
+        }
+        let local = self.pose.inverse().apply(target);
+        let alpha = local[1].atan2(local[0]);
+        let c = self.cfg;
+        if alpha.abs() > c.turn_in_place_rad {
+            self.blocked_since = None;
+            return (0.0, (2.0 * alpha).clamp(-c.max_omega, c.max_omega));
+        }
+        let l = local[0].hypot(local[1]).max(1e-3);
+        let mut v = c.max_v * (1.0 - 0.5 * alpha.abs() / c.turn_in_place_rad);
+        // The scan guard: the nearest return in the corridor ahead.
+        let r = self.plan_cfg.robot_radius_m;
+        let gap = self
+            .scan_pts
+            .iter()
+            .filter(|q| q[0] > 0.0 && q[1].abs() < r + 0.03)
+            .map(|q| q[0] - r)
+            .fold(f64::INFINITY, f64::min);
+        if gap < c.slow_gap_m {
+            v *= ((gap - c.stop_gap_m) / (c.slow_gap_m - c.stop_gap_m))
+                .clamp(0.0, 1.0)
+                .max(0.15);
+        }
+        if gap < c.stop_gap_m {
+            self.counts.guard_stops += 1;
+            let since = *self.blocked_since.get_or_insert(t);
+            if (t - since) as f64 * 1e-9 > 2.0 {
+                self.blocked_since = None;
+                self.give_up(end);
+            }
+            // Turn toward the path but do not go forward.
+            return (0.0, (2.0 * alpha).clamp(-c.max_omega, c.max_omega));
+        }
+        self.blocked_since = None;
+        let omega = (2.0 * v * alpha.sin() / l).clamp(-c.max_omega, c.max_omega);
+        (v, omega)
+    }
+
+    fn give_up(&mut self, end: [f64; 2]) {
+        self.counts.given_up += 1;
+        self.path.clear();
+        match self.mode {
+            Mode::Goal(_) => self.mode = Mode::Waiting,
+            _ => {
+                self.blacklist.push(end);
+                self.replan();
+            }
+        }
+    }
+}
+
+/// Parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Behaviour.
+    #[serde(flatten)]
+    pub explorer: ExplorerConfig,
+    /// Planner.
+    #[serde(default)]
+    pub planner: PlanConfig,
+    /// Tell the launcher when the map is complete.
+    #[serde(default = "default_true")]
+    pub announce_done: bool,
+    /// Run summary (JSON), if anywhere.
+    #[serde(default)]
+    pub summary_path: Option<String>,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl Params {
+    /// Parses and range-checks.
+    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
+        let p: Params = parse_params(value)?;
+        let e = &p.explorer;
+        if !(e.max_v > 0.0 && e.max_v <= 1.0) {
+            return Err(ParamError::at("max_v", "must be in (0, 1] m/s"));
+        }
+        if !(e.lookahead_m > 0.0) {
+            return Err(ParamError::at("lookahead_m", "must be > 0"));
+        }
+        if !(p.planner.robot_radius_m > 0.0 && p.planner.inflation_m >= p.planner.robot_radius_m) {
+            return Err(ParamError::at(
+                "planner",
+                "needs 0 < robot_radius_m ≤ inflation_m",
+            ));
+        }
+        Ok(p)
+    }
+}
+
+/// The kind.
+pub static SPEC: KindSpec = KindSpec {
+    kind: "explorer",
+    summary: "frontier exploration and goal navigation: A*/Dijkstra on the inflated grid, pure pursuit, scan guard",
+    inputs: &[
+        PortSpec {
+            name: "odom",
+            schema: Odometry::SCHEMA,
+            required: true,
+            doc: "the base's ticks (each is answered)",
+        },
+        PortSpec {
+            name: "pose",
+            schema: Pose2D::SCHEMA,
+            required: false,
+            doc: "the mapper's pose estimate",
+        },
+        PortSpec {
+            name: "map",
+            schema: OccupancyGrid::SCHEMA,
+            required: true,
+            doc: "the map to plan on",
+        },
+        PortSpec {
+            name: "scan",
+            schema: LaserScan::SCHEMA,
+            required: false,
+            doc: "the newest scan (obstacle guard)",
+        },
+        PortSpec {
+            name: "goal",
+            schema: Pose2D::SCHEMA,
+            required: false,
+            doc: "drive to this pose (map frame)",
+        },
+    ],
+    outputs: &[PortSpec {
+        name: "cmd_vel",
+        schema: Twist::SCHEMA,
+        required: false,
+        doc: "velocity command",
+    }],
+    clock: None,
+    check_params,
+    run,
+};
+
+beamflow_kit::kind_entry_points!(Params, run_node);
+
+async fn pending_or<M: Message>(i: &mut Option<beamflow_kit::Input<M>>) -> Option<M> {
+    match i.as_mut() {
+        Some(i) => i.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn run_node(node: Node) -> anyhow::Result<()> {
+    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut ex = Explorer::new(p.explorer, p.planner);
+    let mut odom_in = node.input::<Odometry>("odom").await?;
+    let mut map_in = node.input::<OccupancyGrid>("map").await?;
+    let mut pose_in = node.input_opt::<Pose2D>("pose").await?;
+    let mut scan_in = node.input_opt::<LaserScan>("scan").await?;
+    let mut goal_in = node.input_opt::<Pose2D>("goal").await?;
+    let mut cmd_out = node.output::<Twist>("cmd_vel").await?;
+    let stop = node.shutdown().clone();
+    let mut announced = false;
+    let mut last_t = 0u64;
+    loop {
+        tokio::select! {
+            biased;
+            _ = stop.wait() => break,
+            Some(m) = pending_or(&mut pose_in) => ex.on_pose(m.header.stamp_ns, Pose2::new(m.x, m.y, m.theta)),
+            Some(m) = pending_or(&mut scan_in) => ex.on_scan(&m),
+            Some(m) = map_in.recv() => ex.on_map(&m),
+            Some(g) = pending_or(&mut goal_in) => {
+                println!("explorer: goal ({:.2}, {:.2}, {:.2} rad)", g.x, g.y, g.theta);
+                ex.on_goal(Pose2::new(g.x, g.y, g.theta));
+            }
+            m = odom_in.recv() => {
+                let Some(o) = m else { break };
+                last_t = o.header.stamp_ns;
+                let (v, w) = ex.on_odom(o.header.stamp_ns, Pose2::new(o.x, o.y, o.theta));
+                let mut cmd = Twist { header: Header::new(o.header.stamp_ns, "base"), linear: [v, 0.0, 0.0], angular: [0.0, 0.0, w] };
+                cmd_out.publish(&mut cmd).await?;
+            }
+        }
+        if ex.done() && !announced {
+            announced = true;
+            let msg = format!(
+                "map complete after {:.1} s of simulated time: no reachable frontier left ({} places visited, {} given up)",
+                last_t as f64 * 1e-9,
+                ex.counts.reached,
+                ex.counts.given_up
+            );
+            println!("explorer: {msg}");
+            if p.announce_done {
+                node.announce_done(&msg).await;
+            }
+        }
+    }
+    #[derive(serde::Serialize)]
+    struct Summary {
+        done: bool,
+        counts: ExplorerCounts,
+        sim_time_s: f64,
+    }
+    let summary = Summary {
+        done: ex.done(),
+        counts: ex.counts,
+        sim_time_s: last_t as f64 * 1e-9,
+    };
+    println!(
+        "explorer summary: {}",
+        serde_json::to_string(&summary).unwrap_or_default()
+    );
+    if let Some(path) = &p.summary_path {
+        node.write_summary(path, &summary)?;
+    }
+    Ok(())
+}

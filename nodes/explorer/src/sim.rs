@@ -1,0 +1,111 @@
+//! The whole mapping loop in one process, deterministic: base, lidar, mapper and explorer
+//! stepped in the order the lockstep dataflow runs them (base tick → lidar every 1/5 s →
+//! mapper → explorer answers the tick). For tests and tuning; the dataflow runs the same
+//! pieces as separate processes over Zenoh.
+
+use beamflow_node_grid_mapper::slam::{Mapper, MapperConfig};
+use beamflow_node_grid_mapper::{grid_message, scan_in};
+use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
+use beamflow_robots::lidar::Lds01;
+use beamflow_robots::world::World;
+use rand::SeedableRng;
+
+use crate::plan::PlanConfig;
+use crate::{Explorer, ExplorerConfig};
+
+/// What a simulated exploration did.
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    /// Simulated time at the end, s.
+    pub sim_time_s: f64,
+    /// Whether the explorer declared the map complete.
+    pub done: bool,
+    /// Wall contacts.
+    pub contacts: u64,
+    /// True poses, one per scan.
+    pub truth: Vec<Pose2>,
+    /// Mapper poses, one per scan.
+    pub estimate: Vec<Pose2>,
+    /// Odometry poses in the world frame, one per scan.
+    pub odom: Vec<Pose2>,
+    /// The mapper at the end.
+    pub mapper: Mapper,
+    /// The explorer at the end.
+    pub explorer: Explorer,
+}
+
+/// Runs exploration of `world` for at most `max_s` of simulated time.
+pub fn explore(world: &World, noise: SlipNoise, lidar: Lds01, max_s: f64, seed: u64) -> SimRun {
+    let dt = 0.02;
+    let start = Pose2::from_array(world.start);
+    let mut base = BaseSim::new(Burger::default(), start, noise);
+    let mut rng_base = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut rng_lidar = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 1);
+    let mut mapper = Mapper::new(MapperConfig::default(), start);
+    let mut ex = Explorer::new(
+        ExplorerConfig {
+            initial_pose: world.start,
+            ..Default::default()
+        },
+        PlanConfig::default(),
+    );
+    let scan_every = (1.0 / lidar.rate_hz / dt).round() as u64;
+    let map_every = 5 * scan_every;
+    let (mut truth, mut estimate, mut odom) = (Vec::new(), Vec::new(), Vec::new());
+    let mut k = 0u64;
+    let mut done_at = None;
+    while (k as f64) * dt < max_s {
+        let t = k * (dt * 1e9) as u64;
+        if k.is_multiple_of(scan_every) {
+            let ranges = lidar.scan(world, &base.truth, &mut rng_lidar);
+            let scan = beamflow_messages::LaserScan {
+                angle_min: 0.0,
+                angle_increment: lidar.increment(),
+                range_min: lidar.range_min,
+                range_max: lidar.range_max,
+                ranges,
+                ..Default::default()
+            };
+            let out = mapper.on_scan(&scan_in(&scan), base.odom);
+            truth.push(base.truth);
+            estimate.push(out.pose);
+            odom.push(start.compose(&base.odom));
+            ex.on_pose(t, out.pose);
+            ex.on_scan(&scan);
+            if k.is_multiple_of(map_every) {
+                ex.on_map(&grid_message(&mapper, t));
+            }
+        }
+        if std::env::var_os("BEAMFLOW_SIM_TRACE").is_some() && k.is_multiple_of(500) {
+            eprintln!(
+                "t {:.0} s truth ({:.2}, {:.2}) est ({:.2}, {:.2}) mode {:?} path {} end {:?} {:?}",
+                k as f64 * dt,
+                base.truth.x,
+                base.truth.y,
+                ex.pose.x,
+                ex.pose.y,
+                ex.mode,
+                ex.path().len(),
+                ex.path().last(),
+                ex.counts
+            );
+        }
+        let (v, w) = ex.on_odom(t, base.odom);
+        if ex.done() && done_at.is_none() {
+            done_at = Some(k);
+            break;
+        }
+        base.step(v, w, dt, world, &mut rng_base);
+        k += 1;
+    }
+    SimRun {
+        sim_time_s: k as f64 * dt,
+        done: done_at.is_some(),
+        contacts: base.contacts,
+        truth,
+        estimate,
+        odom,
+        mapper,
+        explorer: ex,
+    }
+}

@@ -1,0 +1,371 @@
+//! `grid-mapper`: occupancy-grid SLAM from a 2-D lidar and wheel odometry.
+//!
+//! Each `scan` is paired with the odometry at its stamp (interpolated; the scan waits for the
+//! odometry that covers it), predicted forward from the last estimate by the odometry increment,
+//! corrected by Gauss–Newton scan-to-map matching and integrated into a log-odds grid that grows
+//! as the robot explores ([`slam`] has the models and their sources). It publishes its estimated
+//! base `pose` (Pose2, frame `map`) for every scan and the `map` (OccupancyGrid, ROS semantics)
+//! every `map_period_s` of simulated time.
+//!
+//! The map is saved as map_server files (`<save_path>.pgm` + `.yaml`) on shutdown and whenever a
+//! Zenoh query arrives on `<ns>/<id>/save` (an optional payload is another path stem); the reply
+//! is the YAML's path. With `trajectory_path`, every estimated pose goes to a TUM file.
+//!
+//! Without an `odom` input it maps from the scans alone (the odometry increment is taken as
+//! zero; matching does the rest).
+
+pub mod eval;
+pub mod slam;
+
+use std::collections::VecDeque;
+use std::io::Write;
+
+use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Origin2D, Pose2D};
+use beamflow_robots::base::{Pose2, tum_line, wrap};
+use beamflow_robots::mapfile::{MapGrid, save_map};
+use serde::Deserialize;
+
+use crate::slam::{Mapper, MapperConfig, ScanIn};
+
+/// Parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Mapping and matching settings.
+    #[serde(flatten)]
+    pub mapper: MapperConfig,
+    /// Pose of the base at its first scan, in `map` (x, y, yaw).
+    #[serde(default)]
+    pub initial_pose: [f64; 3],
+    /// Map publication period, s of simulated time.
+    #[serde(default = "default_map_period")]
+    pub map_period_s: f64,
+    /// Where to save the map (path stem, relative to the dataflow folder).
+    #[serde(default = "default_save")]
+    pub save_path: Option<String>,
+    /// Where to write the estimated trajectory (TUM), if anywhere.
+    #[serde(default)]
+    pub trajectory_path: Option<String>,
+    /// Where to write the run summary (JSON), if anywhere.
+    #[serde(default)]
+    pub summary_path: Option<String>,
+    /// A scan waits at most this long (wall time) for the odometry that covers it, s.
+    #[serde(default = "default_odom_wait")]
+    pub odom_wait_s: f64,
+}
+
+fn default_map_period() -> f64 {
+    1.0
+}
+fn default_save() -> Option<String> {
+    Some("out/map".into())
+}
+fn default_odom_wait() -> f64 {
+    1.0
+}
+
+impl Params {
+    /// Parses and range-checks.
+    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
+        let p: Params = parse_params(value)?;
+        let m = &p.mapper;
+        if !(m.resolution_m > 0.001 && m.resolution_m <= 1.0) {
+            return Err(ParamError::at("resolution_m", "must be in (0.001, 1] m"));
+        }
+        if !(m.initial_size_m > 0.0 && m.initial_size_m <= 1000.0) {
+            return Err(ParamError::at("initial_size_m", "must be in (0, 1000] m"));
+        }
+        if !(m.max_range_m > 0.0) {
+            return Err(ParamError::at("max_range_m", "must be > 0"));
+        }
+        if !(1..=6).contains(&m.levels) {
+            return Err(ParamError::at("levels", "must be 1..=6"));
+        }
+        if !(p.map_period_s > 0.0 && p.map_period_s.is_finite()) {
+            return Err(ParamError::at("map_period_s", "must be > 0"));
+        }
+        if !p.initial_pose.iter().all(|v| v.is_finite()) {
+            return Err(ParamError::at("initial_pose", "must be finite"));
+        }
+        Ok(p)
+    }
+}
+
+/// The kind.
+pub static SPEC: KindSpec = KindSpec {
+    kind: "grid-mapper",
+    summary: "log-odds occupancy grid + Gauss–Newton scan matching; saves map_server files",
+    inputs: &[
+        PortSpec {
+            name: "scan",
+            schema: LaserScan::SCHEMA,
+            required: true,
+            doc: "the lidar's scans",
+        },
+        PortSpec {
+            name: "odom",
+            schema: Odometry::SCHEMA,
+            required: false,
+            doc: "wheel odometry (prediction between scans)",
+        },
+    ],
+    outputs: &[
+        PortSpec {
+            name: "map",
+            schema: OccupancyGrid::SCHEMA,
+            required: false,
+            doc: "the occupancy grid, every map_period_s",
+        },
+        PortSpec {
+            name: "pose",
+            schema: Pose2D::SCHEMA,
+            required: false,
+            doc: "estimated base pose in map, one per scan",
+        },
+    ],
+    clock: None,
+    check_params,
+    run,
+};
+
+beamflow_kit::kind_entry_points!(Params, run_node);
+
+/// Odometry poses by stamp, for pairing each scan with the odometry at its time.
+#[derive(Debug, Default)]
+pub struct OdomBuffer {
+    samples: VecDeque<(u64, Pose2)>,
+}
+
+impl OdomBuffer {
+    /// Adds a sample (out-of-order ones are dropped).
+    pub fn push(&mut self, stamp_ns: u64, pose: Pose2) {
+        if self.samples.back().is_some_and(|(t, _)| *t >= stamp_ns) {
+            return;
+        }
+        self.samples.push_back((stamp_ns, pose));
+        while self.samples.len() > 4096 {
+            self.samples.pop_front();
+        }
+    }
+
+    /// The pose at `t` if the buffer covers it (linear interpolation; yaw along the short way).
+    pub fn at(&self, t: u64) -> Option<Pose2> {
+        let last = self.samples.back()?;
+        if last.0 < t {
+            return None;
+        }
+        let i = self.samples.partition_point(|(s, _)| *s < t);
+        let (t1, p1) = self.samples[i];
+        if t1 == t || i == 0 {
+            return Some(p1);
+        }
+        let (t0, p0) = self.samples[i - 1];
+        let f = (t - t0) as f64 / (t1 - t0) as f64;
+        Some(Pose2::new(
+            p0.x + f * (p1.x - p0.x),
+            p0.y + f * (p1.y - p0.y),
+            wrap(p0.theta + f * wrap(p1.theta - p0.theta)),
+        ))
+    }
+
+    /// The newest pose.
+    pub fn latest(&self) -> Option<Pose2> {
+        self.samples.back().map(|s| s.1)
+    }
+
+    /// Drops samples older than `t` except the one just before it.
+    pub fn trim(&mut self, t: u64) {
+        while self.samples.len() > 2 && self.samples[1].0 < t {
+            self.samples.pop_front();
+        }
+    }
+}
+
+/// A LaserScan in the mapper's terms.
+pub fn scan_in(s: &LaserScan) -> ScanIn {
+    ScanIn {
+        angle_min: s.angle_min,
+        angle_increment: s.angle_increment,
+        range_min: s.range_min,
+        range_max: s.range_max,
+        ranges: s.ranges.clone(),
+    }
+}
+
+/// The mapper's grid as a wire message.
+pub fn grid_message(mapper: &Mapper, stamp_ns: u64) -> OccupancyGrid {
+    let g = mapper.map();
+    OccupancyGrid {
+        header: Header::new(stamp_ns, "map"),
+        resolution: g.resolution,
+        width: g.width as u32,
+        height: g.height as u32,
+        origin: Origin2D {
+            x: g.origin_x,
+            y: g.origin_y,
+            theta: 0.0,
+        },
+        data: g.to_ros(),
+    }
+}
+
+/// The mapper's grid as a map_server map.
+pub fn map_grid(mapper: &Mapper) -> MapGrid {
+    let g = mapper.map();
+    MapGrid {
+        resolution: g.resolution,
+        origin: [g.origin_x, g.origin_y, 0.0],
+        width: g.width,
+        height: g.height,
+        data: g.to_ros().into_iter().map(|b| b as i8).collect(),
+    }
+}
+
+#[derive(Debug, serde::Serialize)]
+struct Summary {
+    counts: slam::MapperCounts,
+    scans_without_odometry: u64,
+    maps_published: u64,
+    saved: Option<String>,
+    width: usize,
+    height: usize,
+    resolution_m: f64,
+}
+
+async fn run_node(node: Node) -> anyhow::Result<()> {
+    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut mapper = Mapper::new(p.mapper, Pose2::from_array(p.initial_pose));
+    let mut scans = node.input::<LaserScan>("scan").await?;
+    let mut odom_in = node.input_opt::<Odometry>("odom").await?;
+    let mut map_out = node.output::<OccupancyGrid>("map").await?;
+    let mut pose_out = node.output::<Pose2D>("pose").await?;
+    let save_key = format!("{}/{}/save", node.env().namespace, node.id());
+    let queryable = node
+        .session()
+        .declare_queryable(save_key.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the queryable {save_key}: {e}"))?;
+    let mut trajectory = match &p.trajectory_path {
+        Some(path) => {
+            let path = node.env().resolve_path(path);
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            Some(std::io::BufWriter::new(
+                std::fs::File::create(&path)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+            ))
+        }
+        None => None,
+    };
+    let default_stem = p.save_path.as_deref().map(|s| node.env().resolve_path(s));
+    let save = |mapper: &Mapper, stem: Option<std::path::PathBuf>| -> anyhow::Result<String> {
+        let stem = stem.ok_or_else(|| anyhow::anyhow!("no save_path and no path in the query"))?;
+        let yaml = save_map(&map_grid(mapper), &stem)?;
+        Ok(yaml.display().to_string())
+    };
+    let mut odom = OdomBuffer::default();
+    let mut pending: VecDeque<(LaserScan, std::time::Instant)> = VecDeque::new();
+    let mut last_map_ns: Option<u64> = None;
+    let mut last_stamp = 0u64;
+    let mut no_odom = 0u64;
+    let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
+    let stop = node.shutdown().clone();
+    let has_odom = odom_in.is_some();
+    loop {
+        tokio::select! {
+            _ = stop.wait() => break,
+            Some(s) = scans.recv() => pending.push_back((s, std::time::Instant::now())),
+            Some(o) = async { match odom_in.as_mut() { Some(i) => i.recv().await, None => std::future::pending().await } } => {
+                odom.push(o.header.stamp_ns, Pose2::new(o.x, o.y, o.theta));
+            }
+            Ok(q) = queryable.recv_async() => {
+                let stem = q.payload().and_then(|b| String::from_utf8(b.to_bytes().to_vec()).ok())
+                    .filter(|s| !s.trim().is_empty())
+                    .map(|s| node.env().resolve_path(s.trim()))
+                    .or_else(|| default_stem.clone());
+                let reply = save(&mapper, stem);
+                match reply {
+                    Ok(path) => {
+                        tracing::info!("map saved on request: {path}");
+                        let _ = q.reply(save_key.clone(), path).await;
+                    }
+                    Err(e) => { let _ = q.reply_err(e.to_string()).await; }
+                }
+            }
+            _ = tokio::time::sleep(wait) => {}
+        }
+        // Process every scan whose odometry has arrived (or waited too long).
+        while let Some((scan, since)) = pending.front() {
+            let t = scan.header.stamp_ns;
+            let o = if !has_odom {
+                Some(Pose2::default())
+            } else {
+                match odom.at(t) {
+                    Some(o) => Some(o),
+                    None if since.elapsed() >= wait => {
+                        no_odom += 1;
+                        odom.latest().or(Some(Pose2::default()))
+                    }
+                    None => None,
+                }
+            };
+            let Some(o) = o else { break };
+            let (scan, _) = pending.pop_front().expect("front exists");
+            if t < last_stamp {
+                continue; // out of order
+            }
+            last_stamp = t;
+            let out = mapper.on_scan(&scan_in(&scan), o);
+            odom.trim(t);
+            let mut pose = Pose2D {
+                header: Header::new(t, "map"),
+                x: out.pose.x,
+                y: out.pose.y,
+                theta: out.pose.theta,
+            };
+            pose_out.publish(&mut pose).await?;
+            if let Some(w) = trajectory.as_mut() {
+                writeln!(w, "{}", tum_line(t as f64 * 1e-9, &out.pose))?;
+            }
+            if last_map_ns.is_none_or(|m| t >= m + (p.map_period_s * 1e9) as u64) {
+                map_out.publish(&mut grid_message(&mapper, t)).await?;
+                last_map_ns = Some(t);
+            }
+        }
+    }
+    if mapper.counts.scans > 0 {
+        map_out
+            .publish(&mut grid_message(&mapper, last_stamp))
+            .await?;
+    }
+    if let Some(w) = trajectory.as_mut() {
+        w.flush()?;
+    }
+    let saved = match &default_stem {
+        Some(stem) if mapper.counts.scans > 0 => {
+            let path = save(&mapper, Some(stem.clone()))?;
+            println!("grid-mapper: map saved to {path}");
+            Some(path)
+        }
+        _ => None,
+    };
+    let summary = Summary {
+        counts: mapper.counts,
+        scans_without_odometry: no_odom,
+        maps_published: map_out.counters().published(),
+        saved,
+        width: mapper.map().width,
+        height: mapper.map().height,
+        resolution_m: mapper.map().resolution,
+    };
+    println!(
+        "grid-mapper summary: {}",
+        serde_json::to_string(&summary).unwrap_or_default()
+    );
+    if let Some(path) = &p.summary_path {
+        node.write_summary(path, &summary)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,817 @@
+//! The mapper's pure logic: a growing log-odds occupancy grid, the inverse sensor model with
+//! exact ray traversal, and Gauss–Newton scan-to-map matching on a multi-resolution pyramid.
+//!
+//! - Log-odds occupancy (Thrun, Burgard & Fox, *Probabilistic Robotics*, 2005, §9.2, table 9.1):
+//!   each beam adds `l_occ` to the cell of its end point and `l_free` to every cell it crosses
+//!   before it. The values are OctoMap's (Hornung et al., "OctoMap: an efficient probabilistic
+//!   3D mapping framework based on octrees", Autonomous Robots 2013, §V-A): hit probability 0.7
+//!   (`l_occ` = 0.847), miss 0.4 (`l_free` = -0.405), clamped to probabilities [0.12, 0.97]
+//!   (log-odds [-1.992, 3.476]) so the map stays able to change.
+//! - The cells a beam crosses come from the exact voxel traversal of Amanatides & Woo ("A fast
+//!   voxel traversal algorithm for ray tracing", Eurographics 1987): every cell the segment
+//!   touches, in order, none skipped.
+//! - Scan matching is Hector SLAM's (Kohlbrecher et al., "A flexible and scalable SLAM system
+//!   with full 3D motion estimation", SSRR 2011, §IV-B): Gauss–Newton on Σ (1 - M(Sᵢ(ξ)))² with
+//!   M the bilinearly interpolated map value, coarse to fine over grids of 4×, 2× and 1× the
+//!   cell size, each updated with every integrated scan. M here is the clamped log-odds scaled
+//!   to [0, 1] (monotone in the occupancy probability, no exp per lookup).
+//!
+//! Unknown cells are NaN: a cell no beam has touched is unknown (-1 on the wire), not 50 %.
+
+use beamflow_robots::base::Pose2;
+
+/// Log-odds of a hit (p = 0.7).
+pub const L_OCC: f32 = 0.847_298;
+/// Log-odds of a miss (p = 0.4).
+pub const L_FREE: f32 = -0.405_465;
+/// Lower clamp (p = 0.12).
+pub const L_MIN: f32 = -1.992_43;
+/// Upper clamp (p = 0.97).
+pub const L_MAX: f32 = 3.476_099;
+
+/// A growing log-odds grid.
+#[derive(Debug, Clone)]
+pub struct LogOddsGrid {
+    /// Cell edge, m.
+    pub resolution: f64,
+    /// World x of cell (0, 0)'s lower-left corner.
+    pub origin_x: f64,
+    /// World y of cell (0, 0)'s lower-left corner.
+    pub origin_y: f64,
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// Row-major log-odds, NaN unknown.
+    pub cells: Vec<f32>,
+    /// Per cell, the hits that ended in it (offsets from the cell's corner): what the
+    /// point-to-line matcher fits local wall lines to. Empty when not kept.
+    pub hits: Vec<HitStats>,
+}
+
+/// Sums of the hit points that ended in one cell, relative to its lower-left corner (m).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HitStats {
+    /// Count.
+    pub n: f32,
+    /// Σx.
+    pub sx: f32,
+    /// Σy.
+    pub sy: f32,
+    /// Σx².
+    pub sxx: f32,
+    /// Σxy.
+    pub sxy: f32,
+    /// Σy².
+    pub syy: f32,
+}
+
+/// How much to grow the grid past a point outside it, m.
+const GROW_MARGIN_M: f64 = 2.0;
+
+impl LogOddsGrid {
+    /// An empty grid of `size_m` × `size_m` centred on (`cx`, `cy`).
+    pub fn new(resolution: f64, cx: f64, cy: f64, size_m: f64) -> Self {
+        let n = ((size_m / resolution).ceil() as usize).max(1);
+        Self {
+            resolution,
+            origin_x: cx - 0.5 * n as f64 * resolution,
+            origin_y: cy - 0.5 * n as f64 * resolution,
+            width: n,
+            height: n,
+            cells: vec![f32::NAN; n * n],
+            hits: Vec::new(),
+        }
+    }
+
+    /// Grows the grid (keeping its cells) so that the box `[x0, x1] × [y0, y1]` is inside it.
+    pub fn ensure(&mut self, x0: f64, y0: f64, x1: f64, y1: f64) {
+        let r = self.resolution;
+        let (gx0, gy0) = (self.origin_x, self.origin_y);
+        let (gx1, gy1) = (gx0 + self.width as f64 * r, gy0 + self.height as f64 * r);
+        if x0 >= gx0 && y0 >= gy0 && x1 < gx1 && y1 < gy1 {
+            return;
+        }
+        let add = |need: bool, d: f64| {
+            if need {
+                ((d + GROW_MARGIN_M) / r).ceil() as usize
+            } else {
+                0
+            }
+        };
+        let left = add(x0 < gx0, gx0 - x0);
+        let down = add(y0 < gy0, gy0 - y0);
+        let right = add(x1 >= gx1, x1 - gx1);
+        let up = add(y1 >= gy1, y1 - gy1);
+        let (w, h) = (self.width + left + right, self.height + down + up);
+        let mut cells = vec![f32::NAN; w * h];
+        for row in 0..self.height {
+            let src = row * self.width;
+            let dst = (row + down) * w + left;
+            cells[dst..dst + self.width].copy_from_slice(&self.cells[src..src + self.width]);
+        }
+        self.cells = cells;
+        if !self.hits.is_empty() {
+            let mut hits = vec![HitStats::default(); w * h];
+            for row in 0..self.height {
+                let src = row * self.width;
+                let dst = (row + down) * w + left;
+                hits[dst..dst + self.width].copy_from_slice(&self.hits[src..src + self.width]);
+            }
+            self.hits = hits;
+        }
+        self.width = w;
+        self.height = h;
+        self.origin_x -= left as f64 * r;
+        self.origin_y -= down as f64 * r;
+    }
+
+    /// The cell containing world point (x, y), if inside.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let fx = (x - self.origin_x) / self.resolution;
+        let fy = (y - self.origin_y) / self.resolution;
+        (fx >= 0.0 && fy >= 0.0 && (fx as usize) < self.width && (fy as usize) < self.height)
+            .then_some((fx as usize, fy as usize))
+    }
+
+    /// Log-odds of a cell (NaN unknown).
+    pub fn at(&self, col: usize, row: usize) -> f32 {
+        self.cells[row * self.width + col]
+    }
+
+    #[inline]
+    fn add(&mut self, idx: usize, delta: f32) {
+        let c = &mut self.cells[idx];
+        let l = if c.is_nan() { 0.0 } else { *c };
+        *c = (l + delta).clamp(L_MIN, L_MAX);
+    }
+
+    /// Integrates one beam from `o` to `e` (world, m): free along the way, `hit` at the end.
+    /// Both must be inside the grid ([`Self::ensure`] first).
+    pub fn integrate_beam(&mut self, o: [f64; 2], e: [f64; 2], hit: bool) {
+        let r = self.resolution;
+        let (gx, gy) = ((o[0] - self.origin_x) / r, (o[1] - self.origin_y) / r);
+        let (ex, ey) = ((e[0] - self.origin_x) / r, (e[1] - self.origin_y) / r);
+        let (mut cx, mut cy) = (gx.floor() as i64, gy.floor() as i64);
+        let (tx_end, ty_end) = (ex.floor() as i64, ey.floor() as i64);
+        let (dx, dy) = (ex - gx, ey - gy);
+        let sx: i64 = if dx > 0.0 { 1 } else { -1 };
+        let sy: i64 = if dy > 0.0 { 1 } else { -1 };
+        let dtx = if dx == 0.0 {
+            f64::INFINITY
+        } else {
+            1.0 / dx.abs()
+        };
+        let dty = if dy == 0.0 {
+            f64::INFINITY
+        } else {
+            1.0 / dy.abs()
+        };
+        let mut tx = if dx > 0.0 {
+            (cx as f64 + 1.0 - gx) * dtx
+        } else if dx < 0.0 {
+            (gx - cx as f64) * dtx
+        } else {
+            f64::INFINITY
+        };
+        let mut ty = if dy > 0.0 {
+            (cy as f64 + 1.0 - gy) * dty
+        } else if dy < 0.0 {
+            (gy - cy as f64) * dty
+        } else {
+            f64::INFINITY
+        };
+        let w = self.width as i64;
+        // At most |Δcol| + |Δrow| steps.
+        let steps = (tx_end - cx).abs() + (ty_end - cy).abs();
+        for _ in 0..steps {
+            self.add((cy * w + cx) as usize, L_FREE);
+            if tx < ty {
+                tx += dtx;
+                cx += sx;
+            } else {
+                ty += dty;
+                cy += sy;
+            }
+        }
+        let end = (cy * w + cx) as usize;
+        if hit {
+            self.add(end, L_OCC);
+            if !self.hits.is_empty() {
+                let x = (e[0] - self.origin_x - cx as f64 * r) as f32;
+                let y = (e[1] - self.origin_y - cy as f64 * r) as f32;
+                let h = &mut self.hits[end];
+                h.n += 1.0;
+                h.sx += x;
+                h.sy += y;
+                h.sxx += x * x;
+                h.sxy += x * y;
+                h.syy += y * y;
+            }
+        } else {
+            self.add(end, L_FREE);
+        }
+    }
+
+    /// Marks every cell whose centre is within `r` of (x, y) at least as free as one miss.
+    pub fn clear_disc(&mut self, x: f64, y: f64, r: f64) {
+        let res = self.resolution;
+        let n = (r / res).ceil() as i64 + 1;
+        let (cx, cy) = (
+            ((x - self.origin_x) / res).floor() as i64,
+            ((y - self.origin_y) / res).floor() as i64,
+        );
+        for row in (cy - n).max(0)..=(cy + n).min(self.height as i64 - 1) {
+            for col in (cx - n).max(0)..=(cx + n).min(self.width as i64 - 1) {
+                let px = self.origin_x + (col as f64 + 0.5) * res;
+                let py = self.origin_y + (row as f64 + 0.5) * res;
+                if (px - x).hypot(py - y) <= r {
+                    let c = &mut self.cells[row as usize * self.width + col as usize];
+                    if c.is_nan() || *c > L_FREE {
+                        *c = L_FREE;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The map value M in [0, 1] used for matching, bilinearly interpolated at world (x, y),
+    /// with its gradient (per m). Unknown cells count as log-odds 0.
+    #[inline]
+    pub fn value_grad(&self, x: f64, y: f64) -> (f64, f64, f64) {
+        let u = (x - self.origin_x) / self.resolution - 0.5;
+        let v = (y - self.origin_y) / self.resolution - 0.5;
+        let (i, j) = (u.floor(), v.floor());
+        let (fu, fv) = (u - i, v - j);
+        let (i, j) = (i as i64, j as i64);
+        if i < 0 || j < 0 || i + 1 >= self.width as i64 || j + 1 >= self.height as i64 {
+            return (0.0, 0.0, 0.0);
+        }
+        let base = j as usize * self.width + i as usize;
+        let m = |idx: usize| {
+            let l = self.cells[idx];
+            let l = if l.is_nan() { 0.0 } else { l };
+            ((l - L_MIN) / (L_MAX - L_MIN)) as f64
+        };
+        let (m00, m10) = (m(base), m(base + 1));
+        let (m01, m11) = (m(base + self.width), m(base + self.width + 1));
+        let val = (1.0 - fv) * ((1.0 - fu) * m00 + fu * m10) + fv * ((1.0 - fu) * m01 + fu * m11);
+        let du = (1.0 - fv) * (m10 - m00) + fv * (m11 - m01);
+        let dv = (1.0 - fu) * (m01 - m00) + fu * (m11 - m10);
+        (val, du / self.resolution, dv / self.resolution)
+    }
+
+    /// The grid as ROS occupancy values: -1 unknown, else round(100 p) with p = 1 - 1/(1+eˡ)
+    /// (a 256-entry table over the clamped range: no exp per cell).
+    pub fn to_ros(&self) -> Vec<u8> {
+        let table: Vec<u8> = (0..256)
+            .map(|k| {
+                let l = L_MIN + (L_MAX - L_MIN) * k as f32 / 255.0;
+                (100.0 * (1.0 - 1.0 / (1.0 + l.exp()))).round() as u8
+            })
+            .collect();
+        let scale = 255.0 / (L_MAX - L_MIN);
+        self.cells
+            .iter()
+            .map(|&l| {
+                if l.is_nan() {
+                    0xFF
+                } else {
+                    table[(((l - L_MIN) * scale) + 0.5) as usize & 0xFF]
+                }
+            })
+            .collect()
+    }
+}
+
+/// A scan ready for the mapper: beam angles and ranges in the laser frame.
+#[derive(Debug, Clone, Default)]
+pub struct ScanIn {
+    /// Angle of beam 0, rad.
+    pub angle_min: f64,
+    /// Angle step, rad.
+    pub angle_increment: f64,
+    /// Valid range bounds, m.
+    pub range_min: f64,
+    /// Valid range bounds, m.
+    pub range_max: f64,
+    /// Ranges, m (invalid or no return: outside the bounds, inf or NaN).
+    pub ranges: Vec<f32>,
+}
+
+/// Mapper parameters.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapperConfig {
+    /// Cell edge, m.
+    pub resolution_m: f64,
+    /// Initial size of the square grid, m (it grows).
+    pub initial_size_m: f64,
+    /// Laser pose in the base frame: x, y (m), yaw (rad).
+    pub laser_pose: [f64; 3],
+    /// Beams longer than this are not integrated or matched (m).
+    pub max_range_m: f64,
+    /// No-return beams clear the map up to this distance (0: they clear nothing).
+    pub no_return_free_m: f64,
+    /// Whether to correct odometry by scan matching.
+    pub matching: bool,
+    /// `icp`: point-to-line Gauss–Newton on local wall lines fitted to the hits of each 3 × 3
+    /// block of cells (sub-cell accurate); `hector`: Gauss–Newton on the interpolated map.
+    pub matcher: MatcherKind,
+    /// Levels of the map pyramid (`hector` matches coarse to fine over them).
+    pub levels: usize,
+    /// Gauss–Newton iterations per level.
+    pub iterations: usize,
+    /// σ of the odometry prediction as a prior of the match, m: in a corridor, where the scan
+    /// says nothing along the walls, the prediction holds.
+    pub prior_m: f64,
+    /// σ of the prediction's heading, rad.
+    pub prior_rad: f64,
+    /// σ of a scan point's distance to its line, m (the LDS-01 Gazebo noise).
+    pub residual_m: f64,
+    /// A match moving the pose more than this from the odometry prediction is rejected, m.
+    pub max_correction_m: f64,
+    /// ... or turning it more than this, rad.
+    pub max_correction_rad: f64,
+    /// Cells within this radius of the base are marked free with each integrated scan: the
+    /// robot stands there, inside the lidar's minimum range (costmap_2d's footprint clearing).
+    pub footprint_m: f64,
+    /// Integrate a scan only after moving this far since the last integrated one, m.
+    pub update_min_m: f64,
+    /// ... or turning this much, rad.
+    pub update_min_rad: f64,
+}
+
+impl Default for MapperConfig {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.05,
+            initial_size_m: 20.0,
+            laser_pose: [-0.032, 0.0, 0.0],
+            max_range_m: 3.5,
+            no_return_free_m: 0.0,
+            matching: true,
+            matcher: MatcherKind::Icp,
+            levels: 1,
+            iterations: 10,
+            prior_m: 0.01,
+            prior_rad: 0.01,
+            residual_m: 0.01,
+            max_correction_m: 0.3,
+            max_correction_rad: 0.35,
+            footprint_m: 0.105,
+            update_min_m: 0.02,
+            update_min_rad: 0.02,
+        }
+    }
+}
+
+/// The scan matcher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MatcherKind {
+    /// Point-to-line on fitted local lines.
+    #[default]
+    Icp,
+    /// Hector SLAM's map-gradient Gauss–Newton.
+    Hector,
+}
+
+/// What one scan did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ScanOutcome {
+    /// The base's estimated pose in `map`.
+    pub pose: Pose2,
+    /// Matching ran and was kept.
+    pub matched: bool,
+    /// Matching ran and was rejected (odometry kept).
+    pub rejected: bool,
+    /// The scan went into the map.
+    pub integrated: bool,
+}
+
+/// Counters of the mapper's life.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct MapperCounts {
+    /// Scans seen.
+    pub scans: u64,
+    /// Scans integrated into the map.
+    pub integrated: u64,
+    /// Matches kept.
+    pub matched: u64,
+    /// Matches rejected (too far from odometry, too few points, degenerate).
+    pub rejected: u64,
+}
+
+/// The mapper: pyramid of grids, pose estimate, odometry bookkeeping.
+#[derive(Debug, Clone)]
+pub struct Mapper {
+    /// Parameters.
+    pub cfg: MapperConfig,
+    /// Grids, finest first.
+    pub levels: Vec<LogOddsGrid>,
+    /// Estimated base pose in `map`.
+    pub pose: Pose2,
+    /// The odometry of the last scan.
+    last_odom: Option<Pose2>,
+    /// Pose at the last integrated scan.
+    last_integrated: Option<Pose2>,
+    /// Counters.
+    pub counts: MapperCounts,
+    points: Vec<[f64; 2]>,
+}
+
+impl Mapper {
+    /// A mapper whose map frame puts the base's first pose at `initial`.
+    pub fn new(cfg: MapperConfig, initial: Pose2) -> Self {
+        let levels = (0..cfg.levels.max(1))
+            .map(|k| {
+                LogOddsGrid::new(
+                    cfg.resolution_m * (1 << k) as f64,
+                    initial.x,
+                    initial.y,
+                    cfg.initial_size_m,
+                )
+            })
+            .collect::<Vec<LogOddsGrid>>();
+        let mut levels = levels;
+        levels[0].hits = vec![HitStats::default(); levels[0].cells.len()];
+        Self {
+            cfg,
+            levels,
+            pose: initial,
+            last_odom: None,
+            last_integrated: None,
+            counts: MapperCounts::default(),
+            points: Vec::with_capacity(1024),
+        }
+    }
+
+    /// The finest grid: the map.
+    pub fn map(&self) -> &LogOddsGrid {
+        &self.levels[0]
+    }
+
+    /// Beam end points in the base frame, valid hits only.
+    fn base_points(&mut self, scan: &ScanIn) {
+        let laser = Pose2::from_array(self.cfg.laser_pose);
+        self.points.clear();
+        let max = scan.range_max.min(self.cfg.max_range_m);
+        for (i, &r) in scan.ranges.iter().enumerate() {
+            let r = r as f64;
+            if !(r >= scan.range_min && r <= max) || r >= scan.range_max {
+                continue;
+            }
+            let a = scan.angle_min + i as f64 * scan.angle_increment;
+            let (s, c) = a.sin_cos();
+            self.points.push(laser.apply([r * c, r * s]));
+        }
+    }
+
+    /// One scan with the odometry pose at its stamp: predict, match, integrate.
+    pub fn on_scan(&mut self, scan: &ScanIn, odom: Pose2) -> ScanOutcome {
+        self.counts.scans += 1;
+        let predicted = match self.last_odom {
+            Some(prev) => self.pose.compose(&prev.between(&odom)),
+            None => self.pose,
+        };
+        self.last_odom = Some(odom);
+        self.base_points(scan);
+        let mut out = ScanOutcome {
+            pose: predicted,
+            ..Default::default()
+        };
+        if self.cfg.matching && self.counts.integrated > 0 {
+            match self.match_scan(predicted) {
+                Some(p) => {
+                    out.pose = p;
+                    out.matched = true;
+                    self.counts.matched += 1;
+                }
+                None => {
+                    out.rejected = true;
+                    self.counts.rejected += 1;
+                }
+            }
+        }
+        self.pose = out.pose;
+        let due = match self.last_integrated {
+            None => true,
+            Some(last) => {
+                let d = last.between(&out.pose);
+                d.x.hypot(d.y) >= self.cfg.update_min_m || d.theta.abs() >= self.cfg.update_min_rad
+            }
+        };
+        if due {
+            self.integrate(scan, &out.pose);
+            self.last_integrated = Some(out.pose);
+            self.counts.integrated += 1;
+            out.integrated = true;
+        }
+        out
+    }
+
+    /// Predicts and matches a scan without integrating it (benchmarks, diagnostics).
+    pub fn on_scan_no_integrate(&mut self, scan: &ScanIn, guess: Pose2) -> Option<Pose2> {
+        self.base_points(scan);
+        self.match_scan(guess)
+    }
+
+    /// Integrates a scan taken from base pose `pose` into every level.
+    pub fn integrate(&mut self, scan: &ScanIn, pose: &Pose2) {
+        let laser = pose.compose(&Pose2::from_array(self.cfg.laser_pose));
+        let o = [laser.x, laser.y];
+        let max = scan.range_max.min(self.cfg.max_range_m);
+        let free_len = self.cfg.no_return_free_m.min(max);
+        let mut ends: Vec<([f64; 2], bool)> = Vec::with_capacity(scan.ranges.len());
+        let (mut x0, mut y0, mut x1, mut y1) = (o[0], o[1], o[0], o[1]);
+        for (i, &r) in scan.ranges.iter().enumerate() {
+            let r = r as f64;
+            let (len, hit) = if r >= scan.range_min && r <= max && r < scan.range_max {
+                (r, true)
+            } else if free_len > 0.0 && !(r < scan.range_min) {
+                // No return (or beyond the range we trust): free up to free_len.
+                (free_len, false)
+            } else {
+                continue;
+            };
+            let a = laser.theta + scan.angle_min + i as f64 * scan.angle_increment;
+            let e = [o[0] + len * a.cos(), o[1] + len * a.sin()];
+            x0 = x0.min(e[0]);
+            y0 = y0.min(e[1]);
+            x1 = x1.max(e[0]);
+            y1 = y1.max(e[1]);
+            ends.push((e, hit));
+        }
+        let fr = self.cfg.footprint_m;
+        for g in &mut self.levels {
+            g.ensure(
+                x0.min(pose.x - fr),
+                y0.min(pose.y - fr),
+                x1.max(pose.x + fr),
+                y1.max(pose.y + fr),
+            );
+            for &(e, hit) in &ends {
+                g.integrate_beam(o, e, hit);
+            }
+            if fr > 0.0 {
+                g.clear_disc(pose.x, pose.y, fr);
+            }
+        }
+    }
+
+    /// Gauss–Newton over the pyramid from `guess`; `None` if rejected.
+    fn match_scan(&self, guess: Pose2) -> Option<Pose2> {
+        if self.points.len() < 20 {
+            return None;
+        }
+        if self.cfg.matcher == MatcherKind::Icp {
+            return self.match_icp(guess);
+        }
+        let mut xi = guess;
+        for g in self.levels.iter().rev() {
+            for _ in 0..self.cfg.iterations {
+                let (s, c) = xi.theta.sin_cos();
+                let mut h = [[0.0f64; 3]; 3];
+                let mut b = [0.0f64; 3];
+                for p in &self.points {
+                    let wx = xi.x + c * p[0] - s * p[1];
+                    let wy = xi.y + s * p[0] + c * p[1];
+                    let (m, gx, gy) = g.value_grad(wx, wy);
+                    let dth = gx * (-s * p[0] - c * p[1]) + gy * (c * p[0] - s * p[1]);
+                    let j = [gx, gy, dth];
+                    let r = 1.0 - m;
+                    for a in 0..3 {
+                        b[a] += j[a] * r;
+                        for k in 0..3 {
+                            h[a][k] += j[a] * j[k];
+                        }
+                    }
+                }
+                let d = solve3(h, b)?;
+                xi = Pose2::new(
+                    xi.x + d[0],
+                    xi.y + d[1],
+                    beamflow_robots::base::wrap(xi.theta + d[2]),
+                );
+                if d[0].abs() < 1e-5 && d[1].abs() < 1e-5 && d[2].abs() < 1e-5 {
+                    break;
+                }
+            }
+        }
+        let d = guess.between(&xi);
+        (d.x.hypot(d.y) <= self.cfg.max_correction_m
+            && d.theta.abs() <= self.cfg.max_correction_rad
+            && xi.x.is_finite()
+            && xi.y.is_finite()
+            && xi.theta.is_finite())
+        .then_some(xi)
+    }
+}
+
+impl Mapper {
+    /// Point-to-line Gauss–Newton (Censi, "An ICP variant using a point-to-line metric", ICRA
+    /// 2008, with the lines fitted to the map instead of to the previous scan): each scan point
+    /// is paired with the line fitted (principal axis) to the hits in the 3 × 3 block of cells
+    /// around it; residual = distance to that line, Huber-weighted; corners and sparse blocks
+    /// are skipped.
+    fn match_icp(&self, guess: Pose2) -> Option<Pose2> {
+        let g = &self.levels[0];
+        let res = g.resolution;
+        let huber = 0.5 * res;
+        let mut xi = guess;
+        let mut used = 0;
+        for _ in 0..self.cfg.iterations {
+            let (s, c) = xi.theta.sin_cos();
+            let mut h = [[0.0f64; 3]; 3];
+            let mut b = [0.0f64; 3];
+            used = 0;
+            for p in &self.points {
+                let wx = xi.x + c * p[0] - s * p[1];
+                let wy = xi.y + s * p[0] + c * p[1];
+                let Some((n, mu)) = g.local_line(wx, wy) else {
+                    continue;
+                };
+                let e = n[0] * (wx - mu[0]) + n[1] * (wy - mu[1]);
+                let dth = n[0] * (-s * p[0] - c * p[1]) + n[1] * (c * p[0] - s * p[1]);
+                let j = [n[0], n[1], dth];
+                let w = if e.abs() > huber {
+                    huber / e.abs()
+                } else {
+                    1.0
+                };
+                used += 1;
+                for a in 0..3 {
+                    b[a] -= w * j[a] * e;
+                    for k in 0..3 {
+                        h[a][k] += w * j[a] * j[k];
+                    }
+                }
+            }
+            if used < 20 {
+                return None;
+            }
+            // The prediction as a Gaussian prior, in the same units as the residuals.
+            let wt = (self.cfg.residual_m / self.cfg.prior_m).powi(2);
+            let wr = (self.cfg.residual_m / self.cfg.prior_rad).powi(2);
+            let off = [
+                guess.x - xi.x,
+                guess.y - xi.y,
+                beamflow_robots::base::wrap(guess.theta - xi.theta),
+            ];
+            for (a, w) in [wt, wt, wr].into_iter().enumerate() {
+                h[a][a] += w;
+                b[a] += w * off[a];
+            }
+            let d = solve3(h, b)?;
+            xi = Pose2::new(
+                xi.x + d[0],
+                xi.y + d[1],
+                beamflow_robots::base::wrap(xi.theta + d[2]),
+            );
+            if d[0].abs() < 1e-5 && d[1].abs() < 1e-5 && d[2].abs() < 1e-6 {
+                break;
+            }
+        }
+        let d = guess.between(&xi);
+        (used >= 20
+            && d.x.hypot(d.y) <= self.cfg.max_correction_m
+            && d.theta.abs() <= self.cfg.max_correction_rad
+            && xi.x.is_finite()
+            && xi.y.is_finite()
+            && xi.theta.is_finite())
+        .then_some(xi)
+    }
+}
+
+impl LogOddsGrid {
+    /// The line fitted to the hits of the occupied cells in the 3 × 3 block around world
+    /// (x, y): unit normal and a point on it; `None` if too few hits or not line-like.
+    #[inline]
+    pub fn local_line(&self, x: f64, y: f64) -> Option<([f64; 2], [f64; 2])> {
+        let r = self.resolution;
+        let cx = ((x - self.origin_x) / r).floor() as i64;
+        let cy = ((y - self.origin_y) / r).floor() as i64;
+        if cx < 1 || cy < 1 || cx + 1 >= self.width as i64 || cy + 1 >= self.height as i64 {
+            return None;
+        }
+        let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for dr in -1..=1i64 {
+            for dc in -1..=1i64 {
+                let (col, row) = (cx + dc, cy + dr);
+                let i = row as usize * self.width + col as usize;
+                let hs = self.hits[i];
+                if hs.n < 1.0 || !(self.cells[i] > 0.0) {
+                    continue;
+                }
+                // Shift the cell's sums to the block's frame (corner of the centre cell).
+                let (ox, oy) = (dc as f64 * r, dr as f64 * r);
+                let m = hs.n as f64;
+                let (hx, hy) = (hs.sx as f64, hs.sy as f64);
+                n += m;
+                sx += hx + m * ox;
+                sy += hy + m * oy;
+                sxx += hs.sxx as f64 + 2.0 * ox * hx + m * ox * ox;
+                syy += hs.syy as f64 + 2.0 * oy * hy + m * oy * oy;
+                sxy += hs.sxy as f64 + ox * hy + oy * hx + m * ox * oy;
+            }
+        }
+        if n < 3.0 {
+            return None;
+        }
+        let (mx, my) = (sx / n, sy / n);
+        let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
+        // Eigenvalues of the 2×2 covariance.
+        let tr = cxx + cyy;
+        let det = cxx * cyy - cxy * cxy;
+        let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+        let (l1, l2) = (0.5 * tr + disc, 0.5 * tr - disc);
+        if !(l1 > 0.0) || l2 > 0.2 * l1 {
+            return None; // a corner or a blob: no line
+        }
+        // Normal: eigenvector of the smaller eigenvalue.
+        let (nx, ny) = if cxy.abs() > 1e-12 {
+            (cxy, l2 - cxx)
+        } else if cxx < cyy {
+            (1.0, 0.0)
+        } else {
+            (0.0, 1.0)
+        };
+        let len = nx.hypot(ny);
+        let base_x = self.origin_x + cx as f64 * r;
+        let base_y = self.origin_y + cy as f64 * r;
+        Some(([nx / len, ny / len], [base_x + mx, base_y + my]))
+    }
+}
+
+/// Solves the 3×3 system `h d = b` (Cramer); `None` when degenerate.
+fn solve3(h: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(h);
+    let scale = h[0][0].abs() + h[1][1].abs() + h[2][2].abs();
+    if !(d.abs() > 1e-12 * scale.powi(3)) || scale == 0.0 {
+        return None;
+    }
+    let mut out = [0.0; 3];
+    for (k, o) in out.iter_mut().enumerate() {
+        let mut m = h;
+        for r in 0..3 {
+            m[r][k] = b[r];
+        }
+        *o = det(m) / d;
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_beam_clears_every_cell_it_crosses_and_marks_its_end() {
+        let mut g = LogOddsGrid::new(0.1, 0.0, 0.0, 2.0);
+        g.integrate_beam([0.05, 0.05], [0.55, 0.33], true);
+        let hit = g.cell_of(0.55, 0.33).expect("end");
+        assert!((g.at(hit.0, hit.1) - L_OCC).abs() < 1e-6);
+        let start = g.cell_of(0.05, 0.05).expect("start");
+        assert!((g.at(start.0, start.1) - L_FREE).abs() < 1e-6);
+        // Cells touched: |Δcol| + |Δrow| + 1 = (15 - 10) + (13 - 10) + 1.
+        let touched = g.cells.iter().filter(|c| !c.is_nan()).count();
+        assert_eq!(touched, 9);
+        // Clamping.
+        for _ in 0..100 {
+            g.integrate_beam([0.05, 0.05], [0.55, 0.33], true);
+        }
+        assert_eq!(g.at(hit.0, hit.1), L_MAX);
+        assert_eq!(g.at(start.0, start.1), L_MIN);
+    }
+
+    #[test]
+    fn growing_keeps_cells_in_place() {
+        let mut g = LogOddsGrid::new(0.05, 0.0, 0.0, 1.0);
+        g.integrate_beam([0.0, 0.0], [0.31, 0.21], true);
+        let before = g.cell_of(0.31, 0.21).map(|(c, r)| g.at(c, r));
+        assert_eq!(before, Some(L_OCC));
+        g.ensure(-5.0, -1.0, 0.2, 7.0);
+        assert!(g.origin_x <= -5.0 && g.origin_y <= -1.0);
+        assert!(g.origin_y + g.height as f64 * g.resolution > 7.0);
+        let after = g.cell_of(0.31, 0.21).map(|(c, r)| g.at(c, r));
+        assert_eq!(before, after);
+    }
+
+    #[test]
+    fn the_ros_view_has_unknown_and_percent() {
+        let mut g = LogOddsGrid::new(0.1, 0.0, 0.0, 1.0);
+        g.integrate_beam([0.05, 0.05], [0.35, 0.05], true);
+        let ros = g.to_ros();
+        let (c, r) = g.cell_of(0.35, 0.05).expect("end");
+        assert_eq!(ros[r * g.width + c], 70);
+        let (c, r) = g.cell_of(0.05, 0.05).expect("start");
+        assert_eq!(ros[r * g.width + c], 40);
+        assert_eq!(ros[0], 0xFF);
+    }
+}

@@ -1,0 +1,257 @@
+//! `teleop`: keyboard driving in a terminal, like `turtlebot3_teleop_key` (ROBOTIS
+//! `turtlebot3_teleop/nodes/turtlebot3_teleop_key`): the same keys, steps and Burger limits.
+//!
+//! ```text
+//! w/x : increase/decrease linear velocity  (Burger: ~ 0.22 m/s, step 0.01)
+//! a/d : increase/decrease angular velocity (Burger: ~ 2.84 rad/s, step 0.1)
+//! space key, s : force stop
+//! CTRL-C to quit
+//! ```
+//!
+//! As in the original, the published command ramps toward the target by half a step per
+//! update (`makeSimpleProfile`). It publishes at 10 Hz, faster than the base's 0.5 s command
+//! timeout, so the base keeps moving while keys are idle and stops when teleop stops.
+//! It reads keys from the controlling terminal (`/dev/tty`, in non-canonical mode), so it works
+//! when launched by `beamflow run` too; without a terminal it reads standard input.
+
+use std::io::Read;
+use std::time::Duration;
+
+use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_messages::{Header, Message, Twist};
+use serde::Deserialize;
+
+/// Linear step, m/s (`LIN_VEL_STEP_SIZE`).
+pub const LIN_STEP: f64 = 0.01;
+/// Angular step, rad/s (`ANG_VEL_STEP_SIZE`).
+pub const ANG_STEP: f64 = 0.1;
+
+/// Parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Linear limit, m/s (`BURGER_MAX_LIN_VEL`).
+    #[serde(default = "default_max_v")]
+    pub max_v: f64,
+    /// Angular limit, rad/s (`BURGER_MAX_ANG_VEL`).
+    #[serde(default = "default_max_w")]
+    pub max_omega: f64,
+    /// Publication rate, Hz.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+}
+
+fn default_max_v() -> f64 {
+    0.22
+}
+fn default_max_w() -> f64 {
+    2.84
+}
+fn default_rate() -> f64 {
+    10.0
+}
+
+impl Params {
+    /// Parses and range-checks.
+    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
+        let p: Params = parse_params(value)?;
+        if !(p.rate_hz > 0.0 && p.rate_hz <= 100.0) {
+            return Err(ParamError::at("rate_hz", "must be in (0, 100]"));
+        }
+        if !(p.max_v > 0.0 && p.max_omega > 0.0) {
+            return Err(ParamError::at("max_v", "limits must be > 0"));
+        }
+        Ok(p)
+    }
+}
+
+/// The kind.
+pub static SPEC: KindSpec = KindSpec {
+    kind: "teleop",
+    summary: "keyboard driving in a terminal, as turtlebot3_teleop_key (w/x/a/d/s)",
+    inputs: &[],
+    outputs: &[PortSpec {
+        name: "cmd_vel",
+        schema: Twist::SCHEMA,
+        required: false,
+        doc: "velocity command at 10 Hz",
+    }],
+    clock: None,
+    check_params,
+    run,
+};
+
+beamflow_kit::kind_entry_points!(Params, run_node);
+
+/// Target and ramped output velocities.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Teleop {
+    /// Target linear velocity.
+    pub target_v: f64,
+    /// Target angular velocity.
+    pub target_w: f64,
+    /// Published linear velocity.
+    pub v: f64,
+    /// Published angular velocity.
+    pub w: f64,
+}
+
+impl Teleop {
+    /// Applies a key; returns whether it was one of the driving keys.
+    pub fn key(&mut self, k: u8, max_v: f64, max_w: f64) -> bool {
+        match k {
+            b'w' => self.target_v = (self.target_v + LIN_STEP).clamp(-max_v, max_v),
+            b'x' => self.target_v = (self.target_v - LIN_STEP).clamp(-max_v, max_v),
+            b'a' => self.target_w = (self.target_w + ANG_STEP).clamp(-max_w, max_w),
+            b'd' => self.target_w = (self.target_w - ANG_STEP).clamp(-max_w, max_w),
+            b' ' | b's' => {
+                *self = Teleop::default();
+            }
+            _ => return false,
+        }
+        // Round away float dust (0.1 + 0.2 ≠ 0.3).
+        self.target_v = (self.target_v * 1e6).round() / 1e6;
+        self.target_w = (self.target_w * 1e6).round() / 1e6;
+        true
+    }
+
+    /// One output update: each velocity moves toward its target by half a step.
+    pub fn update(&mut self) -> (f64, f64) {
+        let ramp = |out: f64, target: f64, slop: f64| {
+            if target > out {
+                (out + slop).min(target)
+            } else if target < out {
+                (out - slop).max(target)
+            } else {
+                target
+            }
+        };
+        self.v = ramp(self.v, self.target_v, LIN_STEP / 2.0);
+        self.w = ramp(self.w, self.target_w, ANG_STEP / 2.0);
+        (self.v, self.w)
+    }
+}
+
+/// Puts a terminal in non-canonical, no-echo mode; restores it on drop.
+struct RawTerminal {
+    fd: i32,
+    saved: libc::termios,
+}
+
+impl RawTerminal {
+    fn new(fd: i32) -> Option<Self> {
+        // SAFETY: tcgetattr/tcsetattr on a file descriptor we own, with a zeroed termios that
+        // tcgetattr fills in.
+        unsafe {
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(fd, &mut t) != 0 {
+                return None;
+            }
+            let saved = t;
+            t.c_lflag &= !(libc::ICANON | libc::ECHO);
+            t.c_cc[libc::VMIN] = 1;
+            t.c_cc[libc::VTIME] = 0;
+            if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
+                return None;
+            }
+            Some(Self { fd, saved })
+        }
+    }
+}
+
+impl Drop for RawTerminal {
+    fn drop(&mut self) {
+        // SAFETY: restores the attributes read in `new` on the same descriptor.
+        unsafe {
+            libc::tcsetattr(self.fd, libc::TCSANOW, &self.saved);
+        }
+    }
+}
+
+const HELP: &str = "Control Your TurtleBot3!\n---------------------------\nMoving around:\n        w\n   a    s    d\n        x\n\nw/x : increase/decrease linear velocity (Burger : ~ 0.22)\na/d : increase/decrease angular velocity (Burger : ~ 2.84)\n\nspace key, s : force stop\n\nCTRL-C to quit";
+
+async fn run_node(node: Node) -> anyhow::Result<()> {
+    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut out = node.output::<Twist>("cmd_vel").await?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u8>();
+    std::thread::spawn(move || {
+        use std::os::fd::AsRawFd;
+        let tty = std::fs::File::open("/dev/tty");
+        let (mut reader, _raw): (Box<dyn Read>, Option<RawTerminal>) = match tty {
+            Ok(f) => {
+                let raw = RawTerminal::new(f.as_raw_fd());
+                (Box::new(f), raw)
+            }
+            Err(_) => (Box::new(std::io::stdin()), None),
+        };
+        let mut b = [0u8; 1];
+        while let Ok(1) = reader.read(&mut b) {
+            if tx.send(b[0]).is_err() {
+                break;
+            }
+        }
+    });
+    println!("{HELP}");
+    let mut t = Teleop::default();
+    let started = std::time::Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / p.rate_hz));
+    let stop = node.shutdown().clone();
+    loop {
+        tokio::select! {
+            _ = stop.wait() => break,
+            Some(k) = rx.recv() => {
+                if t.key(k, p.max_v, p.max_omega) {
+                    println!("currently:\tlinear vel {:.2}\t angular vel {:.1}", t.target_v, t.target_w);
+                }
+            }
+            _ = tick.tick() => {
+                let (v, w) = t.update();
+                let mut cmd = Twist {
+                    header: Header::new(started.elapsed().as_nanos() as u64, "base"),
+                    linear: [v, 0.0, 0.0],
+                    angular: [0.0, 0.0, w],
+                };
+                out.publish(&mut cmd).await?;
+            }
+        }
+    }
+    // A last stop command, as turtlebot3_teleop_key sends on exit.
+    let mut cmd = Twist {
+        header: Header::new(started.elapsed().as_nanos() as u64, "base"),
+        ..Default::default()
+    };
+    out.publish(&mut cmd).await?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_step_and_clamp_like_turtlebot3_teleop_key() {
+        let mut t = Teleop::default();
+        for _ in 0..30 {
+            t.key(b'w', 0.22, 2.84);
+        }
+        assert_eq!(t.target_v, 0.22);
+        for _ in 0..3 {
+            t.key(b'a', 0.22, 2.84);
+        }
+        assert!((t.target_w - 0.3).abs() < 1e-12);
+        // The output ramps by half a step per update.
+        let (v, w) = t.update();
+        assert!((v - 0.005).abs() < 1e-12 && (w - 0.05).abs() < 1e-12);
+        for _ in 0..100 {
+            t.update();
+        }
+        assert_eq!((t.v, t.w), (0.22, 0.3));
+        assert!(!t.key(b'q', 0.22, 2.84));
+        t.key(b's', 0.22, 2.84);
+        assert_eq!(t, Teleop::default());
+        for _ in 0..40 {
+            t.key(b'd', 0.22, 2.84);
+        }
+        assert_eq!(t.target_w, -2.84);
+    }
+}
