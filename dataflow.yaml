@@ -1,14 +1,17 @@
-# The default beamflow dataflow: runs unattended and stops by itself.
+# The default beamflow dataflow: both systems of the report, unattended; it stops by itself.
 #
 #   cargo run --release -- run dataflow.yaml
 #
-# Today it is the tumour-tracking system of the report (dataflows/tracking.yaml: breathing
-# target, 115 ms imaging latency, the report's 6-DOF arm, 1 kHz loop over Zenoh in lockstep);
-# 20 s of simulated time. It writes out/tracking-summary.json (beam-to-target error) and
-# out/plant-summary.json (real-time factor, per-tick latency). The mapping half and the Rerun
-# mirror join it as their issues land; see README.md and ARCHITECTURE.md.
+# Tumour tracking (dataflows/tracking.yaml): breathing target, 115 ms imaging latency, the
+# report's 6-DOF arm, 1 kHz loop over Zenoh in lockstep. Mapping (dataflows/mapping.yaml): a
+# TurtleBot3 Burger with an LDS-01 explores a small house with drifting odometry and maps it.
+# The arm tracks for 150 s of simulated time; the base explores until the map is complete
+# (~130 s); the run ends when both are over. It writes out/tracking-summary.json (beam-to-target
+# error), out/plant-summary.json (real-time factor, per-tick latency), and out/mapping/ (the
+# map as map_server files, TUM trajectories, summaries). The Rerun mirror joins it with its
+# issue; see README.md and ARCHITECTURE.md.
 namespace: demo
-duration: 20s
+duration: 150s
 nodes:
   - id: plant
     node: arm-plant
@@ -54,3 +57,47 @@ nodes:
       observed: { latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }
     inputs:
       clock: plant/state
+  # --- mapping: TurtleBot3 Burger in the house (dataflows/mapping.yaml) ---
+  - id: base
+    node: base-plant
+    params:
+      world: &world worlds/house.yaml
+      time: lockstep
+      dt_s: 0.02
+      # Wheel slip: 2 % per-tick noise on each wheel and a ±1 % radius mismatch, so the raw
+      # odometry drifts like a real base's (metres of error over a run); the mapper corrects it.
+      odom_noise: { sigma: 0.02, left_bias: 0.01, right_bias: -0.01 }
+      seed: 7
+      trajectory_path: out/mapping/truth.tum
+      odom_trajectory_path: out/mapping/odom.tum
+      trajectory_period_s: 0.02     # every tick: each mapper pose has its true pose
+      summary_path: out/mapping/base-summary.json
+    inputs:
+      cmd_vel: explorer/cmd_vel
+  - id: lidar
+    node: lidar-sim
+    params:
+      world: *world
+      seed: 8
+    inputs:
+      pose: base/truth
+  - id: mapper
+    node: grid-mapper
+    params:
+      initial_pose: &start [0.7, 3.1, 0.0]   # the world's start: the map frame is the world's
+      save_path: out/mapping/map
+      trajectory_path: out/mapping/estimate.tum
+      summary_path: out/mapping/mapper-summary.json
+    inputs:
+      scan: lidar/scan
+      odom: base/odom
+  - id: explorer
+    node: explorer
+    params:
+      initial_pose: *start
+      summary_path: out/mapping/explorer-summary.json
+    inputs:
+      odom: base/odom
+      pose: mapper/pose
+      map: mapper/map
+      scan: lidar/scan

@@ -1,0 +1,179 @@
+//! End to end: the mapping dataflow (base-plant, lidar-sim, grid-mapper, explorer as separate
+//! processes over Zenoh, the base's clock in lockstep) explores the house unattended; the saved
+//! map and the TUM trajectories are scored against the true world. And the ACES building's real
+//! laser log through carmen-replay and the mapper.
+
+mod common;
+
+use std::path::Path;
+use std::time::Duration;
+
+use beamflow_node_grid_mapper::eval::{score, truth_occupied, visibility, wall_thickness};
+use beamflow_robots::base::{Pose2, parse_tum, wrap};
+use beamflow_robots::lidar::Lds01;
+use beamflow_robots::mapfile::load_map;
+use beamflow_robots::world::World;
+use common::*;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The shipped mapping dataflow with its outputs in `s`, `edit` applied; runs it to the end.
+fn run_mapping(s: &Scratch, edit: impl Fn(String) -> String) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(root().join("dataflows/mapping.yaml")).expect("mapping.yaml");
+    let text = text
+        .replace("../worlds/", &format!("{}/worlds/", root().display()))
+        .replace("../out/mapping/", &format!("{}/", s.path("").display()));
+    let file = s.write("mapping.yaml", &edit(text));
+    let mut run = Running::start(&file, &["--timeout", "600s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(600)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let out = run.stdout();
+    assert!(
+        out.contains("map complete after"),
+        "the explorer finished: {out}"
+    );
+    let read = |n: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(s.path(n)).expect(n)).expect("json")
+    };
+    serde_json::json!({
+        "base": read("base-summary.json"),
+        "mapper": read("mapper-summary.json"),
+        "explorer": read("explorer-summary.json"),
+    })
+}
+
+fn tum(s: &Scratch, name: &str) -> Vec<(f64, Pose2)> {
+    parse_tum(&std::fs::read_to_string(s.path(name)).expect(name)).expect("tum")
+}
+
+/// RMS position and heading error of `est` against `truth`, paired by timestamp.
+fn pose_rms(truth: &[(f64, Pose2)], est: &[(f64, Pose2)]) -> (f64, f64, usize) {
+    let key = |t: f64| (t * 1000.0).round() as i64;
+    let by_t: std::collections::HashMap<i64, Pose2> =
+        truth.iter().map(|(t, p)| (key(*t), *p)).collect();
+    let (mut e2, mut a2, mut n) = (0.0, 0.0, 0usize);
+    for (t, e) in est {
+        if let Some(p) = by_t.get(&key(*t)) {
+            e2 += (p.x - e.x).powi(2) + (p.y - e.y).powi(2);
+            a2 += wrap(p.theta - e.theta).powi(2);
+            n += 1;
+        }
+    }
+    (
+        (e2 / n as f64).sqrt(),
+        (a2 / n as f64).sqrt().to_degrees(),
+        n,
+    )
+}
+
+fn check_house_run(s: &Scratch, sums: &serde_json::Value, label: &str) {
+    let world = World::load(&root().join("worlds/house.yaml")).expect("house");
+    let map = load_map(&s.path("map.yaml")).expect("saved map");
+    let truth = tum(s, "truth.tum");
+    let est = tum(s, "estimate.tum");
+    let poses: Vec<Pose2> = truth.iter().step_by(2).map(|(_, p)| *p).collect();
+    let seen = visibility(&world, &Lds01::default(), &poses, &map);
+    let sc = score(&map, &truth_occupied(&world, &map), &seen);
+    let (pos, yaw, n) = pose_rms(&truth, &est);
+    let sim = sums["explorer"]["sim_time_s"].as_f64().expect("t");
+    println!(
+        "{label}: explored in {sim:.1} s simulated, contacts {}, odometry end error {:.3} m, pose RMS {:.4} m / {:.3}° over {n} poses, {sc:?}",
+        sums["base"]["contacts"],
+        sums["base"]["odom_error_m"].as_f64().unwrap_or(f64::NAN),
+        pos,
+        yaw
+    );
+    assert_eq!(sums["explorer"]["done"], true);
+    assert!(
+        sim <= 300.0,
+        "explored within 300 s of simulated time: {sim}"
+    );
+    assert_eq!(sums["base"]["contacts"], 0, "no collision");
+    assert!(n > 300, "poses compared: {n}");
+    assert!(sc.wall_cells > 1000, "most of the house was seen: {sc:?}");
+    assert!(sc.f1 >= 0.9, "occupied F1 {sc:?}");
+    assert!(sc.free_iou >= 0.95, "free IoU {sc:?}");
+    assert!(pos <= 0.05 && yaw <= 1.0, "pose RMS {pos} m {yaw}°");
+}
+
+#[test]
+fn the_explorer_maps_the_house_unattended_and_the_map_matches_the_world() {
+    let s = Scratch::new();
+    let sums = run_mapping(&s, |t| {
+        t.replace(
+            "      odom_noise: { sigma: 0.02, left_bias: 0.01, right_bias: -0.01 }\n",
+            "",
+        )
+    });
+    assert!(
+        sums["base"]["odom_error_m"].as_f64().expect("e") < 1e-6,
+        "no drift: {sums}"
+    );
+    check_house_run(&s, &sums, "house, exact odometry");
+}
+
+#[test]
+fn with_drifting_odometry_the_mapper_keeps_the_pose_and_the_map() {
+    let s = Scratch::new();
+    let sums = run_mapping(&s, |t| t);
+    let drift = sums["base"]["odom_error_m"].as_f64().expect("e");
+    assert!(drift >= 0.2, "raw odometry ends ≥ 20 cm off: {drift}");
+    // The odometry file really is that far off too.
+    let (pos, _, _) = pose_rms(&tum(&s, "truth.tum"), &tum(&s, "odom.tum"));
+    assert!(pos > 0.2, "odometry RMS {pos}");
+    check_house_run(&s, &sums, "house, drifting odometry");
+}
+
+#[test]
+fn the_aces_log_gives_thin_walls() {
+    let s = Scratch::new();
+    let text = std::fs::read_to_string(root().join("dataflows/replay-carmen.yaml")).expect("yaml");
+    let text = text
+        .replace("../data/", &format!("{}/data/", root().display()))
+        .replace("../out/replay/", &format!("{}/", s.path("").display()));
+    let file = s.write("replay.yaml", &text);
+    let mut run = Running::start(&file, &["--timeout", "300s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(300)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert!(
+        run.stdout()
+            .contains("replayed 440 of 440 scans (0 unanswered)"),
+        "{}",
+        run.stdout()
+    );
+    let map = load_map(&s.path("aces-map.yaml")).expect("map");
+    let t = wall_thickness(&map);
+    let mut sorted = t.clone();
+    sorted.sort_unstable();
+    let median = sorted[sorted.len() / 2];
+    let thin = t.iter().filter(|&&v| v <= 2).count() as f64 / t.len() as f64;
+    let free = map.data.iter().filter(|&&v| v == 0).count() as f64 * map.resolution.powi(2);
+    println!(
+        "ACES: {}×{} cells, {} occupied, wall thickness median {median} cell(s), {:.1} % ≤ 2 cells, {free:.0} m² free",
+        map.width,
+        map.height,
+        t.len(),
+        100.0 * thin
+    );
+    // The measure (eval::wall_thickness): for each occupied cell, the shorter run of occupied
+    // cells through it along x or y. Walls drawn one cell thick: median 1, ≥ 90 % within 2.
+    assert_eq!(median, 1);
+    assert!(thin >= 0.9, "{thin}");
+    // The building's corridors and hall: hundreds of m² of free space, thousands of wall cells.
+    assert!(
+        free > 500.0 && t.len() > 5000,
+        "{free} m², {} walls",
+        t.len()
+    );
+}
