@@ -177,3 +177,86 @@ fn the_aces_log_gives_thin_walls() {
         t.len()
     );
 }
+
+#[test]
+fn a_zenoh_query_saves_the_map_and_shutdown_saves_it_again() {
+    let s = Scratch::new();
+    let text = format!(
+        "namespace: savetest\nnodes:\n  - id: base\n    node: base-plant\n    params: {{ world: {w}, time: realtime, speed: 4 }}\n  - id: lidar\n    node: lidar-sim\n    params: {{ world: {w} }}\n    inputs: {{ pose: base/truth }}\n  - id: mapper\n    node: grid-mapper\n    params: {{ initial_pose: [0.7, 3.1, 0.0], update_min_m: 0.0, update_min_rad: 0.0, save_path: {out}/final }}\n    inputs: {{ scan: lidar/scan, odom: base/odom }}\n",
+        w = root().join("worlds/house.yaml").display(),
+        out = s.path("").display()
+    );
+    let file = s.write("save.yaml", &text);
+    let mut run = Running::start(&file, &["--timeout", "120s"]);
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    let (reply, bad) = rt.block_on(async {
+        let session = join_scope(&run.endpoint()).await;
+        let poses = session
+            .declare_subscriber("savetest/mapper/pose")
+            .await
+            .expect("sub");
+        for _ in 0..15 {
+            tokio::time::timeout(Duration::from_secs(30), poses.recv_async())
+                .await
+                .expect("mapper poses")
+                .expect("pose");
+        }
+        let ask = |payload: String| {
+            let session = session.clone();
+            async move {
+                let replies = session
+                    .get("savetest/mapper/save")
+                    .payload(payload)
+                    .timeout(Duration::from_secs(10))
+                    .await
+                    .expect("get");
+                let r = replies.recv_async().await.expect("a reply");
+                match r.result() {
+                    Ok(sample) => {
+                        Ok(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned())
+                    }
+                    Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+                }
+            }
+        };
+        let reply = ask(s.path("asked").display().to_string()).await;
+        let bad = ask("/proc/beamflow-cannot-write-here/map".to_owned()).await;
+        (reply, bad)
+    });
+    let yaml = reply.expect("saved on request");
+    assert!(yaml.ends_with("asked.yaml"), "{yaml}");
+    let asked = load_map(Path::new(&yaml)).expect("loads");
+    assert!(
+        asked.data.iter().filter(|&&v| v == 100).count() > 100,
+        "walls in the saved map"
+    );
+    assert!(
+        asked.data.iter().filter(|&&v| v == 0).count() > 1000,
+        "free space in it"
+    );
+    let err = bad.expect_err("an unwritable path is an error reply");
+    assert!(err.contains("/proc/beamflow-cannot-write-here"), "{err}");
+    run.signal(libc::SIGINT);
+    assert_eq!(
+        run.wait(Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let last = load_map(&s.path("final.yaml")).expect("saved at shutdown");
+    // The base stood still: the shutdown map is the requested one, but for noise at the edges.
+    assert_eq!(
+        (last.width, last.height, last.origin),
+        (asked.width, asked.height, asked.origin)
+    );
+    let differ = last
+        .data
+        .iter()
+        .zip(&asked.data)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        differ <= last.data.len() / 100,
+        "{differ} cells changed while standing still"
+    );
+}

@@ -170,6 +170,25 @@ struct Command {
     stamp_ns: Option<u64>,
 }
 
+impl Command {
+    /// The command to apply at `t`: the newest one, or a stop once it is older than the timeout
+    /// (counted once per command that timed out while moving).
+    fn effective(&mut self, t: u64, timeout_ns: u64, timed_out: &mut u64) -> (f64, f64) {
+        if self
+            .stamp_ns
+            .is_some_and(|s| t.saturating_sub(s) <= timeout_ns)
+        {
+            return (self.v, self.omega);
+        }
+        if self.stamp_ns.is_some() && (self.v != 0.0 || self.omega != 0.0) {
+            *timed_out += 1;
+            self.v = 0.0;
+            self.omega = 0.0;
+        }
+        (0.0, 0.0)
+    }
+}
+
 #[derive(Debug, serde::Serialize)]
 struct Summary {
     ticks: u64,
@@ -321,19 +340,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             break;
         }
         // Step to tick k+1.
-        let fresh = cmd
-            .stamp_ns
-            .is_some_and(|s| t.saturating_sub(s) <= cmd_timeout_ns);
-        let (v, w) = if fresh {
-            (cmd.v, cmd.omega)
-        } else {
-            if cmd.stamp_ns.is_some() && (cmd.v != 0.0 || cmd.omega != 0.0) {
-                timed_out += 1;
-                cmd.v = 0.0;
-                cmd.omega = 0.0;
-            }
-            (0.0, 0.0)
-        };
+        let (v, w) = cmd.effective(t, cmd_timeout_ns, &mut timed_out);
         let before = base.truth;
         base.step(v, w, p.dt_s, &world, &mut rng);
         distance += (base.truth.x - before.x).hypot(base.truth.y - before.y);
@@ -369,4 +376,48 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         node.write_summary(path, &summary)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_base_stops_within_one_timeout_after_commands_stop() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut base = BaseSim::new(Burger::default(), Pose2::default(), SlipNoise::default());
+        let world = World::default();
+        let dt_ns = 20_000_000u64;
+        let timeout_ns = 500_000_000u64;
+        let mut cmd = Command::default();
+        let mut timed_out = 0;
+        // Commands at 10 Hz until 2 s, then none.
+        let mut stopped_at = None;
+        for k in 0..200u64 {
+            let t = k * dt_ns;
+            if t < 2_000_000_000 && k.is_multiple_of(5) {
+                cmd = Command {
+                    v: 0.2,
+                    omega: 0.5,
+                    stamp_ns: Some(t),
+                };
+            }
+            let (v, w) = cmd.effective(t, timeout_ns, &mut timed_out);
+            base.step(v, w, 0.02, &world, &mut rng);
+            if t > 2_000_000_000 && base.v == 0.0 && base.omega == 0.0 && stopped_at.is_none() {
+                stopped_at = Some(t);
+            }
+        }
+        // The last command was at 1.9 s: dropped after 2.4 s, then braking at the acceleration
+        // limits (0.2 m/s at 2.5 m/s², 0.5 rad/s at 3.2 rad/s²) takes 0.16 s more.
+        let stop = stopped_at.expect("stopped") as f64 * 1e-9;
+        assert!(
+            stop <= 1.9 + 0.5 + 0.16 + 0.04 + 1e-9,
+            "stopped at {stop} s"
+        );
+        assert!(stop > 2.4, "not before the timeout: {stop}");
+        assert_eq!(timed_out, 1);
+    }
 }
