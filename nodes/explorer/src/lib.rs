@@ -58,7 +58,7 @@ impl Default for ExplorerConfig {
         Self {
             max_v: 0.2,
             max_omega: 1.5,
-            lookahead_m: 0.35,
+            lookahead_m: 0.3,
             turn_in_place_rad: 0.7,
             reached_m: 0.12,
             stop_gap_m: 0.06,
@@ -334,10 +334,15 @@ impl Explorer {
             }
         }
         self.path_idx = best;
-        let mut target = end;
+        // The look-ahead point, pulled in while the straight line to it would graze an
+        // obstacle (pure pursuit cuts corners; at a door jamb that is a collision course).
+        let mut target = self.path[(best + 1).min(self.path.len() - 1)];
         for q in &self.path[best..] {
+            if !self.line_clear(p, *q) {
+                break;
+            }
+            target = *q;
             if dist(*q) >= self.cfg.lookahead_m {
-                target = *q;
                 break;
             }
         }
@@ -366,11 +371,25 @@ impl Explorer {
         if gap < c.stop_gap_m {
             self.counts.guard_stops += 1;
             let since = *self.blocked_since.get_or_insert(t);
-            if (t - since) as f64 * 1e-9 > 2.0 {
+            let blocked_s = (t - since) as f64 * 1e-9;
+            if blocked_s > 4.0 {
                 self.blocked_since = None;
                 self.give_up(end);
+                return (0.0, 0.0);
             }
-            // Turn toward the path but do not go forward.
+            // Recovery, as move_base's: first turn toward the path; after a second, back off
+            // slowly if nothing is behind, then plan again from there.
+            let behind_clear = self
+                .scan_pts
+                .iter()
+                .filter(|q| q[0] < 0.0 && q[1].abs() < r + 0.03)
+                .all(|q| -q[0] - r > 0.1);
+            if blocked_s > 1.0 && behind_clear {
+                if blocked_s > 2.5 {
+                    self.replan();
+                }
+                return (-0.05, 0.0);
+            }
             return (0.0, (2.0 * alpha).clamp(-c.max_omega, c.max_omega));
         }
         self.blocked_since = None;
@@ -378,11 +397,25 @@ impl Explorer {
         (v, omega)
     }
 
+    /// Whether the straight line from `a` to `b` keeps the footprint clear on the map.
+    fn line_clear(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        let Some(g) = &self.grid else { return true };
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let n = (len / (0.5 * g.resolution)).ceil().max(1.0) as usize;
+        let need = (self.plan_cfg.robot_radius_m + 0.02) as f32;
+        (1..=n).all(|k| {
+            let f = k as f64 / n as f64;
+            let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+            g.cell_of(q).is_none_or(|i| g.dist[i] >= need)
+        })
+    }
+
     fn give_up(&mut self, end: [f64; 2]) {
         self.counts.given_up += 1;
         self.path.clear();
         match self.mode {
-            Mode::Goal(_) => self.mode = Mode::Waiting,
+            // A user's goal is not dropped: plan again (the map may have changed).
+            Mode::Goal(_) => self.replan(),
             _ => {
                 self.blacklist.push(end);
                 self.replan();

@@ -46,7 +46,8 @@ pub struct PlanConfig {
     pub inflation_m: f64,
     /// Cost weight of nearness to obstacles.
     pub cost_weight: f64,
-    /// Cells at or above this occupancy are obstacles.
+    /// Known cells at or above this occupancy are obstacles for inflation (50: anything not
+    /// free; a wall seen only at grazing angles may stay under `map_saver`'s 65).
     pub occupied_min: i8,
     /// Cells below this (and known) are free.
     pub free_max: i8,
@@ -68,7 +69,7 @@ impl Default for PlanConfig {
             clearance_m: 0.06,
             inflation_m: 0.45,
             cost_weight: 6.0,
-            occupied_min: 65,
+            occupied_min: 50,
             free_max: 50,
             min_frontier_cells: 5,
             view_m: 0.25,
@@ -410,7 +411,7 @@ impl PlanGrid {
                     Some(c) => c,
                     // Leaving a lethal start: allowed while the distance to obstacles grows.
                     None if self.free(j, cfg)
-                        && self.dist[j] >= self.dist[i]
+                        && self.dist[j] > self.dist[i]
                         && self.dist[j] > 0.5 * cfg.robot_radius_m as f32
                         && start_dist < (cfg.robot_radius_m + cfg.clearance_m) as f32
                         && g[i] < 10.0 =>

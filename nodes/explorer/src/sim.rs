@@ -36,6 +36,30 @@ pub struct SimRun {
 
 /// Runs exploration of `world` for at most `max_s` of simulated time.
 pub fn explore(world: &World, noise: SlipNoise, lidar: Lds01, max_s: f64, seed: u64) -> SimRun {
+    run(world, noise, lidar, max_s, seed, None)
+}
+
+/// Explores `world`, then drives to `goal` (the explorer's `goal` input) and holds there; ends
+/// once the base has been at rest at the goal for a second, or at `max_s`.
+pub fn explore_then_goal(
+    world: &World,
+    noise: SlipNoise,
+    lidar: Lds01,
+    max_s: f64,
+    seed: u64,
+    goal: Pose2,
+) -> SimRun {
+    run(world, noise, lidar, max_s, seed, Some(goal))
+}
+
+fn run(
+    world: &World,
+    noise: SlipNoise,
+    lidar: Lds01,
+    max_s: f64,
+    seed: u64,
+    goal: Option<Pose2>,
+) -> SimRun {
     let dt = 0.02;
     let start = Pose2::from_array(world.start);
     let mut base = BaseSim::new(Burger::default(), start, noise);
@@ -54,6 +78,7 @@ pub fn explore(world: &World, noise: SlipNoise, lidar: Lds01, max_s: f64, seed: 
     let (mut truth, mut estimate, mut odom) = (Vec::new(), Vec::new(), Vec::new());
     let mut k = 0u64;
     let mut done_at = None;
+    let mut at_rest = 0;
     while (k as f64) * dt < max_s {
         let t = k * (dt * 1e9) as u64;
         if k.is_multiple_of(scan_every) {
@@ -93,7 +118,25 @@ pub fn explore(world: &World, noise: SlipNoise, lidar: Lds01, max_s: f64, seed: 
         let (v, w) = ex.on_odom(t, base.odom);
         if ex.done() && done_at.is_none() {
             done_at = Some(k);
-            break;
+            match goal {
+                Some(g) => ex.on_goal(g),
+                None => break,
+            }
+        }
+        if done_at.is_some() && goal.is_some() {
+            if matches!(ex.mode, crate::Mode::AtGoal(_))
+                && v == 0.0
+                && w == 0.0
+                && base.v == 0.0
+                && base.omega == 0.0
+            {
+                at_rest += 1;
+                if at_rest >= 50 {
+                    break;
+                }
+            } else {
+                at_rest = 0;
+            }
         }
         base.step(v, w, dt, world, &mut rng_base);
         k += 1;

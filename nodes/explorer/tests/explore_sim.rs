@@ -1,7 +1,7 @@
 //! In-process exploration of the shipped worlds (the dataflow's pieces, stepped
 //! deterministically): prints the figures; the end-to-end tests over Zenoh assert the bars.
 
-use beamflow_node_explorer::sim::explore;
+use beamflow_node_explorer::sim::{explore, explore_then_goal};
 use beamflow_node_grid_mapper::eval::{score, truth_occupied, visibility};
 use beamflow_node_grid_mapper::map_grid;
 use beamflow_robots::base::SlipNoise;
@@ -90,4 +90,37 @@ fn house_drift() {
 #[test]
 fn arena() {
     check("arena.yaml", SlipNoise::default());
+}
+
+#[test]
+fn a_goal_is_reached_and_held() {
+    let w = world("house.yaml");
+    // The far corner of the north-east room, facing west (map frame = world frame here).
+    let goal = beamflow_robots::base::Pose2::new(7.4, 5.5, std::f64::consts::PI);
+    let run = explore_then_goal(&w, SlipNoise::default(), Lds01::default(), 900.0, 7, goal);
+    if let Some(dir) = std::env::var_os("BEAMFLOW_SIM_DUMP") {
+        let map = map_grid(&run.mapper);
+        beamflow_robots::mapfile::save_map(&map, &std::path::Path::new(&dir).join("goal"))
+            .expect("dump");
+    }
+    let end = *run.truth.last().expect("poses");
+    let (d, yaw) = (
+        (end.x - goal.x).hypot(end.y - goal.y),
+        beamflow_robots::base::wrap(end.theta - goal.theta),
+    );
+    println!(
+        "goal: reached at {:.1} s, {:.3} m and {:.2}° off, contacts {}",
+        run.sim_time_s,
+        d,
+        yaw.to_degrees(),
+        run.contacts
+    );
+    assert!(
+        matches!(run.explorer.mode, beamflow_node_explorer::Mode::AtGoal(_)),
+        "{:?}",
+        run.explorer.mode
+    );
+    assert!(d < 0.15, "{d} m from the goal");
+    assert!(yaw.abs() < 0.05, "{yaw} rad off the goal's heading");
+    assert_eq!(run.contacts, 0);
 }
