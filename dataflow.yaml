@@ -8,8 +8,8 @@
 # The arm tracks for 150 s of simulated time; the base explores until the map is complete
 # (~130 s); the run ends when both are over. It writes out/tracking-summary.json (beam-to-target
 # error), out/plant-summary.json (real-time factor, per-tick latency), and out/mapping/ (the
-# map as map_server files, TUM trajectories, summaries). The Rerun mirror joins it with its
-# issue; see README.md and ARCHITECTURE.md.
+# map as map_server files, TUM trajectories, summaries) and out/beamflow.rrd (every stream,
+# for `rerun out/beamflow.rrd`); see README.md and ARCHITECTURE.md.
 namespace: demo
 duration: 150s
 nodes:
@@ -57,6 +57,17 @@ nodes:
       observed: { latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }
     inputs:
       clock: plant/state
+  # --- the Rerun mirror: every stream into out/beamflow.rrd (`beamflow run ... --rerun MODE`
+  # sends it to a viewer instead: connect[:ADDR], spawn; or off) ---
+  - id: rerun
+    node: rerun-mirror
+    params:
+      sink: { save: out/beamflow.rrd }
+      model: *model
+      world: worlds/house.yaml
+      odom_start: [0.7, 3.1, 0.0]
+      draw_hz: 20                 # per stream, in simulated time; every sample is still counted
+      summary_path: out/mirror-summary.json
   # --- mapping: TurtleBot3 Burger in the house (dataflows/mapping.yaml) ---
   - id: base
     node: base-plant

@@ -460,7 +460,48 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     let width = df.nodes.iter().map(|n| n.id.len()).max().unwrap_or(0);
     let mut set = JoinSet::new();
     let mut kinds = BTreeMap::new();
-    for decl in &df.nodes {
+    // Recorders (rerun-mirror) start first, and the others only once each has said it is
+    // subscribed (`<ns>/@beamflow/<id>/ready`, at most 15 s): a recording then holds every
+    // sample from the first, and its counts match the publishers'.
+    let is_recorder = |d: &&crate::dataflow::NodeDecl| d.node.as_deref() == Some("rerun-mirror");
+    let recorders: Vec<String> = df
+        .nodes
+        .iter()
+        .filter(is_recorder)
+        .map(|d| d.id.clone())
+        .collect();
+    let ready = session
+        .declare_subscriber(format!("{}/@beamflow/*/ready", df.namespace))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to ready announcements: {e}"))?;
+    let ordered: Vec<&crate::dataflow::NodeDecl> = df
+        .nodes
+        .iter()
+        .filter(is_recorder)
+        .chain(df.nodes.iter().filter(|d| !is_recorder(d)))
+        .collect();
+    let mut waiting_for: std::collections::BTreeSet<String> = recorders.iter().cloned().collect();
+    let recorder_stop = Shutdown::new();
+    for decl in ordered {
+        if !is_recorder(&decl) && !waiting_for.is_empty() {
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+            while !waiting_for.is_empty() {
+                tokio::select! {
+                    s = ready.recv_async() => match s {
+                        Ok(s) => {
+                            let key = s.key_expr().as_str().to_owned();
+                            waiting_for.retain(|id| !key.ends_with(&format!("/{id}/ready")));
+                        }
+                        Err(_) => break,
+                    },
+                    _ = tokio::time::sleep_until(deadline) => {
+                        println!("beamflow: {} not ready after 15 s; starting the others anyway", waiting_for.iter().cloned().collect::<Vec<_>>().join(", "));
+                        waiting_for.clear();
+                    }
+                    _ = stop.wait() => break,
+                }
+            }
+        }
         kinds.insert(decl.id.clone(), decl.kind_label().to_owned());
         let plan = df
             .plan_node(decl, &scope)
@@ -469,17 +510,32 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             println!("beamflow: node `{}` is external: not started here", decl.id);
             continue;
         }
-        let (exe, base, stop) = (exe.clone(), base.clone(), stop.clone());
+        // Recorders stop last, once every other node has exited (and published its last).
+        let node_stop = if is_recorder(&decl) {
+            recorder_stop.clone()
+        } else {
+            stop.clone()
+        };
+        let (exe, base) = (exe.clone(), base.clone());
         let id = decl.id.clone();
-        set.spawn(async move { (id, supervise(plan, exe, base, stop, width).await) });
+        set.spawn(async move { (id, supervise(plan, exe, base, node_stop, width).await) });
     }
 
     let mut outcomes: BTreeMap<String, Outcome> = BTreeMap::new();
+    let started_others = df
+        .nodes
+        .iter()
+        .filter(|d| !recorders.contains(&d.id) && !d.external)
+        .count();
     while !set.is_empty() {
         tokio::select! {
             Some(done) = set.join_next() => {
                 if let Ok((id, outcome)) = done {
                     outcomes.insert(id, outcome);
+                }
+                let finished = outcomes.keys().filter(|id| !recorders.contains(id)).count();
+                if started_others > 0 && finished == started_others {
+                    stop.trigger("every node finished");
                 }
             }
             _ = stop.wait() => break,
@@ -492,8 +548,24 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     if !set.is_empty() {
         println!("beamflow: stopping ({reason})");
     }
+    let mut others = df
+        .nodes
+        .iter()
+        .filter(|d| !recorders.contains(&d.id) && !outcomes.contains_key(&d.id) && !d.external)
+        .count();
+    if others == 0 {
+        recorder_stop.trigger(reason.clone());
+    }
     while let Some(done) = set.join_next().await {
         if let Ok((id, outcome)) = done {
+            if !recorders.contains(&id) {
+                others = others.saturating_sub(1);
+                if others == 0 {
+                    // Let the last samples reach the recorders, then stop them.
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    recorder_stop.trigger(reason.clone());
+                }
+            }
             outcomes.insert(id, outcome);
         }
     }
@@ -518,6 +590,26 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             "  {id:<width$}  {kind:<kind_w$}  {status:<22} {restarts:>8}  {}",
             port_summary(stats.get(id))
         );
+    }
+    // What the run produced, and how to look at it.
+    for n in df
+        .nodes
+        .iter()
+        .filter(|n| n.node.as_deref() == Some("rerun-mirror"))
+    {
+        if let Some(f) = n
+            .params
+            .get("sink")
+            .and_then(|s| s.get("save"))
+            .and_then(|f| f.as_str())
+        {
+            let f = base.join(f);
+            println!(
+                "beamflow: the Rerun recording is {}; view it with `rerun {}` (pip install rerun-sdk==0.36.3)",
+                f.display(),
+                f.display()
+            );
+        }
     }
     let failed: Vec<&str> = outcomes
         .iter()

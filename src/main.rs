@@ -11,6 +11,7 @@ mod graph;
 mod kinds;
 mod launcher;
 mod plot;
+mod rerun_mode;
 mod yaml_pos;
 
 use std::path::{Path, PathBuf};
@@ -45,6 +46,10 @@ enum Cmd {
         /// Join the Zenoh network of this config file instead of an isolated scope.
         #[arg(long)]
         zenoh_config: Option<PathBuf>,
+        /// Where the Rerun mirror sends the recording: save:FILE.rrd, connect[:ADDR], spawn or
+        /// off (adds a mirror node if the dataflow has none).
+        #[arg(long, value_parser = rerun_mode::parse)]
+        rerun: Option<rerun_mode::RerunMode>,
     },
     /// Check a dataflow file: print every problem with its line and column.
     Check {
@@ -104,11 +109,15 @@ fn run() -> anyhow::Result<u8> {
             duration,
             timeout,
             zenoh_config,
+            rerun,
         } => {
-            let df = match load_checked(&file) {
+            let mut df = match load_checked(&file) {
                 Ok(df) => df,
                 Err(code) => return Ok(code),
             };
+            if let Some(mode) = &rerun {
+                rerun_mode::apply(&mut df, mode).map_err(|e| anyhow::anyhow!("--rerun: {e}"))?;
+            }
             let opts = launcher::RunOptions {
                 duration,
                 timeout,

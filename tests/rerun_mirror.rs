@@ -191,3 +191,113 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         String::from_utf8_lossy(&verify.stderr)
     );
 }
+
+#[test]
+fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
+    let rerun = rerun_cli();
+    let s = Scratch::new();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("dataflows/mapping.yaml")).expect("yaml");
+    let text = text
+        .replace("../worlds/", &format!("{}/worlds/", root.display()))
+        .replace("../out/mapping/", &format!("{}/", s.path("").display()));
+    let file = s.write("mapping.yaml", &text);
+    let rrd = s.path("map.rrd");
+    // No mirror in the file: --rerun adds one, configured from the dataflow (world, odometry
+    // origin), and the run ends by saying how to open the recording.
+    let mut run = Running::start(
+        &file,
+        &[
+            "--for",
+            "40s",
+            "--timeout",
+            "300s",
+            "--rerun",
+            &format!("save:{}", rrd.display()),
+        ],
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(300)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let out = run.stdout();
+    assert!(
+        out.contains(&format!("view it with `rerun {}`", rrd.display())),
+        "{out}"
+    );
+    let verify = Command::new(&rerun)
+        .args(["rrd", "verify"])
+        .arg(&rrd)
+        .output()
+        .expect("verify");
+    assert!(
+        verify.status.success(),
+        "{}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+    let rows = rows_per_entity(&rerun, &rrd);
+    for path in [
+        "/mapper/map/image",
+        "/world/walls",
+        "/base/truth/trail",
+        "/base/truth/pose",
+        "/base/odom/trail",
+        "/mapper/pose/trail",
+        "/lidar/scan/points",
+        "/lidar/scan/returns",
+        "/explorer/cmd_vel/linear",
+        "/stats/mapper/map/published",
+    ] {
+        assert!(
+            rows.get(path).is_some_and(|&n| n > 0),
+            "{path} missing: {rows:?}"
+        );
+    }
+    assert!(
+        rows.keys().any(|k| k.starts_with("/container/")),
+        "the blueprint is in the file"
+    );
+    let summary_line = out
+        .lines()
+        .find_map(|l| l.split("rerun-mirror summary: ").nth(1))
+        .expect("mirror summary");
+    let mirror: serde_json::Value = serde_json::from_str(summary_line).expect("json");
+    let mapper: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(s.path("mapper-summary.json")).expect("mapper"),
+    )
+    .expect("json");
+    let keys = &mirror["keys"];
+    let count = |k: &str, f: &str| {
+        keys[k][f]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{k} {f} in {keys}"))
+    };
+    // Maps and scans are below the draw rate: every one received is drawn, one row each.
+    assert_eq!(
+        rows["/mapper/map/image"],
+        count("mapping/mapper/map", "received")
+    );
+    assert_eq!(
+        rows["/lidar/scan/returns"],
+        count("mapping/lidar/scan", "received")
+    );
+    let published = mapper["maps_published"].as_u64().expect("maps");
+    assert!(
+        count("mapping/mapper/map", "received") + 2 >= published,
+        "{published} maps published, {} received",
+        count("mapping/mapper/map", "received")
+    );
+    // The last image is the last grid: its size and its known cells.
+    let last = &mirror["last_map"];
+    assert_eq!(
+        last["width"].as_u64(),
+        mapper["width"].as_u64(),
+        "{last} vs {mapper}"
+    );
+    assert_eq!(last["height"].as_u64(), mapper["height"].as_u64());
+    assert_eq!(last["known_cells"].as_u64(), mapper["known_cells"].as_u64());
+    // The 50 Hz truth is drawn at most draw_hz (50) per simulated second: all of it here.
+    assert!(count("mapping/base/truth", "drawn") <= count("mapping/base/truth", "received"));
+}

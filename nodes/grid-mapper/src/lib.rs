@@ -231,6 +231,7 @@ struct Summary {
     width: usize,
     height: usize,
     resolution_m: f64,
+    known_cells: usize,
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
@@ -268,6 +269,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut odom = OdomBuffer::default();
     let mut pending: VecDeque<(LaserScan, std::time::Instant)> = VecDeque::new();
     let mut last_map_ns: Option<u64> = None;
+    let mut changed = false;
     let mut last_stamp = 0u64;
     let mut no_odom = 0u64;
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
@@ -329,9 +331,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             if let Some(w) = trajectory.as_mut() {
                 writeln!(w, "{}", tum_line(t as f64 * 1e-9, &out.pose))?;
             }
-            if last_map_ns.is_none_or(|m| t >= m + (p.map_period_s * 1e9) as u64) {
+            changed |= out.integrated;
+            // Every map_period_s while the map changes (a robot at rest gets no new maps).
+            if changed && last_map_ns.is_none_or(|m| t >= m + (p.map_period_s * 1e9) as u64) {
                 map_out.publish(&mut grid_message(&mapper, t)).await?;
                 last_map_ns = Some(t);
+                changed = false;
             }
         }
     }
@@ -359,6 +364,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         width: mapper.map().width,
         height: mapper.map().height,
         resolution_m: mapper.map().resolution,
+        known_cells: mapper.map().cells.iter().filter(|c| !c.is_nan()).count(),
     };
     println!(
         "grid-mapper summary: {}",

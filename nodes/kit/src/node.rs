@@ -246,6 +246,15 @@ impl Node {
         }
     }
 
+    /// Tells the launcher this node is subscribed and ready (`<ns>/@beamflow/<id>/ready`):
+    /// recorders say so, and the launcher starts the other nodes after them.
+    pub async fn announce_ready(&self) {
+        let key = format!("{}/@beamflow/{}/ready", self.env.namespace, self.env.id);
+        if let Err(e) = self.session.put(key, "ready").encoding("text/plain").await {
+            tracing::warn!("announcing ready: {e}");
+        }
+    }
+
     /// Tells the launcher this node's work is done (`<ns>/@beamflow/<id>/done`, the reason as
     /// text): the launcher releases the clocks this node reads from, and ends the run once
     /// every clock is released or has reached the run's duration.

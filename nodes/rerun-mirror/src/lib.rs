@@ -25,9 +25,12 @@ use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, parse_params};
 use beamflow_messages::{
-    JointEffort, JointSetpoint, JointState, Message, NodeStats, Target, TrackingStatus, decode,
+    JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats, OccupancyGrid, Odometry,
+    Pose2D, Target, TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::{ArmModel, forward, load_model};
+use beamflow_robots::base::Pose2;
+use beamflow_robots::world::World;
 use serde::Deserialize;
 
 /// Where the recording goes.
@@ -64,6 +67,68 @@ pub struct Params {
     /// Where to write the summary (JSON), relative to the dataflow folder.
     #[serde(default)]
     pub summary_path: Option<String>,
+    /// A 2-D world file whose walls and pillars are drawn in the map view.
+    #[serde(default)]
+    pub world: Option<String>,
+    /// Where the odometry frame starts in the map (x, y, yaw), to draw the odometry trail there.
+    #[serde(default)]
+    pub odom_start: [f64; 3],
+    /// Laser pose in the base frame, to draw scans in the map frame.
+    #[serde(default = "default_laser")]
+    pub laser_pose: [f64; 3],
+    /// Send the default blueprint (3-D arm, 2-D map, plots, log).
+    #[serde(default = "default_true")]
+    pub blueprint: bool,
+}
+
+fn default_laser() -> [f64; 3] {
+    [-0.032, 0.0, 0.0]
+}
+fn default_true() -> bool {
+    true
+}
+
+/// The default layout: the arm in 3-D and the map in 2-D on the left, the joint and tracking
+/// plots and the text log on the right.
+pub fn default_blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
+    };
+    Blueprint::new(Horizontal::new([
+        Vertical::new([
+            Spatial3DView::new("arm")
+                .with_origin("/")
+                .with_contents(["+ /plant/**", "+ /target/**", "- /plant/state/joints/**"])
+                .into(),
+            Spatial2DView::new("map")
+                .with_origin("/")
+                .with_contents([
+                    "+ /mapper/map/**",
+                    "+ /world/**",
+                    "+ /base/truth/**",
+                    "+ /base/odom/**",
+                    "+ /mapper/pose/**",
+                    "+ /lidar/scan/**",
+                ])
+                .into(),
+        ])
+        .into(),
+        Vertical::new([
+            TimeSeriesView::new("joints")
+                .with_origin("/plant/state/joints")
+                .into(),
+            TimeSeriesView::new("tracking")
+                .with_origin("/tracker/status")
+                .into(),
+            TextLogView::new("log").into(),
+        ])
+        .into(),
+    ]))
+}
+
+/// A map-frame point in the 2-D view (y down there, so y is negated: north up).
+fn p2(x: f64, y: f64) -> [f32; 2] {
+    [x as f32, -y as f32]
 }
 
 fn default_sink() -> Sink {
@@ -128,6 +193,13 @@ pub struct Mirror {
     last_drawn: BTreeMap<String, u64>,
     trails: BTreeMap<String, VecDeque<[f32; 3]>>,
     last_status: BTreeMap<String, String>,
+    trails2d: BTreeMap<String, VecDeque<[f32; 2]>>,
+    /// The newest base pose in the map (the mapper's, else the truth), for drawing scans.
+    base_pose: Option<(bool, Pose2)>,
+    odom_start: Pose2,
+    laser_pose: Pose2,
+    /// Size of the last map drawn (width, height, cells known).
+    pub last_map: Option<(u32, u32, usize)>,
     /// Counts per key.
     pub counts: BTreeMap<String, Counts>,
     started: std::time::Instant,
@@ -151,6 +223,11 @@ impl Mirror {
             last_drawn: BTreeMap::new(),
             trails: BTreeMap::new(),
             last_status: BTreeMap::new(),
+            trails2d: BTreeMap::new(),
+            base_pose: None,
+            odom_start: Pose2::from_array(p.odom_start),
+            laser_pose: Pose2::from_array(p.laser_pose),
+            last_map: None,
             counts: BTreeMap::new(),
             started: std::time::Instant::now(),
         }
@@ -247,6 +324,61 @@ impl Mirror {
             },
             s if s == TrackingStatus::SCHEMA => match decode::<TrackingStatus>(encoding, payload) {
                 Ok(m) => self.status(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == OccupancyGrid::SCHEMA => match decode::<OccupancyGrid>(encoding, payload) {
+                Ok(m) => self.grid(&entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Pose2D::SCHEMA => match decode::<Pose2D>(encoding, payload) {
+                Ok(m) => {
+                    let p = Pose2::new(m.x, m.y, m.theta);
+                    // The mapper's estimate wins over the truth for placing scans.
+                    let estimate = !key.ends_with("/truth");
+                    if estimate || !self.base_pose.is_some_and(|(e, _)| e) {
+                        self.base_pose = Some((estimate, p));
+                    }
+                    self.pose2d(key, &entity, m.header.stamp_ns, &p)?
+                }
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Odometry::SCHEMA => match decode::<Odometry>(encoding, payload) {
+                Ok(m) => {
+                    let p = self.odom_start.compose(&Pose2::new(m.x, m.y, m.theta));
+                    let drawn = self.pose2d(key, &entity, m.header.stamp_ns, &p)?;
+                    if drawn {
+                        self.scalar(&format!("{entity}/v"), m.v)?;
+                        self.scalar(&format!("{entity}/omega"), m.omega)?;
+                    }
+                    drawn
+                }
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == LaserScan::SCHEMA => match decode::<LaserScan>(encoding, payload) {
+                Ok(m) => self.scan(&entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Twist::SCHEMA => match decode::<Twist>(encoding, payload) {
+                Ok(m) => {
+                    if self.due(key, m.header.stamp_ns) {
+                        self.set_time(m.header.stamp_ns);
+                        self.scalar(&format!("{entity}/linear"), m.linear[0])?;
+                        self.scalar(&format!("{entity}/angular"), m.angular[2])?;
+                        true
+                    } else {
+                        false
+                    }
+                }
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }
@@ -444,6 +576,162 @@ impl Mirror {
         Ok(true)
     }
 
+    /// The walls and pillars of a world, once, static.
+    pub fn world(&self, world: &World) -> anyhow::Result<()> {
+        let mut strips: Vec<Vec<[f32; 2]>> = world
+            .walls
+            .iter()
+            .map(|w| vec![p2(w.a[0], w.a[1]), p2(w.b[0], w.b[1])])
+            .collect();
+        for p in &world.pillars {
+            strips.push(
+                (0..=24)
+                    .map(|k| {
+                        let a = k as f64 * std::f64::consts::TAU / 24.0;
+                        p2(p.c[0] + p.r * a.cos(), p.c[1] + p.r * a.sin())
+                    })
+                    .collect(),
+            );
+        }
+        self.rec.log_static(
+            "world/walls",
+            &rerun::LineStrips2D::new(strips)
+                .with_colors([rerun::Color::from_rgb(60, 120, 255)])
+                .with_radii([0.02f32])
+                .with_draw_order(20.0),
+        )?;
+        Ok(())
+    }
+
+    /// The occupancy grid as an image in the map view, updated in place: map_saver's greys
+    /// (unknown 205, free 254, occupied 0, shades between), north up, one pixel per cell.
+    fn grid(&mut self, entity: &str, m: &OccupancyGrid) -> anyhow::Result<bool> {
+        self.set_time(m.header.stamp_ns);
+        let (w, h) = (m.width as usize, m.height as usize);
+        let mut img = vec![205u8; w * h];
+        let mut known = 0;
+        for row in 0..h {
+            for col in 0..w {
+                let v = m.data[row * w + col] as i8;
+                if v >= 0 {
+                    known += 1;
+                    img[(h - 1 - row) * w + col] = (254.0 - 2.54 * v as f64).round() as u8;
+                }
+            }
+        }
+        let res = m.resolution as f32;
+        self.rec.log(
+            format!("{entity}/image"),
+            &[
+                &rerun::Image::from_l8(img, [m.width, m.height]).with_draw_order(-10.0)
+                    as &dyn rerun::AsComponents,
+                &rerun::Transform3D::from_translation([
+                    m.origin.x as f32,
+                    -(m.origin.y as f32 + h as f32 * res),
+                    0.0,
+                ])
+                .with_scale([res, res, 1.0]),
+            ],
+        )?;
+        self.scalar(&format!("{entity}/known_cells"), known as f64)?;
+        self.last_map = Some((m.width, m.height, known));
+        Ok(true)
+    }
+
+    /// A planar pose: a point, a heading line and a bounded trail.
+    fn pose2d(
+        &mut self,
+        key: &str,
+        entity: &str,
+        stamp_ns: u64,
+        p: &Pose2,
+    ) -> anyhow::Result<bool> {
+        if !self.due(key, stamp_ns) {
+            return Ok(false);
+        }
+        self.set_time(stamp_ns);
+        let color = if key.ends_with("/truth") {
+            rerun::Color::from_rgb(40, 200, 40)
+        } else if key.ends_with("/odom") {
+            rerun::Color::from_rgb(230, 60, 60)
+        } else {
+            rerun::Color::from_rgb(255, 160, 0)
+        };
+        self.rec.log(
+            format!("{entity}/pose"),
+            &rerun::Points2D::new([p2(p.x, p.y)])
+                .with_radii([0.105f32])
+                .with_colors([color])
+                .with_draw_order(30.0),
+        )?;
+        let nose = p.apply([0.2, 0.0]);
+        self.rec.log(
+            format!("{entity}/heading"),
+            &rerun::LineStrips2D::new([[p2(p.x, p.y), p2(nose[0], nose[1])]])
+                .with_colors([color])
+                .with_draw_order(31.0),
+        )?;
+        // The trail grows by a point per 2 cm moved (a base at rest adds nothing), bounded.
+        let trail = self.trails2d.entry(entity.to_owned()).or_default();
+        let here = p2(p.x, p.y);
+        let moved = trail
+            .back()
+            .is_none_or(|b| (b[0] - here[0]).hypot(b[1] - here[1]) >= 0.02);
+        if moved {
+            trail.push_back(here);
+            while trail.len() > self.trail_points.max(2) * 10 {
+                trail.pop_front();
+            }
+            let pts: Vec<[f32; 2]> = trail.iter().copied().collect();
+            self.rec.log(
+                format!("{entity}/trail"),
+                &rerun::LineStrips2D::new([pts])
+                    .with_colors([color])
+                    .with_draw_order(25.0),
+            )?;
+        }
+        self.scalar(&format!("{entity}/x"), p.x)?;
+        self.scalar(&format!("{entity}/y"), p.y)?;
+        self.scalar(&format!("{entity}/theta"), p.theta)?;
+        Ok(true)
+    }
+
+    /// A scan as points in the map frame, placed with the newest base pose.
+    fn scan(&mut self, entity: &str, m: &LaserScan) -> anyhow::Result<bool> {
+        self.set_time(m.header.stamp_ns);
+        let Some((_, base)) = self.base_pose else {
+            self.scalar(
+                &format!("{entity}/returns"),
+                m.ranges.iter().filter(|r| r.is_finite()).count() as f64,
+            )?;
+            return Ok(true);
+        };
+        let laser = base.compose(&self.laser_pose);
+        let pts: Vec<[f32; 2]> = m
+            .ranges
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| (m.range_min..=m.range_max).contains(&(**r as f64)))
+            .map(|(i, &r)| {
+                let q = laser.apply({
+                    let a = m.angle(i);
+                    [r as f64 * a.cos(), r as f64 * a.sin()]
+                });
+                p2(q[0], q[1])
+            })
+            .collect();
+        let n = pts.len();
+        self.rec.log(
+            format!("{entity}/points"),
+            &rerun::Points2D::new(pts)
+                .with_radii([0.025f32])
+                .with_colors([rerun::Color::from_rgb(255, 0, 200)])
+                .with_draw_order(28.0),
+        )?;
+        self.scalar(&format!("{entity}/returns"), n as f64)?;
+        Ok(true)
+    }
+
     fn stats(&mut self, entity: &str, m: &NodeStats) -> anyhow::Result<bool> {
         self.rec.set_time("wall_time", self.started.elapsed());
         for p in &m.ports {
@@ -489,7 +777,18 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .declare_subscriber(format!("{ns}/@beamflow/**"))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {ns}/@beamflow/**: {e}"))?;
+    node.announce_ready().await;
     let mut mirror = Mirror::new(rec, &ns, model, &p);
+    if p.blueprint {
+        default_blueprint().send(
+            &mirror.rec,
+            rerun::blueprint::BlueprintActivation::default(),
+        )?;
+    }
+    if let Some(w) = &p.world {
+        let world = World::load(&node.env().resolve_path(w)).map_err(|e| anyhow::anyhow!("{e}"))?;
+        mirror.world(&world)?;
+    }
     let stop = node.shutdown().clone();
     loop {
         let sample = tokio::select! {
@@ -503,9 +802,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         let payload = sample.payload().to_bytes();
         mirror.sample(&key, &encoding, &payload)?;
     }
-    // What is still queued is mirrored too.
+    // What is still queued is mirrored too (a growing backlog would show here).
+    let mut queued = 0u64;
     for sub in [&data, &admin] {
         while let Ok(Some(sample)) = sub.try_recv() {
+            queued += 1;
             let key = sample.key_expr().as_str().to_owned();
             mirror.sample(
                 &key,
@@ -514,8 +815,31 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             )?;
         }
     }
+    let drained = queued;
     mirror.rec.flush_blocking()?;
-    let summary = serde_json::json!({ "node": node.id(), "sink": where_, "keys": mirror.counts });
+    // What the mirror cost: CPU time and peak resident memory of this process.
+    // SAFETY: getrusage fills the zeroed struct it is given.
+    let usage = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut u);
+        u
+    };
+    let cpu_s = usage.ru_utime.tv_sec as f64
+        + usage.ru_utime.tv_usec as f64 * 1e-6
+        + usage.ru_stime.tv_sec as f64
+        + usage.ru_stime.tv_usec as f64 * 1e-6;
+    let wall_s = mirror.started.elapsed().as_secs_f64();
+    let summary = serde_json::json!({
+        "node": node.id(),
+        "sink": where_,
+        "keys": mirror.counts,
+        "cpu_s": cpu_s,
+        "wall_s": wall_s,
+        "cpu_fraction": if wall_s > 0.0 { cpu_s / wall_s } else { 0.0 },
+        "max_rss_mb": usage.ru_maxrss as f64 / 1024.0,
+        "queued_at_stop": drained,
+        "last_map": mirror.last_map.map(|(w, h, known)| serde_json::json!({ "width": w, "height": h, "known_cells": known })),
+    });
     println!("rerun-mirror: {where_}");
     println!("rerun-mirror summary: {summary}");
     if let Some(path) = &p.summary_path {

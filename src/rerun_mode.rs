@@ -1,0 +1,120 @@
+//! `beamflow run FILE --rerun MODE`: where the Rerun mirror sends the recording, whatever the
+//! dataflow file says.
+//!
+//! - `save:FILE.rrd` — a recording file (relative paths against the dataflow's folder);
+//! - `connect[:ADDR]` — a running viewer (default `rerun+http://127.0.0.1:9876/proxy`, the
+//!   viewer's standard local gRPC address);
+//! - `spawn` — start the `rerun` viewer from PATH (a clear message if it is not installed);
+//! - `off` — no mirror.
+//!
+//! The dataflow's `rerun-mirror` nodes get the new `sink`; a dataflow without one gets a mirror
+//! node `rerun`, configured from the dataflow itself: the arm model of its `arm-plant`, the
+//! world of its `base-plant`, the odometry origin from its `grid-mapper`'s `initial_pose`.
+
+use crate::dataflow::{Dataflow, NodeDecl};
+
+/// The viewer's standard local gRPC address.
+pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// A parsed `--rerun` mode.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RerunMode {
+    /// Write a `.rrd`.
+    Save(String),
+    /// Stream to a viewer.
+    Connect(String),
+    /// Spawn the viewer.
+    Spawn,
+    /// No mirror.
+    Off,
+}
+
+/// Parses `save:FILE`, `connect[:ADDR]`, `spawn` or `off`.
+pub fn parse(s: &str) -> Result<RerunMode, String> {
+    match s.split_once(':') {
+        Some(("save", f)) if !f.is_empty() => Ok(RerunMode::Save(f.to_owned())),
+        Some(("connect", a)) if !a.is_empty() => Ok(RerunMode::Connect(a.to_owned())),
+        None if s == "connect" => Ok(RerunMode::Connect(DEFAULT_VIEWER.to_owned())),
+        None if s == "spawn" => Ok(RerunMode::Spawn),
+        None if s == "off" => Ok(RerunMode::Off),
+        _ => Err(format!(
+            "`{s}`: expected save:FILE.rrd, connect[:ADDR], spawn or off"
+        )),
+    }
+}
+
+fn param<'a>(df: &'a Dataflow, kind: &str, name: &str) -> Option<&'a serde_yaml_ng::Value> {
+    df.nodes
+        .iter()
+        .filter(|n| n.node.as_deref() == Some(kind))
+        .find_map(|n| n.params.get(name))
+}
+
+/// Applies `mode` to the dataflow.
+pub fn apply(df: &mut Dataflow, mode: &RerunMode) -> Result<(), String> {
+    let is_mirror = |n: &NodeDecl| n.node.as_deref() == Some("rerun-mirror");
+    if *mode == RerunMode::Off {
+        df.nodes.retain(|n| !is_mirror(n));
+        return Ok(());
+    }
+    let sink = match mode {
+        RerunMode::Save(f) => serde_yaml_ng::to_value(serde_json::json!({ "save": f })),
+        RerunMode::Connect(a) => serde_yaml_ng::to_value(serde_json::json!({ "connect": a })),
+        RerunMode::Spawn => serde_yaml_ng::to_value("spawn"),
+        RerunMode::Off => unreachable!(),
+    }
+    .map_err(|e| e.to_string())?;
+    if !df.nodes.iter().any(is_mirror) {
+        let mut params = serde_yaml_ng::Mapping::new();
+        for (key, kind, name) in [
+            ("model", "arm-plant", "model"),
+            ("world", "base-plant", "world"),
+            ("odom_start", "grid-mapper", "initial_pose"),
+        ] {
+            if let Some(v) = param(df, kind, name) {
+                params.insert(key.into(), v.clone());
+            }
+        }
+        let decl =
+            serde_yaml_ng::to_value(serde_json::json!({ "id": "rerun", "node": "rerun-mirror" }))
+                .map_err(|e| e.to_string())?;
+        let mut decl: NodeDecl = serde_yaml_ng::from_value(decl).map_err(|e| e.to_string())?;
+        decl.params = serde_yaml_ng::Value::Mapping(params);
+        df.nodes.push(decl);
+    }
+    for n in df.nodes.iter_mut().filter(|n| is_mirror(n)) {
+        if !n.params.is_mapping() {
+            n.params = serde_yaml_ng::Value::Mapping(Default::default());
+        }
+        if let Some(m) = n.params.as_mapping_mut() {
+            m.insert("sink".into(), sink.clone());
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_parse() {
+        assert_eq!(
+            parse("save:out/a.rrd"),
+            Ok(RerunMode::Save("out/a.rrd".into()))
+        );
+        assert_eq!(
+            parse("connect"),
+            Ok(RerunMode::Connect(DEFAULT_VIEWER.into()))
+        );
+        assert_eq!(
+            parse("connect:rerun+http://10.0.0.2:9876/proxy"),
+            Ok(RerunMode::Connect(
+                "rerun+http://10.0.0.2:9876/proxy".into()
+            ))
+        );
+        assert_eq!(parse("spawn"), Ok(RerunMode::Spawn));
+        assert_eq!(parse("off"), Ok(RerunMode::Off));
+        assert!(parse("save:").is_err() && parse("web2").is_err());
+    }
+}
