@@ -21,16 +21,7 @@ use beamflow_robots::world::World;
 use rand::SeedableRng;
 use serde::Deserialize;
 
-/// Time mode.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TimeMode {
-    /// Wait for each tick's answer.
-    #[default]
-    Lockstep,
-    /// Pace to wall time.
-    Realtime,
-}
+pub use beamflow_kit::TimeMode;
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -144,13 +144,7 @@ impl PlanGrid {
             if c > d[i] as f64 || c > cap_cells {
                 continue;
             }
-            let (x, y) = ((i % self.width) as i64, (i / self.width) as i64);
-            for (dx, dy, w) in NEIGH {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= self.width as i64 || ny >= self.height as i64 {
-                    continue;
-                }
-                let j = ny as usize * self.width + nx as usize;
+            for (j, w) in self.neighbours(i) {
                 let nc = c + w;
                 if nc < d[j] as f64 {
                     d[j] = nc as f32;
@@ -161,6 +155,16 @@ impl PlanGrid {
         d.iter()
             .map(|&v| (v as f64 * self.resolution) as f32)
             .collect()
+    }
+
+    /// The 8 neighbours of cell `i` inside the grid, with their step lengths (cells).
+    fn neighbours(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let (x, y) = ((i % self.width) as i64, (i / self.width) as i64);
+        NEIGH.iter().filter_map(move |&(dx, dy, w)| {
+            let (nx, ny) = (x + dx, y + dy);
+            (nx >= 0 && ny >= 0 && nx < self.width as i64 && ny < self.height as i64)
+                .then(|| (ny as usize * self.width + nx as usize, w))
+        })
     }
 
     /// The cell containing world point `p`.
@@ -334,13 +338,7 @@ impl PlanGrid {
             if d >= steps {
                 continue;
             }
-            let (x, y) = ((i % self.width) as i64, (i / self.width) as i64);
-            for (dx, dy, _) in NEIGH {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= self.width as i64 || ny >= self.height as i64 {
-                    continue;
-                }
-                let j = ny as usize * self.width + nx as usize;
+            for (j, _) in self.neighbours(i) {
                 if !m[j] {
                     m[j] = true;
                     q.push_back((j, d + 1));
@@ -400,13 +398,7 @@ impl PlanGrid {
                 path.reverse();
                 return Some(path);
             }
-            let (x, y) = ((i % self.width) as i64, (i / self.width) as i64);
-            for (dx, dy, w) in NEIGH {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= self.width as i64 || ny >= self.height as i64 {
-                    continue;
-                }
-                let j = ny as usize * self.width + nx as usize;
+            for (j, w) in self.neighbours(i) {
                 let c = match self.step_cost(j, cfg) {
                     Some(c) => c,
                     // Leaving a lethal start: allowed while the distance to obstacles grows.

@@ -332,8 +332,14 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 writeln!(w, "{}", tum_line(t as f64 * 1e-9, &out.pose))?;
             }
             changed |= out.integrated;
-            // Every map_period_s while the map changes (a robot at rest gets no new maps).
-            if changed && last_map_ns.is_none_or(|m| t >= m + (p.map_period_s * 1e9) as u64) {
+            // Every map_period_s while the map changes; an unchanged map only every
+            // 10 × map_period_s (for subscribers that joined late), not every period.
+            let period = (p.map_period_s * 1e9) as u64;
+            let due = match last_map_ns {
+                None => true,
+                Some(m) => (changed && t >= m + period) || t >= m + 10 * period,
+            };
+            if due {
                 map_out.publish(&mut grid_message(&mapper, t)).await?;
                 last_map_ns = Some(t);
                 changed = false;

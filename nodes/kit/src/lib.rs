@@ -25,5 +25,16 @@ pub use session::{ZenohScope, open_session, scope_config};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
 
+/// How a plant paces its ticks (design, "Time"): the plant of each system is its clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeMode {
+    /// Wait for each tick's answer before stepping: results do not depend on machine load.
+    #[default]
+    Lockstep,
+    /// Pace ticks to wall time × `speed`; a late answer is a missed deadline.
+    Realtime,
+}
+
 /// Re-export of the Zenoh crate the kit is built against, for nodes that need more.
 pub use zenoh;
