@@ -2,10 +2,11 @@
 //!
 //! Each `scan` is paired with the odometry at its stamp (interpolated; the scan waits for the
 //! odometry that covers it), predicted forward from the last estimate by the odometry increment,
-//! corrected by Gauss–Newton scan-to-map matching and integrated into a log-odds grid that grows
-//! as the robot explores ([`slam`] has the models and their sources). It publishes its estimated
-//! base `pose` (Pose2, frame `map`) for every scan and the `map` (OccupancyGrid, ROS semantics)
-//! every `map_period_s` of simulated time.
+//! corrected by point-to-line Gauss–Newton scan-to-map matching and integrated into a log-odds
+//! grid that grows as the robot explores ([`slam`] has the models and their sources). It
+//! publishes its estimated base `pose` (Pose2, frame `map`) for every scan and the `map`
+//! (OccupancyGrid, ROS semantics) every `map_period_s` of simulated time while it changes (every
+//! 10 periods when it does not).
 //!
 //! The map is saved as map_server files (`<save_path>.pgm` + `.yaml`) on shutdown and whenever a
 //! Zenoh query arrives on `<ns>/<id>/save` (an optional payload is another path stem); the reply
