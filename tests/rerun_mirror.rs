@@ -298,6 +298,9 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
     );
     assert_eq!(last["height"].as_u64(), mapper["height"].as_u64());
     assert_eq!(last["known_cells"].as_u64(), mapper["known_cells"].as_u64());
-    // The 50 Hz truth is drawn at most draw_hz (50) per simulated second: all of it here.
-    assert!(count("mapping/base/truth", "drawn") <= count("mapping/base/truth", "received"));
+    // The 50 Hz truth and odometry are drawn at most draw_hz (50) per simulated second: every
+    // one of them here.
+    for k in ["mapping/base/truth", "mapping/base/odom"] {
+        assert_eq!(count(k, "drawn"), count(k, "received"), "{k}");
+    }
 }

@@ -401,7 +401,13 @@ pub struct MapperCounts {
     pub matched: u64,
     /// Matches rejected (too far from odometry, too few points, degenerate).
     pub rejected: u64,
+    /// Scans not integrated because the map would have grown past `MAX_MAP_M` (a pose far off
+    /// the map: bad odometry or a bad sample from the network).
+    pub out_of_bounds: u64,
 }
+
+/// The largest map edge the mapper grows to, m (a building; the ACES map is ~70 m).
+pub const MAX_MAP_M: f64 = 1000.0;
 
 /// The mapper: pyramid of grids, pose estimate, odometry bookkeeping.
 #[derive(Debug, Clone)]
@@ -502,8 +508,7 @@ impl Mapper {
                 d.x.hypot(d.y) >= self.cfg.update_min_m || d.theta.abs() >= self.cfg.update_min_rad
             }
         };
-        if due {
-            self.integrate(scan, &out.pose);
+        if due && self.integrate(scan, &out.pose) {
             self.last_integrated = Some(out.pose);
             self.counts.integrated += 1;
             out.integrated = true;
@@ -517,8 +522,9 @@ impl Mapper {
         self.match_scan(guess)
     }
 
-    /// Integrates a scan taken from base pose `pose` into every level.
-    pub fn integrate(&mut self, scan: &ScanIn, pose: &Pose2) {
+    /// Integrates a scan taken from base pose `pose` into every level; `false` (counted) if
+    /// the map would grow past [`MAX_MAP_M`].
+    pub fn integrate(&mut self, scan: &ScanIn, pose: &Pose2) -> bool {
         let laser = pose.compose(&Pose2::from_array(self.cfg.laser_pose));
         let o = [laser.x, laser.y];
         let max = scan.range_max.min(self.cfg.max_range_m);
@@ -544,6 +550,15 @@ impl Mapper {
             ends.push((e, hit));
         }
         let fr = self.cfg.footprint_m;
+        let g0 = &self.levels[0];
+        let span =
+            |lo: f64, hi: f64, o: f64, n: usize| hi.max(o + n as f64 * g0.resolution) - lo.min(o);
+        if span(x0 - fr, x1 + fr, g0.origin_x, g0.width) > MAX_MAP_M
+            || span(y0 - fr, y1 + fr, g0.origin_y, g0.height) > MAX_MAP_M
+        {
+            self.counts.out_of_bounds += 1;
+            return false;
+        }
         for g in &mut self.levels {
             g.ensure(
                 x0.min(pose.x - fr),
@@ -558,6 +573,7 @@ impl Mapper {
                 g.clear_disc(pose.x, pose.y, fr);
             }
         }
+        true
     }
 
     /// Gauss–Newton over the pyramid from `guess`; `None` if rejected.
@@ -788,6 +804,26 @@ mod tests {
         }
         assert_eq!(g.at(hit.0, hit.1), L_MAX);
         assert_eq!(g.at(start.0, start.1), L_MIN);
+    }
+
+    #[test]
+    fn a_pose_far_off_the_map_is_refused_not_allocated() {
+        let mut m = Mapper::new(MapperConfig::default(), Pose2::default());
+        let scan = ScanIn {
+            angle_min: 0.0,
+            angle_increment: 0.1,
+            range_min: 0.1,
+            range_max: 3.5,
+            ranges: vec![1.0; 60],
+        };
+        assert!(m.on_scan(&scan, Pose2::default()).integrated);
+        let (w, h) = (m.map().width, m.map().height);
+        // Odometry (from the network) that jumps a million metres: the scan is counted, not
+        // integrated, and the grid is untouched.
+        let out = m.on_scan(&scan, Pose2::new(1e6, -1e6, 0.0));
+        assert!(!out.integrated);
+        assert_eq!(m.counts.out_of_bounds, 1);
+        assert_eq!((m.map().width, m.map().height), (w, h));
     }
 
     #[test]
