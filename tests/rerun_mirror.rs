@@ -298,9 +298,14 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
     );
     assert_eq!(last["height"].as_u64(), mapper["height"].as_u64());
     assert_eq!(last["known_cells"].as_u64(), mapper["known_cells"].as_u64());
-    // The 50 Hz truth and odometry are drawn at most draw_hz (50) per simulated second: every
-    // one of them here.
+    // The 50 Hz truth and odometry are drawn at most draw_hz (50) per simulated second: all of
+    // them, but for the base's re-offers of tick 0 while it waits for the first answer (same
+    // stamp, drawn once; one per 100 ms).
     for k in ["mapping/base/truth", "mapping/base/odom"] {
-        assert_eq!(count(k, "drawn"), count(k, "received"), "{k}");
+        let (drawn, received) = (count(k, "drawn"), count(k, "received"));
+        assert!(
+            drawn <= received && received - drawn <= 20,
+            "{k}: {drawn} of {received}"
+        );
     }
 }
