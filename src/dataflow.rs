@@ -241,6 +241,7 @@ impl Dataflow {
                 zenoh: zenoh.clone(),
                 launcher_pid: None,
                 dataflow_dir: None,
+                run_until_ns: None,
             },
             start,
             extra_env: decl.env.clone(),

@@ -503,9 +503,10 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             }
         }
         kinds.insert(decl.id.clone(), decl.kind_label().to_owned());
-        let plan = df
+        let mut plan = df
             .plan_node(decl, &scope)
             .with_context(|| format!("planning node `{}`", decl.id))?;
+        plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
         if matches!(plan.start, Start::External) {
             println!("beamflow: node `{}` is external: not started here", decl.id);
             continue;

@@ -313,6 +313,8 @@ struct Lockstep {
     /// State 0 has been answered.
     started: bool,
     stopped: bool,
+    /// The run's end (`--for`): the state at this time is the last one.
+    until_ns: Option<u64>,
     latencies_us: Vec<u32>,
     failed: Option<String>,
 }
@@ -332,8 +334,13 @@ impl Lockstep {
     }
 
     /// Steps to tick k+1 and publishes its state.
+    /// The last state of the run is out: nothing more to step or to wait for.
+    fn at_end(&self) -> bool {
+        self.until_ns.is_some_and(|u| self.k * self.dt_ns >= u)
+    }
+
     fn advance(&mut self) {
-        if self.stopped {
+        if self.stopped || self.at_end() {
             return;
         }
         self.plant.step();
@@ -341,7 +348,7 @@ impl Lockstep {
         if let Err(e) = self.publish_state() {
             self.failed.get_or_insert(e.to_string());
         }
-        if self.k.is_multiple_of(CLOCK_DECIMATION) {
+        if self.k.is_multiple_of(CLOCK_DECIMATION) || self.at_end() {
             self.clock.publish(self.k * self.dt_ns);
         }
     }
@@ -391,6 +398,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             sent: Instant::now(),
             started: false,
             stopped: false,
+            until_ns: node.env().run_until_ns,
             latencies_us: Vec::new(),
             failed: None,
         }));
@@ -423,7 +431,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                         s.publish_state()?;
                         last_offer = Some(Instant::now());
                     }
-                } else if s.sent.elapsed() >= timeout {
+                } else if !s.at_end() && s.sent.elapsed() >= timeout {
                     s.plant.counters.missed += 1;
                     s.advance();
                 }

@@ -272,6 +272,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 writeln!(w, "{}", tum_line(t as f64 * 1e-9, &o))?;
             }
         }
+        // The run's end (`--for`): tick k was the last; hold here until the launcher stops us.
+        if node.env().run_until_ns.is_some_and(|until| t >= until) {
+            clock.publish(t);
+            stop.wait().await;
+            break 'ticks;
+        }
         // Gather commands: in lockstep until the answer to tick k arrives.
         if let Some(input) = cmd_in.as_mut() {
             if lockstep {

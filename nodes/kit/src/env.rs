@@ -33,6 +33,8 @@ pub mod env_vars {
     pub const LAUNCHER_PID: &str = "BEAMFLOW_LAUNCHER_PID";
     /// Folder of the dataflow file: relative paths in parameters resolve against it.
     pub const DATAFLOW_DIR: &str = "BEAMFLOW_DATAFLOW_DIR";
+    /// Simulated time (ns) at which the run ends (`--for`): a lockstep clock stops there.
+    pub const RUN_UNTIL_NS: &str = "BEAMFLOW_RUN_UNTIL_NS";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -62,6 +64,10 @@ pub struct NodeEnv {
     pub launcher_pid: Option<u32>,
     /// Folder of the dataflow file (relative parameter paths resolve against it).
     pub dataflow_dir: Option<String>,
+    /// Simulated time (ns) at which the run ends, when it has a length (`--for`). A clock node
+    /// stops advancing there: a lockstep clock would otherwise run on, as fast as it can, after
+    /// its work is done while another clock is still short of the end.
+    pub run_until_ns: Option<u64>,
 }
 
 /// Why the environment could not be read.
@@ -125,6 +131,9 @@ impl NodeEnv {
         if let Some(dir) = &self.dataflow_dir {
             vars.push((DATAFLOW_DIR.to_owned(), dir.clone()));
         }
+        if let Some(until) = self.run_until_ns {
+            vars.push((RUN_UNTIL_NS.to_owned(), until.to_string()));
+        }
         for (port, key) in &self.inputs {
             vars.push((port_var(INPUT_PREFIX, port), key.clone()));
         }
@@ -182,6 +191,13 @@ impl NodeEnv {
             })?),
             None => None,
         };
+        let run_until_ns = match get(RUN_UNTIL_NS) {
+            Some(text) => Some(text.parse().map_err(|_| EnvError::Invalid {
+                name: RUN_UNTIL_NS,
+                reason: format!("`{text}` is not a time in ns"),
+            })?),
+            None => None,
+        };
         Ok(Self {
             stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
             kind: get(KIND).unwrap_or_default(),
@@ -193,6 +209,7 @@ impl NodeEnv {
             zenoh,
             launcher_pid,
             dataflow_dir: get(DATAFLOW_DIR),
+            run_until_ns,
         })
     }
 }
@@ -219,6 +236,7 @@ mod tests {
             zenoh: ZenohScope::Connect(vec!["tcp/127.0.0.1:7000".into()]),
             launcher_pid: Some(42),
             dataflow_dir: Some("/tmp/flows".into()),
+            run_until_ns: Some(150_000_000_000),
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");
