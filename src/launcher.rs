@@ -605,10 +605,29 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             .and_then(|f| f.as_str())
         {
             let f = base.join(f);
+            // A long run is saved in parts (`FILE.part2.rrd`, …): opened together, one recording.
+            let mut files = vec![f.display().to_string()];
+            let stem = f.file_stem().map(|s| s.to_string_lossy().into_owned());
+            for k in 2.. {
+                let part =
+                    f.with_file_name(format!("{}.part{k}.rrd", stem.as_deref().unwrap_or("")));
+                if !part.exists() {
+                    break;
+                }
+                files.push(part.display().to_string());
+            }
+            let what = if files.len() == 1 {
+                format!("the Rerun recording is {}", files[0])
+            } else {
+                format!(
+                    "the Rerun recording is in {} parts: {}",
+                    files.len(),
+                    files.join(", ")
+                )
+            };
             println!(
-                "beamflow: the Rerun recording is {}; view it with `rerun {}` (pip install rerun-sdk==0.36.3)",
-                f.display(),
-                f.display()
+                "beamflow: {what}; view it with `rerun {}` (pip install rerun-sdk==0.36.3)",
+                files.join(" ")
             );
         }
     }

@@ -5,6 +5,8 @@
 //! - `connect[:ADDR]` — a running viewer (default `rerun+http://127.0.0.1:9876/proxy`, the
 //!   viewer's standard local gRPC address);
 //! - `spawn` — start the `rerun` viewer from PATH (a clear message if it is not installed);
+//! - `web[:PORT]` — serve the web viewer from the mirror itself (rerun's `web_viewer` feature)
+//!   on PORT (default: a free one) and print its URL: live viewing with nothing installed;
 //! - `off` — no mirror.
 //!
 //! The dataflow's `rerun-mirror` nodes get the new `sink`; a dataflow without one gets a mirror
@@ -25,20 +27,27 @@ pub enum RerunMode {
     Connect(String),
     /// Spawn the viewer.
     Spawn,
+    /// Serve the web viewer on this HTTP port (0: a free one).
+    Web(u16),
     /// No mirror.
     Off,
 }
 
-/// Parses `save:FILE`, `connect[:ADDR]`, `spawn` or `off`.
+/// Parses `save:FILE`, `connect[:ADDR]`, `spawn`, `web[:PORT]` or `off`.
 pub fn parse(s: &str) -> Result<RerunMode, String> {
     match s.split_once(':') {
         Some(("save", f)) if !f.is_empty() => Ok(RerunMode::Save(f.to_owned())),
         Some(("connect", a)) if !a.is_empty() => Ok(RerunMode::Connect(a.to_owned())),
         None if s == "connect" => Ok(RerunMode::Connect(DEFAULT_VIEWER.to_owned())),
         None if s == "spawn" => Ok(RerunMode::Spawn),
+        None if s == "web" => Ok(RerunMode::Web(0)),
+        Some(("web", port)) => port
+            .parse()
+            .map(RerunMode::Web)
+            .map_err(|_| format!("`{s}`: the web viewer's port must be a number (web:9090)")),
         None if s == "off" => Ok(RerunMode::Off),
         _ => Err(format!(
-            "`{s}`: expected save:FILE.rrd, connect[:ADDR], spawn or off"
+            "`{s}`: expected save:FILE.rrd, connect[:ADDR], spawn, web[:PORT] or off"
         )),
     }
 }
@@ -61,6 +70,9 @@ pub fn apply(df: &mut Dataflow, mode: &RerunMode) -> Result<(), String> {
         RerunMode::Save(f) => serde_yaml_ng::to_value(serde_json::json!({ "save": f })),
         RerunMode::Connect(a) => serde_yaml_ng::to_value(serde_json::json!({ "connect": a })),
         RerunMode::Spawn => serde_yaml_ng::to_value("spawn"),
+        RerunMode::Web(port) => {
+            serde_yaml_ng::to_value(serde_json::json!({ "web": { "web_port": port } }))
+        }
         RerunMode::Off => unreachable!(),
     }
     .map_err(|e| e.to_string())?;
@@ -114,6 +126,9 @@ mod tests {
             ))
         );
         assert_eq!(parse("spawn"), Ok(RerunMode::Spawn));
+        assert_eq!(parse("web"), Ok(RerunMode::Web(0)));
+        assert_eq!(parse("web:9090"), Ok(RerunMode::Web(9090)));
+        assert!(parse("web:x").is_err());
         assert_eq!(parse("off"), Ok(RerunMode::Off));
         assert!(parse("save:").is_err() && parse("web2").is_err());
     }

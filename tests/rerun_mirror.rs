@@ -10,6 +10,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
+use beamflow_messages::{JointState, decode};
 use common::*;
 
 fn rerun_cli() -> String {
@@ -72,7 +73,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     let file = s.write(
         "flow.yaml",
         &format!(
-            "{text}  - id: mirror\n    node: rerun-mirror\n    params:\n      sink: {{ save: \"{}\" }}\n      model: \"{}/models/lbr-iiwa-report.yaml\"\n      draw_hz: 50\n      summary_path: \"{}\"\n",
+            "{text}  - id: mirror\n    node: rerun-mirror\n    params:\n      sink: {{ save: \"{}\" }}\n      model: \"{}/models/lbr-iiwa-report.yaml\"\n      draw_hz: 30\n      part_minutes: 0.02\n      summary_path: \"{}\"\n",
             rrd.display(),
             root.display(),
             summary_path.display()
@@ -80,6 +81,19 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     );
     let mut run = Running::start(&file, &["--for", "5s", "--timeout", "300s"]);
     let session = join_scope(&run.endpoint()).await;
+    // The plant's last state, as a subscriber of its own sees it.
+    let last_state: std::sync::Arc<std::sync::Mutex<Option<JointState>>> = Default::default();
+    let sink = last_state.clone();
+    let _states = session
+        .declare_subscriber("tracking/plant/state")
+        .callback(move |sample| {
+            let encoding = sample.encoding().to_string();
+            if let Ok(s) = decode::<JointState>(&encoding, &sample.payload().to_bytes()) {
+                *sink.lock().expect("last state") = Some(s);
+            }
+        })
+        .await
+        .expect("sub");
     // Once the mirror publishes its stats it is subscribed: publish a schema it does not know.
     let mirror_stats = session
         .declare_subscriber("tracking/@beamflow/mirror/stats")
@@ -104,15 +118,36 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     .expect("join");
     assert_eq!(code.0, Some(0), "{}", code.2);
     let stdout = code.1;
-    assert!(stdout.contains("rerun-mirror: saved to"), "{stdout}");
+    assert!(stdout.contains("rerun-mirror: saved in "), "{stdout}");
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary_path).expect("summary"))
             .expect("json");
     let keys = &summary["keys"];
     let count = |key: &str, what: &str| keys[key][what].as_u64().unwrap_or(0);
-    let rows = rows_per_entity(&rerun, &rrd);
-    println!("mirror: {} entity paths; counts {keys}", rows.len());
+    // A new part every 1.2 s of wall time: the recording is in several files, each closed with
+    // its footer, which together hold every row once.
+    let mut files = vec![rrd.clone()];
+    while s.path(&format!("run.part{}.rrd", files.len() + 1)).exists() {
+        files.push(s.path(&format!("run.part{}.rrd", files.len() + 1)));
+    }
+    assert!(files.len() >= 2, "parts: {files:?}\n{stdout}");
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    assert!(
+        stdout.contains(&format!("view it with `rerun {}`", names.join(" "))),
+        "{stdout}"
+    );
+    let mut rows: BTreeMap<String, u64> = BTreeMap::new();
+    for f in &files {
+        for (entity, n) in rows_per_entity(&rerun, f) {
+            *rows.entry(entity).or_default() += n;
+        }
+    }
+    println!(
+        "mirror: {} parts, {} entity paths; counts {keys}",
+        files.len(),
+        rows.len()
+    );
 
     // The layout: the arm in 3-D, the beam, per-joint series, targets with trails, tracking
     // series and its log, the nodes' stats, and the unknown schema.
@@ -155,10 +190,11 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     );
     assert_eq!(rows["/acme/thing"], 7);
     assert_eq!(count("tracking/acme/thing", "received"), 7);
-    // Decimation: 1 kHz state drawn at 50 Hz of simulated time over ~5 s.
+    // Decimation: 1 kHz state drawn at 30 Hz of simulated time over 5 s (a state at least
+    // 33.3 ms after the last drawn: every 34 ms, 148 of them), and the last state.
     let drawn = count("tracking/plant/state", "drawn");
     let received = count("tracking/plant/state", "received");
-    assert!((245..=255).contains(&drawn), "drawn {drawn}");
+    assert!((147..=150).contains(&drawn), "drawn {drawn}");
     assert!(received >= 4_900, "received {received}");
     // The publishers' own counts (the launcher's table): the mirror saw each sample once.
     let published = |line_key: &str| -> u64 {
@@ -180,16 +216,70 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         count("tracking/target/observed", "received")
     );
 
-    let verify = Command::new(&rerun)
-        .args(["rrd", "verify"])
-        .arg(&rrd)
-        .output()
-        .expect("rerun rrd verify");
-    assert!(
-        verify.status.success(),
-        "rerun rrd verify: {}",
-        String::from_utf8_lossy(&verify.stderr)
+    // Decimation keeps the end: the last joint positions in the recording are the plant's
+    // last published state, at its stamp.
+    let last = last_state
+        .lock()
+        .expect("last state")
+        .clone()
+        .expect("a state");
+    let logged = last_logged(&names.join(","), "/plant/state/joints/");
+    // The joints in the model's order (the report's arm has no theta3: θ1 θ2 θ4 … θ7).
+    let model =
+        beamflow_robots::arm::load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
+    assert_eq!(model.joints.len(), last.position.len());
+    for (i, (q, joint)) in last.position.iter().zip(&model.joints).enumerate() {
+        let e = &logged[&format!("/plant/state/joints/{}/position", joint.name)];
+        assert_eq!(
+            e["sim_time_ns"].as_u64(),
+            Some(last.header.stamp_ns),
+            "{}: {e}",
+            joint.name
+        );
+        let v = e["value"].as_f64().expect("value");
+        assert!(
+            (v - q).abs() <= 1e-12,
+            "{} (joint {i}): logged {v}, published {q}",
+            joint.name
+        );
+    }
+    println!(
+        "last state at {} s: logged = published for {} joints",
+        last.header.stamp_s(),
+        last.position.len()
     );
+
+    for f in &files {
+        let verify = Command::new(&rerun)
+            .args(["rrd", "verify"])
+            .arg(f)
+            .output()
+            .expect("rerun rrd verify");
+        assert!(
+            verify.status.success(),
+            "rerun rrd verify {}: {}",
+            f.display(),
+            String::from_utf8_lossy(&verify.stderr)
+        );
+    }
+}
+
+/// The last value on `sim_time` of each scalar entity under `prefix`, read back with the Rerun
+/// SDK (`tests/py/rrd_last.py`).
+fn last_logged(files: &str, prefix: &str) -> serde_json::Value {
+    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let out = Command::new(python)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/rrd_last.py"))
+        .arg(files)
+        .arg(prefix)
+        .output()
+        .expect("rrd_last.py");
+    assert!(
+        out.status.success(),
+        "rrd_last.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("json")
 }
 
 #[test]

@@ -17,10 +17,13 @@
 //! still counted, and the counts (received, drawn) go to the summary the node prints and writes
 //! at exit.
 //!
-//! Modes: `save` (a `.rrd` file, relative to the dataflow folder), `connect` (a running viewer's
-//! gRPC address), `spawn` (start `rerun` from PATH).
+//! Modes: `save` (a `.rrd` file, relative to the dataflow folder, in parts on long runs so the
+//! SDK's per-file chunk manifest stays bounded), `connect` (a running viewer's gRPC address),
+//! `spawn` (start `rerun` from PATH), `web` (serve the web viewer and a gRPC stream from this
+//! process, and print the URL).
 
 use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, parse_params};
@@ -43,6 +46,46 @@ pub enum Sink {
     Connect(String),
     /// Start the `rerun` viewer from PATH and stream to it.
     Spawn,
+    /// Serve the web viewer from this process (rerun's `web_viewer` feature) and stream to it
+    /// over a gRPC server of this process.
+    Web(WebSink),
+}
+
+/// Where the web viewer and its gRPC stream are served.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WebSink {
+    /// Address both servers bind (`0.0.0.0` to be reachable from other machines).
+    #[serde(default = "default_bind")]
+    pub bind: String,
+    /// HTTP port of the viewer; 0 picks a free one.
+    #[serde(default)]
+    pub web_port: u16,
+    /// gRPC port the viewer reads from; 0 picks a free one (the viewer's usual one is 9876).
+    #[serde(default)]
+    pub grpc_port: u16,
+    /// History the gRPC server keeps for a viewer that connects late, MB; the oldest data goes
+    /// first past it (static data, such as the world's walls, is kept).
+    #[serde(default = "default_history_mb")]
+    pub history_mb: u64,
+}
+
+impl Default for WebSink {
+    fn default() -> Self {
+        Self {
+            bind: default_bind(),
+            web_port: 0,
+            grpc_port: 0,
+            history_mb: default_history_mb(),
+        }
+    }
+}
+
+fn default_bind() -> String {
+    "127.0.0.1".into()
+}
+fn default_history_mb() -> u64 {
+    512
 }
 
 /// Parameters.
@@ -79,6 +122,28 @@ pub struct Params {
     /// Send the default blueprint (3-D arm, 2-D map, plots, log).
     #[serde(default = "default_true")]
     pub blueprint: bool,
+    /// `save`: end each `.rrd` with Rerun's footer (a manifest of every chunk: random access in
+    /// the viewer, and `rerun rrd verify` requires it). The SDK keeps that manifest in memory
+    /// until the file closes (rerun issue #12623), which is why a long run is cut into parts.
+    #[serde(default = "default_true")]
+    pub rrd_footer: bool,
+    /// `save`: start a new part of the recording every this many minutes of wall time
+    /// (`FILE.rrd`, then `FILE.part2.rrd`, …; the same recording, which the viewer merges when
+    /// the parts are opened together), so the footer's manifest held in memory stays bounded.
+    /// 0: one file.
+    #[serde(default = "default_part_minutes")]
+    pub part_minutes: f64,
+    /// `save`: how often the SDK cuts its buffered rows into chunks, s of wall time. Fewer,
+    /// larger chunks compress better and cost less to write; a file has no live viewer to wait.
+    #[serde(default = "default_save_flush_s")]
+    pub save_flush_s: f64,
+}
+
+fn default_part_minutes() -> f64 {
+    2.0
+}
+fn default_save_flush_s() -> f64 {
+    5.0
 }
 
 fn default_laser() -> [f64; 3] {
@@ -151,6 +216,12 @@ impl Params {
         if !(p.draw_hz > 0.0 && p.draw_hz.is_finite()) {
             return Err(ParamError::at("draw_hz", "must be > 0"));
         }
+        if !(p.part_minutes >= 0.0 && p.part_minutes.is_finite()) {
+            return Err(ParamError::at("part_minutes", "must be ≥ 0"));
+        }
+        if !(p.save_flush_s > 0.0 && p.save_flush_s <= 60.0) {
+            return Err(ParamError::at("save_flush_s", "must be in (0, 60]"));
+        }
         if !(p.sad_m >= 0.0 && p.sad_m.is_finite()) {
             return Err(ParamError::at("sad_m", "must be ≥ 0"));
         }
@@ -191,6 +262,8 @@ pub struct Mirror {
     draw_period_ns: u64,
     trail_points: usize,
     last_drawn: BTreeMap<String, u64>,
+    /// The newest sample of each key that decimation left undrawn: (encoding, payload).
+    undrawn: BTreeMap<String, (String, Vec<u8>)>,
     trails: BTreeMap<String, VecDeque<[f32; 3]>>,
     last_status: BTreeMap<String, String>,
     trails2d: BTreeMap<String, VecDeque<[f32; 2]>>,
@@ -221,6 +294,7 @@ impl Mirror {
             draw_period_ns: (1e9 / p.draw_hz) as u64,
             trail_points: p.trail_points,
             last_drawn: BTreeMap::new(),
+            undrawn: BTreeMap::new(),
             trails: BTreeMap::new(),
             last_status: BTreeMap::new(),
             trails2d: BTreeMap::new(),
@@ -289,8 +363,46 @@ impl Mirror {
 
     /// Mirrors one sample. Returns an error only when the recording stream fails.
     pub fn sample(&mut self, key: &str, encoding: &str, payload: &[u8]) -> anyhow::Result<()> {
+        let bad_before = {
+            let c = self.counts.entry(key.to_owned()).or_default();
+            c.received += 1;
+            c.undecodable
+        };
+        if self.draw(key, encoding, payload)? {
+            self.counts.entry(key.to_owned()).or_default().drawn += 1;
+            self.undrawn.remove(key);
+        } else if self.last_drawn.contains_key(key)
+            && self
+                .counts
+                .get(key)
+                .is_some_and(|c| c.undecodable == bad_before)
+        {
+            // Decimated away: kept (the newest only) so that the end of the run is drawn.
+            let (enc, buf) = self.undrawn.entry(key.to_owned()).or_default();
+            enc.clear();
+            enc.push_str(encoding);
+            buf.clear();
+            buf.extend_from_slice(payload);
+        }
+        Ok(())
+    }
+
+    /// Draws the newest sample of each decimated key that was not drawn, so a recording ends on
+    /// the last state published (called once the streams have stopped).
+    pub fn draw_last(&mut self) -> anyhow::Result<()> {
+        for (key, (encoding, payload)) in std::mem::take(&mut self.undrawn) {
+            self.last_drawn.remove(&key);
+            if self.draw(&key, &encoding, &payload)? {
+                self.counts.entry(key).or_default().drawn += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Logs one sample; `true` when something was drawn, `false` when decimated away or
+    /// undecodable.
+    fn draw(&mut self, key: &str, encoding: &str, payload: &[u8]) -> anyhow::Result<bool> {
         let entity = self.entity(key);
-        self.counts.entry(key.to_owned()).or_default().received += 1;
         let schema = encoding.split_once(';').map(|(_, s)| s).unwrap_or("");
         let drawn = match schema {
             s if s == JointState::SCHEMA => match decode::<JointState>(encoding, payload) {
@@ -400,10 +512,7 @@ impl Mirror {
                 true
             }
         };
-        if drawn {
-            self.counts.entry(key.to_owned()).or_default().drawn += 1;
-        }
-        Ok(())
+        Ok(drawn)
     }
 
     fn undecodable(
@@ -413,14 +522,15 @@ impl Mirror {
         schema: &str,
         len: usize,
         why: &str,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<bool> {
         self.counts.entry(key.to_owned()).or_default().undecodable += 1;
         self.rec.set_time("wall_time", self.started.elapsed());
         self.text(
             entity,
             format!("{key}: a {len}-byte sample that does not decode as {schema}: {why}"),
             "WARN",
-        )
+        )?;
+        Ok(false)
     }
 
     fn joint_state(&mut self, key: &str, entity: &str, m: &JointState) -> anyhow::Result<bool> {
@@ -547,11 +657,13 @@ impl Mirror {
         while trail.len() > self.trail_points {
             trail.pop_front();
         }
-        let trail: Vec<[f32; 3]> = trail.iter().copied().collect();
-        self.rec.log(
-            format!("{entity}/trail"),
-            &rerun::LineStrips3D::new([trail]),
-        )?;
+        // Every sample is a point; the whole trail is re-logged at most `draw_hz`.
+        let trail_key = format!("{entity}/trail");
+        if self.due(&trail_key, m.header.stamp_ns) {
+            let trail: Vec<[f32; 3]> = self.trails[entity].iter().copied().collect();
+            self.rec
+                .log(trail_key, &rerun::LineStrips3D::new([trail]))?;
+        }
         Ok(true)
     }
 
@@ -744,6 +856,99 @@ impl Mirror {
     }
 }
 
+/// A `.rrd` file sink.
+fn file_sink(path: &Path, footer: bool) -> anyhow::Result<rerun::sink::FileSink> {
+    rerun::sink::FileSink::with_options(
+        path,
+        rerun::sink::FileSinkOptions {
+            write_footer: footer,
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// A recording saved in parts (see [`Params::part_minutes`]).
+struct Parts {
+    first: PathBuf,
+    written: Vec<PathBuf>,
+    every: Duration,
+    since: std::time::Instant,
+}
+
+impl Parts {
+    /// `FILE.rrd` → `FILE.part<N>.rrd`.
+    fn next_path(&self) -> PathBuf {
+        let n = self.written.len() + 1;
+        let stem = self
+            .first
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        self.first.with_file_name(format!("{stem}.part{n}.rrd"))
+    }
+}
+
+/// A port of `bind` that is free now (the OS's pick), for a server that needs a number.
+fn free_port(bind: &str) -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind((bind, 0))
+        .map_err(|e| anyhow::anyhow!("finding a free port on {bind}: {e}"))?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// The gRPC server the recording streams to and the web viewer's HTTP server, and the URL that
+/// opens the viewer on that stream.
+fn serve_web(
+    builder: rerun::RecordingStreamBuilder,
+    w: &WebSink,
+) -> anyhow::Result<(
+    rerun::RecordingStream,
+    Box<dyn std::any::Any + Send>,
+    String,
+)> {
+    let grpc_port = match w.grpc_port {
+        0 => free_port(&w.bind)?,
+        p => p,
+    };
+    let rec = builder
+        .serve_grpc_opts(
+            &w.bind,
+            grpc_port,
+            rerun::ServerOptions {
+                memory_limit: rerun::MemoryLimit::from_bytes(w.history_mb * 1_000_000),
+                ..Default::default()
+            },
+        )
+        .map_err(|e| anyhow::anyhow!("serving gRPC on {}:{grpc_port}: {e}", w.bind))?;
+    let host = match w.bind.as_str() {
+        "0.0.0.0" | "::" => "127.0.0.1",
+        other => other,
+    };
+    let proxy = format!("rerun+http://{host}:{grpc_port}/proxy");
+    let server = rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
+        bind_ip: w.bind.clone(),
+        web_port: w.web_port.into(),
+        connect_to: vec![proxy.clone()],
+        open_browser: false,
+        ..Default::default()
+    })
+    .map_err(|e| anyhow::anyhow!("serving the web viewer on {}:{}: {e}", w.bind, w.web_port))?;
+    let url = format!("{}/?url={}", server.server_url(), percent_encode(&proxy));
+    Ok((rec, Box::new(server), url))
+}
+
+/// Percent-encodes everything but ASCII letters and digits (as the viewer's own URLs do).
+fn percent_encode(s: &str) -> String {
+    s.bytes()
+        .map(|b| {
+            if b.is_ascii_alphanumeric() {
+                (b as char).to_string()
+            } else {
+                format!("%{b:02X}")
+            }
+        })
+        .collect()
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model = match &p.model {
@@ -753,19 +958,51 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         None => None,
     };
     let builder = rerun::RecordingStreamBuilder::new("beamflow");
+    // The web viewer's HTTP server lives as long as this handle.
+    let mut web_server = None;
+    let mut parts: Option<Parts> = None;
     let (rec, where_) = match &p.sink {
         Sink::Save(path) => {
             let path = node.env().resolve_path(path);
             if let Some(dir) = path.parent() {
                 std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
             }
-            (builder.save(&path)?, format!("saved to {} (open it with `rerun {}`)", path.display(), path.display()))
+            let sink = file_sink(&path, p.rrd_footer)?;
+            let mut split = Parts {
+                first: path.clone(),
+                written: vec![path.clone()],
+                every: Duration::from_secs_f64(p.part_minutes * 60.0),
+                since: std::time::Instant::now(),
+            };
+            // Parts of an earlier recording at this path are not this one's.
+            loop {
+                let stale = split.next_path();
+                if std::fs::remove_file(&stale).is_err() {
+                    break;
+                }
+                split.written.push(stale);
+            }
+            split.written.truncate(1);
+            if p.part_minutes > 0.0 {
+                parts = Some(split);
+            }
+            let batching = rerun::log::ChunkBatcherConfig {
+                flush_tick: Duration::from_secs_f64(p.save_flush_s),
+                ..rerun::log::ChunkBatcherConfig::DEFAULT
+            };
+            (builder.batcher_config(batching).set_sinks((sink,))?, format!("saved to {} (open it with `rerun {}`)", path.display(), path.display()))
         }
         Sink::Connect(url) => (builder.connect_grpc_opts(url.clone())?, format!("streamed to {url}")),
         Sink::Spawn => (
             builder.spawn().map_err(|e| anyhow::anyhow!("spawning the `rerun` viewer (install it with `pip install rerun-sdk==0.36.3`): {e}"))?,
             "streamed to a spawned viewer".to_owned(),
         ),
+        Sink::Web(w) => {
+            let (rec, server, url) = serve_web(builder, w)?;
+            web_server = Some(server);
+            println!("rerun-mirror: web viewer at {url}");
+            (rec, format!("served to the web viewer at {url}"))
+        }
     };
     let ns = node.env().namespace.clone();
     let session = node.session().clone();
@@ -779,16 +1016,26 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("subscribing to {ns}/@beamflow/**: {e}"))?;
     node.announce_ready().await;
     let mut mirror = Mirror::new(rec, &ns, model, &p);
-    if p.blueprint {
-        default_blueprint().send(
-            &mirror.rec,
-            rerun::blueprint::BlueprintActivation::default(),
-        )?;
-    }
-    if let Some(w) = &p.world {
-        let world = World::load(&node.env().resolve_path(w)).map_err(|e| anyhow::anyhow!("{e}"))?;
-        mirror.world(&world)?;
-    }
+    let world = match &p.world {
+        Some(w) => {
+            Some(World::load(&node.env().resolve_path(w)).map_err(|e| anyhow::anyhow!("{e}"))?)
+        }
+        None => None,
+    };
+    // What every part of a recording starts with: the layout and the static world.
+    let preamble = |mirror: &Mirror| -> anyhow::Result<()> {
+        if p.blueprint {
+            default_blueprint().send(
+                &mirror.rec,
+                rerun::blueprint::BlueprintActivation::default(),
+            )?;
+        }
+        if let Some(world) = &world {
+            mirror.world(world)?;
+        }
+        Ok(())
+    };
+    preamble(&mirror)?;
     let stop = node.shutdown().clone();
     loop {
         let sample = tokio::select! {
@@ -801,6 +1048,21 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         let encoding = sample.encoding().to_string();
         let payload = sample.payload().to_bytes();
         mirror.sample(&key, &encoding, &payload)?;
+        if let Some(parts) = parts
+            .as_mut()
+            .filter(|parts| parts.since.elapsed() >= parts.every)
+        {
+            // The old part is flushed and closed with its footer; the SDK sends the recording's
+            // identity to the new one, which gets the layout and the world again.
+            let path = parts.next_path();
+            mirror
+                .rec
+                .set_sink(Box::new(file_sink(&path, p.rrd_footer)?));
+            preamble(&mirror)?;
+            tracing::info!("rerun-mirror: recording continues in {}", path.display());
+            parts.written.push(path);
+            parts.since = std::time::Instant::now();
+        }
     }
     // What is still queued is mirrored too (a growing backlog would show here).
     let mut queued = 0u64;
@@ -816,7 +1078,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         }
     }
     let drained = queued;
+    mirror.draw_last()?;
     mirror.rec.flush_blocking()?;
+    // A browser on the web viewer keeps what it received; the servers go now.
+    drop(web_server);
     // What the mirror cost: CPU time and peak resident memory of this process.
     // SAFETY: getrusage fills the zeroed struct it is given.
     let usage = unsafe {
@@ -829,6 +1094,22 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         + usage.ru_stime.tv_sec as f64
         + usage.ru_stime.tv_usec as f64 * 1e-6;
     let wall_s = mirror.started.elapsed().as_secs_f64();
+    let where_ = match &parts {
+        Some(parts) if parts.written.len() > 1 => {
+            let files: Vec<String> = parts
+                .written
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect();
+            format!(
+                "saved in {} parts, {} (open them together: `rerun {}`)",
+                files.len(),
+                files.join(", "),
+                files.join(" ")
+            )
+        }
+        _ => where_,
+    };
     let summary = serde_json::json!({
         "node": node.id(),
         "sink": where_,

@@ -1,0 +1,123 @@
+"""Opens a URL in headless Chromium and saves a screenshot once the page has drawn something of
+a given colour (or at the deadline), through the DevTools protocol.
+
+Chromium's own `--screenshot` takes the picture at the load event, which for the Rerun web
+viewer is before its wasm has compiled (a dark page with "Loading Application Bundle"); its
+`--virtual-time-budget` does not wait for that compilation either. Here the page runs in real
+time and is photographed every second until it shows the colour.
+
+usage: python screenshot.py URL OUT.png DEADLINE_S R,G,B MIN_PIXELS
+Prints one JSON line: {"seconds": .., "pixels": .., "shots": ..}. Exit 1 if Chromium does not
+start or the page cannot be photographed (a page that never shows the colour is not an error
+here: the caller decides).
+"""
+
+import base64
+import io
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+
+import websocket  # websocket-client
+from PIL import Image
+
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1280,800",
+    "--remote-debugging-port=0",
+    "--remote-allow-origins=*",
+]
+
+
+def close_to(pixel, rgb, tol=60):
+    return all(abs(int(a) - b) <= tol for a, b in zip(pixel[:3], rgb))
+
+
+def count(png: bytes, rgb) -> int:
+    img = Image.open(io.BytesIO(png)).convert("RGB")
+    return sum(1 for p in img.get_flattened_data() if close_to(p, rgb))
+
+
+def main() -> int:
+    url, out, deadline_s = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    rgb = [int(c) for c in sys.argv[4].split(",")]
+    min_pixels = int(sys.argv[5])
+    chromium = os.environ.get("BEAMFLOW_CHROMIUM", "chromium")
+    with tempfile.TemporaryDirectory() as profile:
+        proc = subprocess.Popen(
+            [chromium, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            port = None
+            start = time.monotonic()
+            while port is None and time.monotonic() - start < 30:
+                line = proc.stderr.readline()
+                if not line and proc.poll() is not None:
+                    break
+                if "DevTools listening on ws://" in line:
+                    port = int(line.split("ws://")[1].split("/")[0].rsplit(":", 1)[1])
+            if port is None:
+                print(json.dumps({"error": "chromium did not open its DevTools port"}))
+                return 1
+            pages = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list"))
+            page = next(p for p in pages if p["type"] == "page")
+            ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
+            ids = iter(range(1, 1 << 30))
+
+            def call(method, **params):
+                i = next(ids)
+                ws.send(json.dumps({"id": i, "method": method, "params": params}))
+                while True:
+                    msg = json.loads(ws.recv())
+                    if msg.get("id") == i:
+                        if "error" in msg:
+                            raise RuntimeError(f"{method}: {msg['error']}")
+                        return msg["result"]
+
+            call("Page.enable")
+            t0 = time.monotonic()
+            call("Page.navigate", url=url)
+            shots, pixels, png = 0, 0, b""
+            while True:
+                time.sleep(1.0)
+                try:
+                    shot = call("Page.captureScreenshot", format="png")
+                except websocket.WebSocketTimeoutException:
+                    break  # the page is too busy to answer: keep the last picture
+                png = base64.b64decode(shot["data"])
+                shots += 1
+                pixels = count(png, rgb)
+                with open(out, "wb") as f:
+                    f.write(png)
+                print(f"shot {shots} at {time.monotonic() - t0:.1f} s: {pixels} pixels", file=sys.stderr)
+                if pixels >= min_pixels or time.monotonic() - t0 > deadline_s:
+                    break
+            if not png:
+                print(json.dumps({"error": "no screenshot was taken"}))
+                return 1
+            with open(out, "wb") as f:
+                f.write(png)
+            print(json.dumps({"seconds": round(time.monotonic() - t0, 1), "pixels": pixels, "shots": shots}))
+            return 0
+        finally:
+            proc.kill()
+            proc.wait()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
