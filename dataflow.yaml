@@ -15,6 +15,7 @@ duration: 150s
 nodes:
   - id: plant
     node: arm-plant
+    cpu_affinity: [0]            # plant and PID (the critical path) share a CPU: README, "Tumour tracking"
     params:
       model: &model models/lbr-iiwa-report.yaml   # or models/lbr-iiwa7.yaml (the 7-DOF iiwa 7)
       time: lockstep
@@ -23,6 +24,7 @@ nodes:
       effort: pid/effort
   - id: pid
     node: joint-pid
+    cpu_affinity: [0]
     params:
       model: *model
       omega_rad_s: 100           # gains tuned from the model (nodes/joint-pid/README.md)
@@ -32,6 +34,7 @@ nodes:
       setpoint: tracker/setpoint
   - id: tracker
     node: ik-tracker
+    cpu_affinity: [1]
     params:
       model: *model
       position_gain: 30
@@ -45,6 +48,7 @@ nodes:
       truth: target/truth
   - id: target
     node: target-motion
+    cpu_affinity: [1]
     params:
       rate_hz: 100
       motion:

@@ -11,6 +11,7 @@ duration: 20s
 nodes:
   - id: plant
     node: arm-plant
+    cpu_affinity: [0]            # plant and PID (the critical path) share a CPU: README, "Tumour tracking"
     params:
       model: &model ../models/lbr-iiwa-report.yaml   # or ../models/lbr-iiwa7.yaml
       time: lockstep                           # starts at the model's home pose
@@ -19,6 +20,7 @@ nodes:
       effort: pid/effort
   - id: pid
     node: joint-pid
+    cpu_affinity: [0]
     params:
       model: *model
       # Gains tuned from the model: ω_n = 100 rad/s, ζ = 1 on M's diagonal at the home pose
@@ -32,6 +34,7 @@ nodes:
       setpoint: tracker/setpoint
   - id: tracker
     node: ik-tracker
+    cpu_affinity: [1]
     params:
       model: *model
       sad_m: 0.8                               # beam source 800 mm from the target
@@ -45,6 +48,7 @@ nodes:
       truth: target/truth
   - id: target
     node: target-motion
+    cpu_affinity: [1]
     params:
       rate_hz: 100                             # truth (the tracker extrapolates it by its velocity)
       motion:

@@ -77,6 +77,11 @@ pub struct NodeDecl {
     /// Extra environment variables for the process.
     #[serde(default)]
     pub env: BTreeMap<String, String>,
+    /// CPUs the process (every thread of it) may run on, as `taskset`/`sched_setaffinity`;
+    /// unset: any. A CPU this machine does not have is a warning at start, and the node then
+    /// runs unpinned.
+    #[serde(default)]
+    pub cpu_affinity: Option<Vec<usize>>,
 }
 
 fn default_max_restarts() -> u32 {
@@ -188,6 +193,8 @@ pub struct NodePlan {
     pub restart: Restart,
     /// Restarts allowed.
     pub max_restarts: u32,
+    /// CPUs the process may run on (none: any).
+    pub cpu_affinity: Option<Vec<usize>>,
 }
 
 impl Dataflow {
@@ -247,6 +254,7 @@ impl Dataflow {
             extra_env: decl.env.clone(),
             restart: decl.restart,
             max_restarts: decl.max_restarts,
+            cpu_affinity: decl.cpu_affinity.clone(),
         })
     }
 }

@@ -141,7 +141,9 @@ fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Comma
         .kill_on_drop(true)
         .process_group(0);
     let launcher = std::process::id();
-    // SAFETY: only async-signal-safe calls (prctl, getppid, _exit) between fork and exec.
+    let cpus = plan.cpu_affinity.as_deref().map(cpu_set);
+    // SAFETY: only async-signal-safe calls (prctl, getppid, sched_setaffinity, _exit) between
+    // fork and exec; the CPU set was built before the fork.
     unsafe {
         cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
@@ -149,10 +151,43 @@ fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Comma
             if libc::getppid() as u32 != launcher {
                 libc::_exit(1);
             }
+            if let Some(set) = &cpus
+                && libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
             Ok(())
         });
     }
     Ok(cmd)
+}
+
+/// A CPU set of `cpus` (indices past the set's size are left out; see [`missing_cpus`]).
+fn cpu_set(cpus: &[usize]) -> libc::cpu_set_t {
+    // SAFETY: cpu_set_t is a plain bit array; all zeros is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        if c < 8 * std::mem::size_of::<libc::cpu_set_t>() {
+            // SAFETY: `c` is within the set's bits.
+            unsafe { libc::CPU_SET(c, &mut set) };
+        }
+    }
+    set
+}
+
+/// The CPUs of `cpus` this process may not run on (so neither may its children).
+fn missing_cpus(cpus: &[usize]) -> Vec<usize> {
+    // SAFETY: sched_getaffinity fills the zeroed set it is given.
+    let mut own: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    let ok = unsafe {
+        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut own) == 0
+    };
+    let bits = 8 * std::mem::size_of::<libc::cpu_set_t>();
+    cpus.iter()
+        .copied()
+        // SAFETY: CPU_ISSET reads a bit within the set.
+        .filter(|&c| !ok || c >= bits || !unsafe { libc::CPU_ISSET(c, &own) })
+        .collect()
 }
 
 fn forward_lines<R>(reader: R, prefix: String, to_stderr: bool)
@@ -507,6 +542,16 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             .plan_node(decl, &scope)
             .with_context(|| format!("planning node `{}`", decl.id))?;
         plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
+        if let Some(cpus) = &plan.cpu_affinity {
+            let missing = missing_cpus(cpus);
+            if !missing.is_empty() || cpus.is_empty() {
+                println!(
+                    "beamflow: warning: node `{}`: cpu_affinity {cpus:?} names CPUs this machine does not offer ({missing:?}); it runs unpinned",
+                    decl.id
+                );
+                plan.cpu_affinity = None;
+            }
+        }
         if matches!(plan.start, Start::External) {
             println!("beamflow: node `{}` is external: not started here", decl.id);
             continue;
