@@ -1,7 +1,8 @@
-//! End to end: the tracking dataflow with a `rerun-mirror` node saving a `.rrd`, read back with
-//! the `rerun` CLI of `rerun-sdk==0.36.3` (`./scripts/test` installs it in its venv and sets
-//! `BEAMFLOW_RERUN`). A schema the mirror does not know, published by the test itself, must show
-//! up too.
+//! End to end: the default dataflow (both systems) with its `rerun-mirror` saving a `.rrd` in
+//! parts, and the mapping dataflow with a mirror added by `--rerun save:…`; read back with the
+//! `rerun` CLI of `rerun-sdk==0.36.3` and its Python SDK (`./scripts/test` installs it in its
+//! venv and sets `BEAMFLOW_RERUN` and `BEAMFLOW_PYTHON`). A schema the mirror does not know,
+//! published by the test itself, must show up too.
 
 mod common;
 
@@ -66,26 +67,28 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     let rerun = rerun_cli();
     let s = Scratch::new();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("dataflows/tracking.yaml")).expect("yaml");
-    let text = text.replace("../models/", &format!("{}/models/", root.display()));
-    let rrd = s.path("run.rrd");
+    // The default dataflow (both systems and its mirror), its outputs in the scratch folder; the
+    // mirror draws at 30 Hz and starts a new part of the recording every 1.2 s of wall time.
+    let text = std::fs::read_to_string(root.join("dataflow.yaml"))
+        .expect("dataflow.yaml")
+        .replace("models/", &format!("{}/models/", root.display()))
+        .replace("worlds/", &format!("{}/worlds/", root.display()))
+        .replace(
+            "out/",
+            &format!("{}/", s.path("x").parent().expect("dir").display()),
+        )
+        .replace("draw_hz: 20", "draw_hz: 30\n      part_minutes: 0.02");
+    assert!(text.contains("part_minutes: 0.02"), "the mirror's params");
+    let rrd = s.path("beamflow.rrd");
     let summary_path = s.path("mirror-summary.json");
-    let file = s.write(
-        "flow.yaml",
-        &format!(
-            "{text}  - id: mirror\n    node: rerun-mirror\n    params:\n      sink: {{ save: \"{}\" }}\n      model: \"{}/models/lbr-iiwa-report.yaml\"\n      draw_hz: 30\n      part_minutes: 0.02\n      summary_path: \"{}\"\n",
-            rrd.display(),
-            root.display(),
-            summary_path.display()
-        ),
-    );
+    let file = s.write("flow.yaml", &text);
     let mut run = Running::start(&file, &["--for", "5s", "--timeout", "300s"]);
     let session = join_scope(&run.endpoint()).await;
     // The plant's last state, as a subscriber of its own sees it.
     let last_state: std::sync::Arc<std::sync::Mutex<Option<JointState>>> = Default::default();
     let sink = last_state.clone();
     let _states = session
-        .declare_subscriber("tracking/plant/state")
+        .declare_subscriber("demo/plant/state")
         .callback(move |sample| {
             let encoding = sample.encoding().to_string();
             if let Ok(s) = decode::<JointState>(&encoding, &sample.payload().to_bytes()) {
@@ -96,7 +99,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         .expect("sub");
     // Once the mirror publishes its stats it is subscribed: publish a schema it does not know.
     let mirror_stats = session
-        .declare_subscriber("tracking/@beamflow/mirror/stats")
+        .declare_subscriber("demo/@beamflow/rerun/stats")
         .await
         .expect("sub");
     tokio::time::timeout(Duration::from_secs(60), mirror_stats.recv_async())
@@ -105,7 +108,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         .expect("sample");
     for _ in 0..7 {
         session
-            .put("tracking/acme/thing", b"\xa1\x61x\x01".to_vec())
+            .put("demo/acme/thing", b"\xa1\x61x\x01".to_vec())
             .encoding("application/cbor;acme/Thing/v1")
             .await
             .expect("put");
@@ -128,8 +131,11 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     // A new part every 1.2 s of wall time: the recording is in several files, each closed with
     // its footer, which together hold every row once.
     let mut files = vec![rrd.clone()];
-    while s.path(&format!("run.part{}.rrd", files.len() + 1)).exists() {
-        files.push(s.path(&format!("run.part{}.rrd", files.len() + 1)));
+    while s
+        .path(&format!("beamflow.part{}.rrd", files.len() + 1))
+        .exists()
+    {
+        files.push(s.path(&format!("beamflow.part{}.rrd", files.len() + 1)));
     }
     assert!(files.len() >= 2, "parts: {files:?}\n{stdout}");
     let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
@@ -168,6 +174,14 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         "/tracker/status/log",
         "/stats/plant/state/published",
         "/acme/thing",
+        "/mapper/map/image",
+        "/world/walls",
+        "/base/truth/pose",
+        "/base/truth/trail",
+        "/base/odom/trail",
+        "/mapper/pose/trail",
+        "/lidar/scan/points",
+        "/explorer/cmd_vel/linear",
     ] {
         assert!(
             rows.contains_key(entity),
@@ -178,22 +192,35 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     // Rows per stream: each drawn sample is one row of each of its entities.
     assert_eq!(
         rows["/plant/state/arm/links"],
-        count("tracking/plant/state", "drawn")
+        count("demo/plant/state", "drawn")
     );
     assert_eq!(
         rows["/plant/state/joints/theta1/position"],
-        count("tracking/plant/state", "drawn")
+        count("demo/plant/state", "drawn")
     );
     assert_eq!(
         rows["/target/observed/point"],
-        count("tracking/target/observed", "received")
+        count("demo/target/observed", "received")
     );
     assert_eq!(rows["/acme/thing"], 7);
-    assert_eq!(count("tracking/acme/thing", "received"), 7);
+    // The map image is the mapper's last grid: its size and its known cells.
+    let mapper: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(s.path("mapping/mapper-summary.json")).expect("mapper"),
+    )
+    .expect("json");
+    let last_map = &summary["last_map"];
+    for k in ["width", "height", "known_cells"] {
+        assert_eq!(last_map[k], mapper[k], "{k}: {last_map} vs {mapper}");
+    }
+    assert_eq!(
+        rows["/mapper/map/image"],
+        count("demo/mapper/map", "received")
+    );
+    assert_eq!(count("demo/acme/thing", "received"), 7);
     // Decimation: 1 kHz state drawn at 30 Hz of simulated time over 5 s (a state at least
     // 33.3 ms after the last drawn: every 34 ms, 148 of them), and the last state.
-    let drawn = count("tracking/plant/state", "drawn");
-    let received = count("tracking/plant/state", "received");
+    let drawn = count("demo/plant/state", "drawn");
+    let received = count("demo/plant/state", "received");
     assert!((147..=150).contains(&drawn), "drawn {drawn}");
     assert!(received >= 4_900, "received {received}");
     // The publishers' own counts (the launcher's table): the mirror saw each sample once.
@@ -210,10 +237,10 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     };
     let observed = published("observed →");
     assert!(
-        count("tracking/target/observed", "received") <= observed
-            && count("tracking/target/observed", "received") + 3 >= observed,
+        count("demo/target/observed", "received") <= observed
+            && count("demo/target/observed", "received") + 3 >= observed,
         "observed: {} received of {observed} published",
-        count("tracking/target/observed", "received")
+        count("demo/target/observed", "received")
     );
 
     // Decimation keeps the end: the last joint positions in the recording are the plant's
