@@ -38,6 +38,11 @@ FLAGS = [
     "--window-size=1280,800",
     "--remote-debugging-port=0",
     "--remote-allow-origins=*",
+    # A headless page counts as hidden: without these its timers and frames are throttled and
+    # the viewer takes in its stream only when a screenshot asks for a frame.
+    "--disable-background-timer-throttling",
+    "--disable-renderer-backgrounding",
+    "--disable-backgrounding-occluded-windows",
 ]
 
 

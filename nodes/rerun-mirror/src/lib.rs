@@ -156,8 +156,10 @@ fn default_true() -> bool {
 /// The default layout: the arm in 3-D and the map in 2-D on the left, the joint and tracking
 /// plots and the text log on the right.
 pub fn default_blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::components::PanelState;
     use rerun::blueprint::{
-        Blueprint, Horizontal, Spatial2DView, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
+        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView,
+        TextLogView, TimePanel, TimeSeriesView, Vertical,
     };
     Blueprint::new(Horizontal::new([
         Vertical::new([
@@ -189,6 +191,10 @@ pub fn default_blueprint() -> rerun::blueprint::Blueprint {
         ])
         .into(),
     ]))
+    // The views get the room; the panels are a click away. The time axis is simulated time.
+    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+    .with_time_panel(TimePanel::new().with_timeline("sim_time"))
 }
 
 /// A map-frame point in the 2-D view (y down there, so y is negated: north up).
