@@ -163,6 +163,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         "/plant/state/arm/tool",
         "/plant/state/arm/beam",
         "/plant/state/arm/beam_path",
+        "/plant/state/arm/tool_path",
         "/plant/state/joints/theta1/position",
         "/plant/state/joints/theta7/torque",
         "/tracker/setpoint/joints/theta2/velocity",
@@ -415,6 +416,52 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
     );
     assert_eq!(last["height"].as_u64(), mapper["height"].as_u64());
     assert_eq!(last["known_cells"].as_u64(), mapper["known_cells"].as_u64());
+    // ... and its values: the last image read back from the recording, pixel by pixel, against
+    // the map the mapper saved at the end (map_saver's trinary PGM).
+    let pgm = s.path("last-image.pgm");
+    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let got = Command::new(python)
+        .arg(root.join("tests/py/rrd_image.py"))
+        .arg(&rrd)
+        .arg("/mapper/map/image")
+        .arg(&pgm)
+        .output()
+        .expect("rrd_image.py");
+    assert!(
+        got.status.success(),
+        "rrd_image.py: {}{}",
+        String::from_utf8_lossy(&got.stdout),
+        String::from_utf8_lossy(&got.stderr)
+    );
+    let (w, h, _, pixels) =
+        beamflow_robots::mapfile::parse_pgm(&std::fs::read(&pgm).expect("pgm")).expect("pgm");
+    let saved = beamflow_robots::mapfile::load_map(&s.path("map.yaml")).expect("saved map");
+    assert_eq!((w, h), (saved.width, saved.height));
+    // The image's greys are 254 − 2.54·v (unknown 205); map_saver's classes are occupied at
+    // v ≥ 65 (grey ≤ 89), free at v ≤ 19 (grey ≥ 206), unknown otherwise.
+    let class = |grey: u16| -> i8 {
+        match grey {
+            205 => -1,
+            g if g >= 206 => 0,
+            g if g <= 89 => 100,
+            _ => -1,
+        }
+    };
+    let mut differ = 0;
+    for row in 0..h {
+        for col in 0..w {
+            // Image rows go north to south; grid rows south to north.
+            let image = class(pixels[row * w + col]);
+            if image != beamflow_robots::mapfile::trinary(saved.at(col, h - 1 - row)) {
+                differ += 1;
+            }
+        }
+    }
+    println!("last map image {w}×{h}: {differ} cells differ from the saved map");
+    assert_eq!(
+        differ, 0,
+        "cells of the last image that differ from the saved map"
+    );
     // The 50 Hz truth and odometry are drawn at most draw_hz (50) per simulated second: all of
     // them, but for the base's re-offers of tick 0 while it waits for the first answer (same
     // stamp, drawn once; one per 100 ms).

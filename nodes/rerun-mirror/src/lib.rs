@@ -608,20 +608,35 @@ impl Mirror {
             ]])
             .with_colors([rerun::Color::from_rgb(255, 40, 40)]),
         )?;
-        let trail = self
-            .trails
-            .entry(format!("{entity}/arm/beam_point"))
-            .or_default();
+        // The traced paths: the beam's point at the source-to-target distance, and the tool's
+        // origin (the linac's source).
         let bp = t + z * self.sad_m;
-        trail.push_back([bp.x as f32, bp.y as f32, bp.z as f32]);
-        while trail.len() > self.trail_points {
-            trail.pop_front();
+        for (path, p, color) in [
+            (
+                "beam_path",
+                [bp.x, bp.y, bp.z],
+                rerun::Color::from_rgb(120, 200, 255),
+            ),
+            (
+                "tool_path",
+                [t.x, t.y, t.z],
+                rerun::Color::from_rgb(255, 220, 120),
+            ),
+        ] {
+            let trail = self
+                .trails
+                .entry(format!("{entity}/arm/{path}"))
+                .or_default();
+            trail.push_back(p.map(|c| c as f32));
+            while trail.len() > self.trail_points {
+                trail.pop_front();
+            }
+            let trail: Vec<[f32; 3]> = trail.iter().copied().collect();
+            self.rec.log(
+                format!("{entity}/arm/{path}"),
+                &rerun::LineStrips3D::new([trail]).with_colors([color]),
+            )?;
         }
-        let trail: Vec<[f32; 3]> = trail.iter().copied().collect();
-        self.rec.log(
-            format!("{entity}/arm/beam_path"),
-            &rerun::LineStrips3D::new([trail]).with_colors([rerun::Color::from_rgb(120, 200, 255)]),
-        )?;
         Ok(true)
     }
 
