@@ -69,15 +69,8 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     // The default dataflow (both systems and its mirror), its outputs in the scratch folder; the
     // mirror draws at 30 Hz and starts a new part of the recording every 1.2 s of wall time.
-    let text = std::fs::read_to_string(root.join("dataflow.yaml"))
-        .expect("dataflow.yaml")
-        .replace("models/", &format!("{}/models/", root.display()))
-        .replace("worlds/", &format!("{}/worlds/", root.display()))
-        .replace(
-            "out/",
-            &format!("{}/", s.path("x").parent().expect("dir").display()),
-        )
-        .replace("draw_hz: 20", "draw_hz: 30\n      part_minutes: 0.02");
+    let text =
+        default_dataflow_in(&s).replace("draw_hz: 20", "draw_hz: 30\n      part_minutes: 0.02");
     assert!(text.contains("part_minutes: 0.02"), "the mirror's params");
     let rrd = s.path("beamflow.rrd");
     let summary_path = s.path("mirror-summary.json");
@@ -295,19 +288,11 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
 /// The last value on `sim_time` of each scalar entity under `prefix`, read back with the Rerun
 /// SDK (`tests/py/rrd_last.py`).
 fn last_logged(files: &str, prefix: &str) -> serde_json::Value {
-    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
-    let out = Command::new(python)
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/rrd_last.py"))
-        .arg(files)
-        .arg(prefix)
-        .output()
-        .expect("rrd_last.py");
-    assert!(
-        out.status.success(),
-        "rrd_last.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("json")
+    serde_json::from_slice(&python_tool(
+        "rrd_last.py",
+        &[files.as_ref(), prefix.as_ref()],
+    ))
+    .expect("json")
 }
 
 #[test]
@@ -419,19 +404,13 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
     // ... and its values: the last image read back from the recording, pixel by pixel, against
     // the map the mapper saved at the end (map_saver's trinary PGM).
     let pgm = s.path("last-image.pgm");
-    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
-    let got = Command::new(python)
-        .arg(root.join("tests/py/rrd_image.py"))
-        .arg(&rrd)
-        .arg("/mapper/map/image")
-        .arg(&pgm)
-        .output()
-        .expect("rrd_image.py");
-    assert!(
-        got.status.success(),
-        "rrd_image.py: {}{}",
-        String::from_utf8_lossy(&got.stdout),
-        String::from_utf8_lossy(&got.stderr)
+    python_tool(
+        "rrd_image.py",
+        &[
+            rrd.as_os_str(),
+            "/mapper/map/image".as_ref(),
+            pgm.as_os_str(),
+        ],
     );
     let (w, h, _, pixels) =
         beamflow_robots::mapfile::parse_pgm(&std::fs::read(&pgm).expect("pgm")).expect("pgm");

@@ -6,7 +6,6 @@
 
 mod common;
 
-use std::path::Path;
 use std::time::Duration;
 
 use common::*;
@@ -14,13 +13,7 @@ use common::*;
 #[test]
 fn every_clock_stops_at_the_runs_end() {
     let s = Scratch::new();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("dataflow.yaml"))
-        .expect("dataflow.yaml")
-        .replace("models/", &format!("{}/models/", root.display()))
-        .replace("worlds/", &format!("{}/worlds/", root.display()))
-        .replace("out/", &format!("{}/", s.path("").display()));
-    let file = s.write("flow.yaml", &text);
+    let file = s.write("flow.yaml", &default_dataflow_in(&s));
     let mut run = Running::start(
         &file,
         &["--for", "10s", "--rerun", "off", "--timeout", "300s"],

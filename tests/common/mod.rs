@@ -226,3 +226,39 @@ pub fn vec3(v: &serde_json::Value) -> [f64; 3] {
     let a = v.as_array().expect("array");
     [0, 1, 2].map(|i| a[i].as_f64().expect("number"))
 }
+
+/// The shipped `dataflow.yaml` (both systems and the mirror) with every path made absolute and
+/// its outputs (`out/`) in `s`.
+pub fn default_dataflow_in(s: &Scratch) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::read_to_string(root.join("dataflow.yaml"))
+        .expect("dataflow.yaml")
+        .replace("models/", &format!("{}/models/", root.display()))
+        .replace("worlds/", &format!("{}/worlds/", root.display()))
+        .replace(
+            "out/",
+            &format!("{}/", s.path("x").parent().expect("dir").display()),
+        )
+}
+
+/// Runs a helper script of `tests/py/` with the tests' Python; its stdout, or a panic with its
+/// output.
+pub fn python_tool(script: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
+    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let out = Command::new(python)
+        .arg(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/py")
+                .join(script),
+        )
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{script}: {e}"));
+    assert!(
+        out.status.success(),
+        "{script}: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}

@@ -184,20 +184,8 @@ impl NodeEnv {
         } else {
             ZenohScope::Default
         };
-        let launcher_pid = match get(LAUNCHER_PID) {
-            Some(text) => Some(text.parse().map_err(|_| EnvError::Invalid {
-                name: LAUNCHER_PID,
-                reason: format!("`{text}` is not a pid"),
-            })?),
-            None => None,
-        };
-        let run_until_ns = match get(RUN_UNTIL_NS) {
-            Some(text) => Some(text.parse().map_err(|_| EnvError::Invalid {
-                name: RUN_UNTIL_NS,
-                reason: format!("`{text}` is not a time in ns"),
-            })?),
-            None => None,
-        };
+        let launcher_pid = parse_opt(&get, LAUNCHER_PID, "a pid")?;
+        let run_until_ns = parse_opt(&get, RUN_UNTIL_NS, "a time in ns")?;
         Ok(Self {
             stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
             kind: get(KIND).unwrap_or_default(),
@@ -212,6 +200,22 @@ impl NodeEnv {
             run_until_ns,
         })
     }
+}
+
+/// An optional variable that must parse as `T` (`what` names it in the error).
+fn parse_opt<T: std::str::FromStr>(
+    get: &impl Fn(&str) -> Option<String>,
+    name: &'static str,
+    what: &str,
+) -> Result<Option<T>, EnvError> {
+    get(name)
+        .map(|text| {
+            text.parse().map_err(|_| EnvError::Invalid {
+                name,
+                reason: format!("`{text}` is not {what}"),
+            })
+        })
+        .transpose()
 }
 
 fn to_json(ports: &BTreeMap<String, String>) -> String {
