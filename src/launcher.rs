@@ -651,16 +651,11 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         {
             let f = base.join(f);
             // A long run is saved in parts (`FILE.part2.rrd`, …): opened together, one recording.
-            let mut files = vec![f.display().to_string()];
-            let stem = f.file_stem().map(|s| s.to_string_lossy().into_owned());
-            for k in 2.. {
-                let part =
-                    f.with_file_name(format!("{}.part{k}.rrd", stem.as_deref().unwrap_or("")));
-                if !part.exists() {
-                    break;
-                }
-                files.push(part.display().to_string());
-            }
+            let files: Vec<String> = (1..)
+                .map(|n| beamflow_kit::recording_part(&f, n))
+                .take_while(|part| part == &f || part.exists())
+                .map(|part| part.display().to_string())
+                .collect();
             let what = if files.len() == 1 {
                 format!("the Rerun recording is {}", files[0])
             } else {

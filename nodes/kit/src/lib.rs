@@ -36,5 +36,34 @@ pub enum TimeMode {
     Realtime,
 }
 
+/// Part `n` of a recording saved in parts (the mirror's `part_minutes`): part 1 is `first`
+/// itself, part n ≥ 2 is `FILE.part<n>.rrd` beside it. The mirror writes them and the launcher
+/// lists them with this one rule.
+pub fn recording_part(first: &std::path::Path, n: usize) -> std::path::PathBuf {
+    if n <= 1 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy())
+        .unwrap_or_default();
+    first.with_file_name(format!("{stem}.part{n}.rrd"))
+}
+
 /// Re-export of the Zenoh crate the kit is built against, for nodes that need more.
 pub use zenoh;
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    #[test]
+    fn recording_parts_are_named_beside_the_first() {
+        let first = Path::new("out/beamflow.rrd");
+        assert_eq!(super::recording_part(first, 1), first);
+        assert_eq!(
+            super::recording_part(first, 3),
+            Path::new("out/beamflow.part3.rrd")
+        );
+    }
+}

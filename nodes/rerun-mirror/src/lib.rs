@@ -890,22 +890,15 @@ fn file_sink(path: &Path, footer: bool) -> anyhow::Result<rerun::sink::FileSink>
 
 /// A recording saved in parts (see [`Params::part_minutes`]).
 struct Parts {
-    first: PathBuf,
+    /// The parts written so far, the first first.
     written: Vec<PathBuf>,
     every: Duration,
     since: std::time::Instant,
 }
 
 impl Parts {
-    /// `FILE.rrd` → `FILE.part<N>.rrd`.
     fn next_path(&self) -> PathBuf {
-        let n = self.written.len() + 1;
-        let stem = self
-            .first
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        self.first.with_file_name(format!("{stem}.part{n}.rrd"))
+        beamflow_kit::recording_part(&self.written[0], self.written.len() + 1)
     }
 }
 
@@ -989,23 +982,18 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
             }
             let sink = file_sink(&path, p.rrd_footer)?;
-            let mut split = Parts {
-                first: path.clone(),
-                written: vec![path.clone()],
-                every: Duration::from_secs_f64(p.part_minutes * 60.0),
-                since: std::time::Instant::now(),
-            };
             // Parts of an earlier recording at this path are not this one's.
-            loop {
-                let stale = split.next_path();
-                if std::fs::remove_file(&stale).is_err() {
+            for n in 2.. {
+                if std::fs::remove_file(beamflow_kit::recording_part(&path, n)).is_err() {
                     break;
                 }
-                split.written.push(stale);
             }
-            split.written.truncate(1);
             if p.part_minutes > 0.0 {
-                parts = Some(split);
+                parts = Some(Parts {
+                    written: vec![path.clone()],
+                    every: Duration::from_secs_f64(p.part_minutes * 60.0),
+                    since: std::time::Instant::now(),
+                });
             }
             let batching = rerun::log::ChunkBatcherConfig {
                 flush_tick: Duration::from_secs_f64(p.save_flush_s),
