@@ -28,6 +28,21 @@ fn rerun_cli() -> String {
     rerun
 }
 
+/// `rerun rrd verify` accepts `rrd`.
+fn rrd_verify(rerun: &str, rrd: &Path) {
+    let verify = Command::new(rerun)
+        .args(["rrd", "verify"])
+        .arg(rrd)
+        .output()
+        .expect("rerun rrd verify");
+    assert!(
+        verify.status.success(),
+        "rerun rrd verify {}: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&verify.stderr)
+    );
+}
+
 /// Rows per entity path, from `rerun rrd print` (one line per chunk).
 fn rows_per_entity(rerun: &str, rrd: &Path) -> BTreeMap<String, u64> {
     let out = Command::new(rerun)
@@ -271,17 +286,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     );
 
     for f in &files {
-        let verify = Command::new(&rerun)
-            .args(["rrd", "verify"])
-            .arg(f)
-            .output()
-            .expect("rerun rrd verify");
-        assert!(
-            verify.status.success(),
-            "rerun rrd verify {}: {}",
-            f.display(),
-            String::from_utf8_lossy(&verify.stderr)
-        );
+        rrd_verify(&rerun, f);
     }
 }
 
@@ -330,16 +335,7 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
         out.contains(&format!("view it with `rerun {}`", rrd.display())),
         "{out}"
     );
-    let verify = Command::new(&rerun)
-        .args(["rrd", "verify"])
-        .arg(&rrd)
-        .output()
-        .expect("verify");
-    assert!(
-        verify.status.success(),
-        "{}",
-        String::from_utf8_lossy(&verify.stderr)
-    );
+    rrd_verify(&rerun, &rrd);
     let rows = rows_per_entity(&rerun, &rrd);
     for path in [
         "/mapper/map/image",
