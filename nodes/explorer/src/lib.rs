@@ -299,12 +299,11 @@ impl Explorer {
     }
 
     fn follow(&mut self, t: u64) -> (f64, f64) {
-        if self.path.is_empty() {
+        let Some(&end) = self.path.last() else {
             return (0.0, 0.0);
-        }
+        };
         let p = [self.pose.x, self.pose.y];
         let dist = |a: [f64; 2]| (a[0] - p[0]).hypot(a[1] - p[1]);
-        let end = *self.path.last().expect("non-empty");
         let d_end = dist(end);
         // Progress watch.
         if self.progress.0 == u64::MAX || d_end < self.progress.1 - 0.1 {

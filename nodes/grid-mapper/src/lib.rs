@@ -315,7 +315,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 }
             };
             let Some(o) = o else { break };
-            let (scan, _) = pending.pop_front().expect("front exists");
+            let Some((scan, _)) = pending.pop_front() else {
+                break;
+            };
             if t < last_stamp {
                 continue; // out of order
             }
