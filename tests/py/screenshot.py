@@ -16,6 +16,8 @@ import base64
 import io
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -60,68 +62,101 @@ def main() -> int:
     rgb = [int(c) for c in sys.argv[4].split(",")]
     min_pixels = int(sys.argv[5])
     chromium = os.environ.get("BEAMFLOW_CHROMIUM", "chromium")
-    with tempfile.TemporaryDirectory() as profile:
-        proc = subprocess.Popen(
-            [chromium, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            port = None
-            start = time.monotonic()
-            while port is None and time.monotonic() - start < 30:
-                line = proc.stderr.readline()
-                if not line and proc.poll() is not None:
-                    break
-                if "DevTools listening on ws://" in line:
-                    port = int(line.split("ws://")[1].split("/")[0].rsplit(":", 1)[1])
+    # The profile is removed by hand after Chromium's whole process group is gone: Chromium's
+    # helpers (zygote, GPU, renderer) outlive a killed browser process for a moment and go on
+    # writing into the profile, which made a plain TemporaryDirectory fail its cleanup.
+    profile = tempfile.mkdtemp(prefix="beamflow-chromium-")
+    log_path = os.path.join(profile, "stderr.log")
+    log = open(log_path, "w")
+    proc = subprocess.Popen(
+        [chromium, *FLAGS, f"--user-data-dir={os.path.join(profile, 'user-data')}", "about:blank"],
+        stdout=subprocess.DEVNULL,
+        # To a file, not a pipe: a pipe nobody drains would block Chromium once it fills.
+        stderr=log,
+        start_new_session=True,
+    )
+    try:
+        port = None
+        start = time.monotonic()
+        while port is None and time.monotonic() - start < 30:
+            with open(log_path) as f:
+                for line in f:
+                    if "DevTools listening on ws://" in line:
+                        port = int(line.split("ws://")[1].split("/")[0].rsplit(":", 1)[1])
             if port is None:
-                print(json.dumps({"error": "chromium did not open its DevTools port"}))
-                return 1
-            pages = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list"))
-            page = next(p for p in pages if p["type"] == "page")
-            ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
-            ids = iter(range(1, 1 << 30))
-
-            def call(method, **params):
-                i = next(ids)
-                ws.send(json.dumps({"id": i, "method": method, "params": params}))
-                while True:
-                    msg = json.loads(ws.recv())
-                    if msg.get("id") == i:
-                        if "error" in msg:
-                            raise RuntimeError(f"{method}: {msg['error']}")
-                        return msg["result"]
-
-            call("Page.enable")
-            t0 = time.monotonic()
-            call("Page.navigate", url=url)
-            shots, pixels, png = 0, 0, b""
-            while True:
-                time.sleep(1.0)
-                try:
-                    shot = call("Page.captureScreenshot", format="png")
-                except websocket.WebSocketTimeoutException:
-                    break  # the page is too busy to answer: keep the last picture
-                png = base64.b64decode(shot["data"])
-                shots += 1
-                pixels = count(png, rgb)
-                with open(out, "wb") as f:
-                    f.write(png)
-                print(f"shot {shots} at {time.monotonic() - t0:.1f} s: {pixels} pixels", file=sys.stderr)
-                if pixels >= min_pixels or time.monotonic() - t0 > deadline_s:
+                if proc.poll() is not None:
                     break
-            if not png:
-                print(json.dumps({"error": "no screenshot was taken"}))
-                return 1
+                time.sleep(0.1)
+        if port is None:
+            with open(log_path) as f:
+                sys.stderr.write(f.read()[-4000:])
+            print(json.dumps({"error": "chromium did not open its DevTools port"}))
+            return 1
+        pages = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list"))
+        page = next(p for p in pages if p["type"] == "page")
+        ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
+        ids = iter(range(1, 1 << 30))
+
+        def call(method, **params):
+            i = next(ids)
+            ws.send(json.dumps({"id": i, "method": method, "params": params}))
+            while True:
+                msg = json.loads(ws.recv())
+                if msg.get("id") == i:
+                    if "error" in msg:
+                        raise RuntimeError(f"{method}: {msg['error']}")
+                    return msg["result"]
+
+        call("Page.enable")
+        t0 = time.monotonic()
+        call("Page.navigate", url=url)
+        shots, pixels, png = 0, 0, b""
+        while True:
+            time.sleep(1.0)
+            try:
+                shot = call("Page.captureScreenshot", format="png")
+            except websocket.WebSocketTimeoutException:
+                break  # the page is too busy to answer: keep the last picture
+            png = base64.b64decode(shot["data"])
+            shots += 1
+            pixels = count(png, rgb)
             with open(out, "wb") as f:
                 f.write(png)
-            print(json.dumps({"seconds": round(time.monotonic() - t0, 1), "pixels": pixels, "shots": shots}))
-            return 0
-        finally:
-            proc.kill()
-            proc.wait()
+            print(f"shot {shots} at {time.monotonic() - t0:.1f} s: {pixels} pixels", file=sys.stderr)
+            if pixels >= min_pixels or time.monotonic() - t0 > deadline_s:
+                break
+        if not png:
+            print(json.dumps({"error": "no screenshot was taken"}))
+            return 1
+        with open(out, "wb") as f:
+            f.write(png)
+        print(json.dumps({"seconds": round(time.monotonic() - t0, 1), "pixels": pixels, "shots": shots}))
+        return 0
+    finally:
+        stop(proc)
+        log.close()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def stop(proc):
+    """Ends Chromium and every helper process it started (they share its session)."""
+    for sig, grace in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            continue
+        # The browser is gone; wait for its helpers too, so that none writes into the profile.
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(proc.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.05)
 
 
 if __name__ == "__main__":
