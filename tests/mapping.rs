@@ -152,6 +152,13 @@ fn the_aces_log_gives_thin_walls() {
         "{}",
         run.stdout()
     );
+    // Every scan of the log reached the mapper once: the first is offered until answered, and
+    // the mapper drops an offer it has already processed.
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(s.path("aces-mapper-summary.json")).expect("mapper summary"),
+    )
+    .expect("json");
+    assert_eq!(summary["counts"]["scans"], 440, "{summary}");
     let map = load_map(&s.path("aces-map.yaml")).expect("map");
     let t = wall_thickness(&map);
     let mut sorted = t.clone();
@@ -258,5 +265,87 @@ fn a_zenoh_query_saves_the_map_and_shutdown_saves_it_again() {
     assert!(
         differ <= last.data.len() / 100,
         "{differ} cells changed while standing still"
+    );
+}
+
+#[test]
+fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
+    use beamflow_messages::{Header, LaserScan, Message, Pose2D, decode, encode};
+    // The replay in lockstep, answered by this test in place of the mapper. The test subscribes
+    // only after the replay has published its first scan, as a slow mapper would.
+    let s = Scratch::new();
+    let file = s.write(
+        "late.yaml",
+        &format!(
+            "namespace: latemap\nnodes:\n  - id: replay\n    node: carmen-replay\n    params: {{ log: {}, speed: 0 }}\n    inputs: {{ pose: mapper/pose }}\n  - id: mapper\n    external: true\n    outputs: {{ pose: {} }}\n",
+            root().join("data/carmen/aces-corrected.log.gz").display(),
+            Pose2D::SCHEMA
+        ),
+    );
+    let mut run = Running::start(&file, &["--timeout", "120s"]);
+    let endpoint = run.endpoint();
+    run.wait_line(Duration::from_secs(60), |l| l.contains("scans from"));
+    let rt = tokio::runtime::Runtime::new().expect("rt");
+    let stamps = rt.block_on(async {
+        let session = join_scope(&endpoint).await;
+        // The replay waits 300 ms for subscribers, then publishes its first scan: be later.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let scans = session
+            .declare_subscriber("latemap/replay/scan")
+            .await
+            .expect("sub");
+        let encoding = format!("application/cbor;{}", Pose2D::SCHEMA);
+        let mut stamps = Vec::new();
+        let mut distinct = std::collections::BTreeSet::new();
+        while let Ok(Ok(sample)) =
+            tokio::time::timeout(Duration::from_secs(10), scans.recv_async()).await
+        {
+            let scan: LaserScan =
+                decode(&sample.encoding().to_string(), &sample.payload().to_bytes())
+                    .expect("a LaserScan");
+            let t = scan.header.stamp_ns;
+            stamps.push(t);
+            let pose = Pose2D {
+                header: Header::new(t, "map"),
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            };
+            session
+                .put("latemap/mapper/pose", encode(&pose).expect("encode"))
+                .encoding(encoding.clone())
+                .await
+                .expect("put");
+            distinct.insert(t);
+            if distinct.len() == 440 {
+                break;
+            }
+        }
+        stamps
+    });
+    assert_eq!(
+        run.wait(Duration::from_secs(60)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let distinct: std::collections::BTreeSet<_> = stamps.iter().copied().collect();
+    println!(
+        "{} scans received, {} distinct stamps, first {:?}",
+        stamps.len(),
+        distinct.len(),
+        stamps.first()
+    );
+    assert_eq!(
+        stamps.first(),
+        Some(&0),
+        "the first scan reached a late subscriber"
+    );
+    assert_eq!(distinct.len(), 440, "every scan of the log once or more");
+    assert!(
+        run.stdout()
+            .contains("replayed 440 of 440 scans (0 unanswered)"),
+        "{}",
+        run.stdout()
     );
 }

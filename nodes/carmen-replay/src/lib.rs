@@ -138,6 +138,10 @@ pub struct Params {
     /// Lockstep: wall time to wait for the mapper's answer to a scan, s.
     #[serde(default = "default_answer")]
     pub answer_timeout_s: f64,
+    /// Lockstep: wall time to wait for the answer to the first scan, which is offered again
+    /// every 100 ms until then (the mapper may still be starting), s.
+    #[serde(default = "default_startup")]
+    pub startup_timeout_s: f64,
     /// Tell the launcher when the log is over.
     #[serde(default = "default_true")]
     pub announce_done: bool,
@@ -152,6 +156,9 @@ fn default_range_max() -> f64 {
 fn default_answer() -> f64 {
     5.0
 }
+fn default_startup() -> f64 {
+    30.0
+}
 fn default_true() -> bool {
     true
 }
@@ -162,6 +169,14 @@ impl Params {
         let p: Params = parse_params(value)?;
         if !(p.speed >= 0.0 && p.speed.is_finite()) {
             return Err(ParamError::at("speed", "must be ≥ 0"));
+        }
+        for (name, v) in [
+            ("answer_timeout_s", p.answer_timeout_s),
+            ("startup_timeout_s", p.startup_timeout_s),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(ParamError::at(name, "must be > 0"));
+            }
         }
         if !(p.range_max_m > 0.0) {
             return Err(ParamError::at("range_max_m", "must be > 0"));
@@ -217,7 +232,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let t0 = records[0].t;
     let started = tokio::time::Instant::now();
     let lockstep = p.speed == 0.0 && pose_in.is_some();
-    // Give the subscribers a moment to appear before the first sample.
+    // Give the subscribers a moment to appear before the first sample (in lockstep the first
+    // scan is also offered again until it is answered).
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut sent = 0usize;
     let mut missed = 0usize;
@@ -241,14 +257,19 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             v: 0.0,
             omega: 0.0,
         };
+        let mut scan = scan_of(r, stamp_ns, p.range_max_m);
         odom_out.publish(&mut odom).await?;
-        scan_out
-            .publish(&mut scan_of(r, stamp_ns, p.range_max_m))
-            .await?;
+        scan_out.publish(&mut scan).await?;
+        let first = sent == 0;
         sent += 1;
         if lockstep && let Some(input) = pose_in.as_mut() {
-            let deadline =
-                tokio::time::Instant::now() + Duration::from_secs_f64(p.answer_timeout_s);
+            let limit = if first {
+                p.startup_timeout_s
+            } else {
+                p.answer_timeout_s
+            };
+            let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(limit);
+            let mut reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
             loop {
                 tokio::select! {
                     _ = stop.wait() => break,
@@ -258,6 +279,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                         None => break,
                     },
                     _ = tokio::time::sleep_until(deadline) => { missed += 1; break; }
+                    _ = tokio::time::sleep_until(reoffer), if first => {
+                        // A subscriber that was not routed yet missed it: offer it again (the
+                        // mapper drops a scan whose stamp it has seen).
+                        odom_out.publish(&mut odom).await?;
+                        scan_out.publish(&mut scan).await?;
+                        reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
+                    }
                 }
             }
         }

@@ -227,6 +227,9 @@ pub fn map_grid(mapper: &Mapper) -> MapGrid {
 struct Summary {
     counts: slam::MapperCounts,
     scans_without_odometry: u64,
+    /// Scans dropped for a stamp at or before one already processed (out of order, or the
+    /// same scan offered again).
+    scans_out_of_order: u64,
     maps_published: u64,
     saved: Option<String>,
     width: usize,
@@ -272,7 +275,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut last_map_ns: Option<u64> = None;
     let mut changed = false;
     let mut last_stamp = 0u64;
+    let mut processed_any = false;
     let mut no_odom = 0u64;
+    let mut out_of_order = 0u64;
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
     let stop = node.shutdown().clone();
     let has_odom = odom_in.is_some();
@@ -318,10 +323,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             let Some((scan, _)) = pending.pop_front() else {
                 break;
             };
-            if t < last_stamp {
-                continue; // out of order
+            if processed_any && t <= last_stamp {
+                out_of_order += 1;
+                tracing::debug!("scan at {t} ns dropped: not after {last_stamp} ns");
+                continue;
             }
             last_stamp = t;
+            processed_any = true;
             let out = mapper.on_scan(&scan_in(&scan), o);
             odom.trim(t);
             let mut pose = Pose2D {
@@ -368,6 +376,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let summary = Summary {
         counts: mapper.counts,
         scans_without_odometry: no_odom,
+        scans_out_of_order: out_of_order,
         maps_published: map_out.counters().published(),
         saved,
         width: mapper.map().width,
