@@ -108,9 +108,11 @@ fn the_web_viewer_draws_the_arm_in_headless_chromium() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    // Every shot's time and orange count (and why a shot was not taken), for a failure below.
     println!(
-        "screenshot: {}",
-        String::from_utf8_lossy(&out.stdout).trim()
+        "screenshot: {}\n{}",
+        String::from_utf8_lossy(&out.stdout).trim(),
+        String::from_utf8_lossy(&out.stderr).trim()
     );
     let png = std::fs::read(&shot).expect("screenshot file");
     let (arm, colours, (w, h)) = colour_stats(&png, ARM_RGB, 60);

@@ -94,7 +94,7 @@ def main() -> int:
             return 1
         pages = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list"))
         page = next(p for p in pages if p["type"] == "page")
-        ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
+        ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=30)
         ids = iter(range(1, 1 << 30))
 
         def call(method, **params):
@@ -109,14 +109,24 @@ def main() -> int:
 
         call("Page.enable")
         t0 = time.monotonic()
-        call("Page.navigate", url=url)
+        try:
+            call("Page.navigate", url=url)
+        except websocket.WebSocketTimeoutException:
+            pass  # the navigation goes on; the screenshots below wait for it
         shots, pixels, png = 0, 0, b""
         while True:
             time.sleep(1.0)
             try:
                 shot = call("Page.captureScreenshot", format="png")
-            except websocket.WebSocketTimeoutException:
-                break  # the page is too busy to answer: keep the last picture
+            except (websocket.WebSocketTimeoutException, RuntimeError) as e:
+                # The page is too busy to answer (a loaded machine compiling the wasm), or not
+                # yet committed ("Not attached to an active page"): ask again until the
+                # deadline, then keep the last picture if there is one. A late answer to this
+                # call is skipped by its id.
+                print(f"no screenshot at {time.monotonic() - t0:.1f} s: {e!r}", file=sys.stderr)
+                if time.monotonic() - t0 > deadline_s:
+                    break
+                continue
             png = base64.b64decode(shot["data"])
             shots += 1
             pixels = count(png, rgb)
