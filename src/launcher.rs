@@ -96,6 +96,8 @@ async fn open_scope(zenoh_config: Option<PathBuf>) -> anyhow::Result<(ZenohScope
             &format!("[\"{endpoint}\"]"),
         )?;
         set(&mut config, "scouting/multicast/enabled", "false")?;
+        beamflow_kit::tx_queue(&mut config)
+            .map_err(|e| anyhow::anyhow!("zenoh config transport/link/tx/queue: {e}"))?;
         match zenoh::open(config).await {
             Ok(session) => return Ok((ZenohScope::Connect(vec![endpoint]), session)),
             Err(e) => last_error = Some(e.to_string()),

@@ -21,7 +21,7 @@ pub use env::{NodeEnv, env_vars};
 pub use node::{ClockOut, Node, init_tracing, run_node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters};
-pub use session::{ZenohScope, open_session, scope_config};
+pub use session::{ZenohScope, open_session, scope_config, tx_queue};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
 

@@ -29,9 +29,41 @@ pub fn scope_config(scope: &ZenohScope) -> zenoh::Result<zenoh::Config> {
             config.insert_json5("connect/endpoints", &serde_json::to_string(endpoints)?)?;
             config.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
             config.insert_json5("scouting/multicast/enabled", "false")?;
+            tx_queue(&mut config)?;
             Ok(config)
         }
     }
+}
+
+/// The transmit queue of every link in an isolated scope: 16 batches per priority instead of
+/// Zenoh's 2, and 10 ms instead of 1 ms before a droppable sample is dropped.
+///
+/// Zenoh drops a `CongestionControl::Drop` sample (the default for `put`) when no batch of its
+/// link's queue frees up within `wait_before_drop` (DEFAULT_CONFIG.json5 of zenoh 1.10:
+/// `transport/link/tx/queue`). Express samples take a batch each, so with 2 batches a node
+/// that publishes two samples back to back (odometry, then the scan) while its transmit task
+/// waits for a CPU lost the second: on a 2-core machine under load, 1 to 2 of the ACES log's
+/// 440 scans never reached the mapper in 3 of 8 runs. A stuck subscriber still cannot stall a
+/// publisher for more than 10 ms a sample.
+pub fn tx_queue(config: &mut zenoh::Config) -> zenoh::Result<()> {
+    let q = "transport/link/tx/queue";
+    for p in [
+        "control",
+        "real_time",
+        "interactive_high",
+        "interactive_low",
+        "data_high",
+        "data",
+        "data_low",
+        "background",
+    ] {
+        config.insert_json5(&format!("{q}/size/{p}"), "16")?;
+    }
+    config.insert_json5(
+        &format!("{q}/congestion_control/drop/wait_before_drop"),
+        "10000",
+    )?;
+    Ok(())
 }
 
 /// Opens a Zenoh session for `scope`.
