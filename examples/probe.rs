@@ -17,6 +17,33 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::Instant;
 
+/// One sample as it arrived.
+struct Received {
+    port: String,
+    key: String,
+    encoding: String,
+    recv_ns: u64,
+    bytes: Vec<u8>,
+}
+
+impl Received {
+    /// The JSON line: the CBOR payload as JSON (`null` if it is not CBOR).
+    fn line(&self) -> String {
+        let value = ciborium::from_reader::<ciborium::Value, _>(&self.bytes[..])
+            .ok()
+            .and_then(|v| serde_json::to_value(&v).ok())
+            .unwrap_or(serde_json::Value::Null);
+        serde_json::json!({
+            "port": self.port,
+            "key": self.key,
+            "encoding": self.encoding,
+            "recv_ns": self.recv_ns,
+            "value": value,
+        })
+        .to_string()
+    }
+}
+
 fn config() -> zenoh::Result<zenoh::Config> {
     let mut config = zenoh::Config::default();
     if let Ok(endpoints) = std::env::var("BEAMFLOW_ZENOH_CONNECT") {
@@ -41,21 +68,16 @@ async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         let tx = tx.clone();
         let sub = session
             .declare_subscriber(key.clone())
+            // Only stamp and queue here, on Zenoh's receive thread: a subscriber that decodes
+            // on it falls behind a fast loop, and Zenoh then drops samples at the publisher.
             .callback(move |sample| {
-                let recv_ns = started.elapsed().as_nanos() as u64;
-                let bytes = sample.payload().to_bytes();
-                let value = ciborium::from_reader::<ciborium::Value, _>(&bytes[..])
-                    .ok()
-                    .and_then(|v| serde_json::to_value(&v).ok())
-                    .unwrap_or(serde_json::Value::Null);
-                let line = serde_json::json!({
-                    "port": port,
-                    "key": sample.key_expr().as_str(),
-                    "encoding": sample.encoding().to_string(),
-                    "recv_ns": recv_ns,
-                    "value": value,
+                let _ = tx.send(Received {
+                    port: port.clone(),
+                    key: sample.key_expr().as_str().to_owned(),
+                    encoding: sample.encoding().to_string(),
+                    recv_ns: started.elapsed().as_nanos() as u64,
+                    bytes: sample.payload().to_bytes().into_owned(),
                 });
-                let _ = tx.send(line.to_string());
             })
             .await?;
         subscribers.push(sub);
@@ -65,20 +87,27 @@ async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         "probe: recording {} input(s) to {out_path}",
         subscribers.len()
     );
-    let mut out = std::fs::File::create(&out_path)?;
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&out_path)?);
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
         tokio::select! {
-            line = rx.recv() => match line {
-                Some(line) => writeln!(out, "{line}")?,
+            got = rx.recv() => match got {
+                Some(r) => {
+                    writeln!(out, "{}", r.line())?;
+                    // Everything queued meanwhile, then one write to the file.
+                    while let Ok(r) = rx.try_recv() {
+                        writeln!(out, "{}", r.line())?;
+                    }
+                    out.flush()?;
+                }
                 None => break,
             },
             _ = term.recv() => break,
             _ = tokio::signal::ctrl_c() => break,
         }
     }
-    while let Ok(line) = rx.try_recv() {
-        writeln!(out, "{line}")?;
+    while let Ok(r) = rx.try_recv() {
+        writeln!(out, "{}", r.line())?;
     }
     out.flush()?;
     drop(subscribers);
