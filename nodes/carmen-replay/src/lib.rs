@@ -301,3 +301,65 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     stop.wait().await;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flaser_line_gives_its_ranges_poses_and_time() {
+        let r = parse_flaser("FLASER 3 1.5 2.0 50.0 1 2 0.5 10 20 0.25 1234.5 host 1234.6")
+            .expect("a FLASER line")
+            .expect("parses");
+        assert_eq!(r.ranges, vec![1.5, 2.0, 50.0]);
+        assert_eq!(r.pose, [1.0, 2.0, 0.5]);
+        assert_eq!(r.odom, [10.0, 20.0, 0.25]);
+        assert_eq!(r.t, 1234.5);
+        // Three beams over 180° from the right: -90°, -30°, +30° (the last ends at +90°).
+        let scan = scan_of(&r, 7, 50.0);
+        assert_eq!(scan.angle_min, -std::f64::consts::FRAC_PI_2);
+        assert!((scan.angle_increment - std::f64::consts::PI / 3.0).abs() < 1e-15);
+        assert_eq!(scan.header.stamp_ns, 7);
+        assert_eq!(scan.range_max, 50.0);
+    }
+
+    #[test]
+    fn other_lines_are_skipped_and_broken_ones_are_errors() {
+        assert!(parse_flaser("ODOM 1 2 3 0 0 0 1.0 host 1.0").is_none());
+        assert!(parse_flaser("").is_none());
+        let short = parse_flaser("FLASER 3 1.5 2.0").expect("a FLASER line");
+        assert!(short.expect_err("too few fields").contains("need 11"));
+        let nan = parse_flaser("FLASER 1 x 1 2 0.5 10 20 0.25 1.0 host 1.0").expect("FLASER");
+        assert!(nan.expect_err("not a number").contains("\"x\""));
+    }
+
+    #[test]
+    fn timeouts_must_be_positive() {
+        let ok = serde_json::json!({ "log": "a.log" });
+        let p = Params::parse(&ok).expect("defaults");
+        assert_eq!((p.answer_timeout_s, p.startup_timeout_s), (5.0, 30.0));
+        for (key, v) in [
+            ("startup_timeout_s", 0.0),
+            ("answer_timeout_s", -1.0),
+            ("speed", -1.0),
+        ] {
+            let mut bad = ok.clone();
+            bad[key] = serde_json::json!(v);
+            let e = Params::parse(&bad).expect_err(key);
+            assert_eq!(e.path, key, "{}", e.message);
+        }
+    }
+
+    #[test]
+    fn the_aces_log_has_440_scans_of_180_beams() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/carmen/aces-corrected.log.gz");
+        let (records, bad) = read_log(&path).expect("the ACES log");
+        assert_eq!((records.len(), bad), (440, 0));
+        assert!(records.iter().all(|r| r.ranges.len() == 180));
+        assert!(
+            records.windows(2).all(|w| w[1].t >= w[0].t),
+            "time runs forward"
+        );
+    }
+}
