@@ -183,7 +183,13 @@ fn the_report_circle_is_drawn_within_a_tenth_of_a_millimetre() {
     };
     // The tool translates with the target, orientation held: its path is the target circle
     // shifted back along the start pose's beam axis by the 800 mm source-to-target distance.
-    let start = tool(&states[0]);
+    // The start pose is the model's home (where the plant starts), not the first state the
+    // probe happened to record: a probe that subscribed a few ticks late took a pose already
+    // moving, and the circle came out 0.18 mm RMS off in one CI run (0.059 mm here).
+    let home = model
+        .jvec(model.home_rad.as_ref().expect("the model's home pose"))
+        .expect("home");
+    let start = beamflow_robots::arm::forward(&model, &home).world_from_tool;
     let axis = start.rotation.column(2).into_owned();
     let c = nalgebra::Vector3::from(center) - axis * 0.8;
     let (mut se, mut n, mut worst) = (0.0, 0usize, 0.0f64);
