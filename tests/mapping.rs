@@ -286,7 +286,7 @@ fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
     let endpoint = run.endpoint();
     run.wait_line(Duration::from_secs(60), |l| l.contains("scans from"));
     let rt = tokio::runtime::Runtime::new().expect("rt");
-    let stamps = rt.block_on(async {
+    let (stamps, distinct) = rt.block_on(async {
         let session = join_scope(&endpoint).await;
         // The replay waits 300 ms for subscribers, then publishes its first scan: be later.
         tokio::time::sleep(Duration::from_millis(1500)).await;
@@ -321,7 +321,7 @@ fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
                 break;
             }
         }
-        stamps
+        (stamps, distinct)
     });
     assert_eq!(
         run.wait(Duration::from_secs(60)),
@@ -329,7 +329,6 @@ fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
         "{}",
         run.stderr()
     );
-    let distinct: std::collections::BTreeSet<_> = stamps.iter().copied().collect();
     println!(
         "{} scans received, {} distinct stamps, first {:?}",
         stamps.len(),

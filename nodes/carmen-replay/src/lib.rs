@@ -329,8 +329,9 @@ mod tests {
         assert!(parse_flaser("").is_none());
         let short = parse_flaser("FLASER 3 1.5 2.0").expect("a FLASER line");
         assert!(short.expect_err("too few fields").contains("need 11"));
-        let nan = parse_flaser("FLASER 1 x 1 2 0.5 10 20 0.25 1.0 host 1.0").expect("FLASER");
-        assert!(nan.expect_err("not a number").contains("\"x\""));
+        let not_a_number =
+            parse_flaser("FLASER 1 x 1 2 0.5 10 20 0.25 1.0 host 1.0").expect("FLASER");
+        assert!(not_a_number.expect_err("not a number").contains("\"x\""));
     }
 
     #[test]

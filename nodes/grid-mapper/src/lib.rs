@@ -274,8 +274,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut pending: VecDeque<(LaserScan, std::time::Instant)> = VecDeque::new();
     let mut last_map_ns: Option<u64> = None;
     let mut changed = false;
-    let mut last_stamp = 0u64;
-    let mut processed_any = false;
+    // The stamp of the last scan processed (`None` before the first).
+    let mut last_stamp: Option<u64> = None;
     let mut no_odom = 0u64;
     let mut out_of_order = 0u64;
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
@@ -323,13 +323,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             let Some((scan, _)) = pending.pop_front() else {
                 break;
             };
-            if processed_any && t <= last_stamp {
+            if let Some(last) = last_stamp.filter(|&last| t <= last) {
                 out_of_order += 1;
-                tracing::debug!("scan at {t} ns dropped: not after {last_stamp} ns");
+                tracing::debug!("scan at {t} ns dropped: not after {last} ns");
                 continue;
             }
-            last_stamp = t;
-            processed_any = true;
+            last_stamp = Some(t);
             let out = mapper.on_scan(&scan_in(&scan), o);
             odom.trim(t);
             let mut pose = Pose2D {
@@ -357,10 +356,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             }
         }
     }
-    if mapper.counts.scans > 0 {
-        map_out
-            .publish(&mut grid_message(&mapper, last_stamp))
-            .await?;
+    // Every processed scan went through `on_scan`: a stamp here means the map has scans.
+    if let Some(t) = last_stamp {
+        map_out.publish(&mut grid_message(&mapper, t)).await?;
     }
     if let Some(w) = trajectory.as_mut() {
         w.flush()?;
