@@ -40,11 +40,12 @@ pub fn scope_config(scope: &ZenohScope) -> zenoh::Result<zenoh::Config> {
 ///
 /// Zenoh drops a `CongestionControl::Drop` sample (the default for `put`) when no batch of its
 /// link's queue frees up within `wait_before_drop` (DEFAULT_CONFIG.json5 of zenoh 1.10:
-/// `transport/link/tx/queue`). Express samples take a batch each, so with 2 batches a node
-/// that publishes two samples back to back (odometry, then the scan) while its transmit task
-/// waits for a CPU lost the second: on a 2-core machine under load, 1 to 2 of the ACES log's
-/// 440 scans never reached the mapper in 3 of 8 runs. A stuck subscriber still cannot stall a
-/// publisher for more than 10 ms a sample.
+/// `transport/link/tx/queue`). On a 2-core machine under load, with the defaults, 1 to 2 of the
+/// ACES log's 440 scans never reached the mapper in 3 of 8 runs (the odometry published just
+/// before each scan always did); with these settings, 0 in 10. The likely mechanism, not
+/// traced inside Zenoh: express samples take a batch each, and two batches run out while the
+/// transmit task waits for a CPU. Which of the two settings matters was not measured apart.
+/// A stuck subscriber still cannot stall a publisher for more than 10 ms a sample.
 pub fn tx_queue(config: &mut zenoh::Config) -> zenoh::Result<()> {
     let q = "transport/link/tx/queue";
     for p in [
