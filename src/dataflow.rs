@@ -145,6 +145,16 @@ impl NodeDecl {
     }
 
     /// The label of its kind: the built-in kind, `command` or `external`.
+    /// Whether this node is a recorder (its kind says so): started first, stopped last.
+    pub fn is_recorder(&self) -> bool {
+        self.spec().is_some_and(|s| s.recorder)
+    }
+
+    /// The built-in kind's declaration, if this node is one.
+    pub fn spec(&self) -> Option<&'static beamflow_kit::KindSpec> {
+        self.node.as_deref().and_then(kinds::find)
+    }
+
     pub fn kind_label(&self) -> &str {
         match (&self.node, &self.command) {
             (Some(kind), _) => kind,

@@ -500,7 +500,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     // Recorders (rerun-mirror) start first, and the others only once each has said it is
     // subscribed (`<ns>/@beamflow/<id>/ready`, at most 15 s): a recording then holds every
     // sample from the first, and its counts match the publishers'.
-    let is_recorder = |d: &&crate::dataflow::NodeDecl| d.node.as_deref() == Some("rerun-mirror");
+    let is_recorder = |d: &&crate::dataflow::NodeDecl| d.is_recorder();
     let recorders: Vec<String> = df
         .nodes
         .iter()

@@ -232,6 +232,8 @@ pub static SPEC: KindSpec = KindSpec {
         doc: "joint state every tick (the clock)",
     }],
     clock: Some("state"),
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

@@ -147,6 +147,8 @@ pub static SPEC: KindSpec = KindSpec {
         },
     ],
     clock: Some("odom"),
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

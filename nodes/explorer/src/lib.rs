@@ -509,6 +509,8 @@ pub static SPEC: KindSpec = KindSpec {
         doc: "velocity command",
     }],
     clock: None,
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

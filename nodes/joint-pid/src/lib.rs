@@ -433,6 +433,8 @@ pub static SPEC: KindSpec = KindSpec {
         doc: "joint torques, stamped like the state they answer",
     }],
     clock: None,
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

@@ -54,6 +54,13 @@ pub struct KindSpec {
     /// The output that carries the simulation clock (a plant's state), if this kind is a clock:
     /// `beamflow run --for` counts simulated time from its stamps.
     pub clock: Option<&'static str>,
+    /// A recorder (the Rerun mirror): the launcher starts it first, waits for its
+    /// `<ns>/@beamflow/<id>/ready`, and stops it last, so it holds every sample of the run.
+    pub recorder: bool,
+    /// Needs the keyboard (teleop): the launcher hands this node the terminal (its standard input
+    /// and the terminal's foreground process group) and takes it back when the node ends. At
+    /// most one such node per run; a node of any kind can ask with `terminal: true`.
+    pub terminal: bool,
     /// Checks the node's `params` without starting it.
     pub check_params: fn(&serde_json::Value) -> Result<(), ParamError>,
     /// Runs the node until it finishes or its shutdown is triggered.

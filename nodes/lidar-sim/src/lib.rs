@@ -67,6 +67,8 @@ pub static SPEC: KindSpec = KindSpec {
         doc: "LaserScan, frame laser",
     }],
     clock: None,
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

@@ -242,6 +242,8 @@ pub static SPEC: KindSpec = KindSpec {
     inputs: &[],
     outputs: &[],
     clock: None,
+    recorder: true,
+    terminal: false,
     check_params,
     run,
 };

@@ -502,6 +502,8 @@ pub static SPEC: KindSpec = KindSpec {
         },
     ],
     clock: None,
+    recorder: false,
+    terminal: false,
     check_params,
     run,
 };

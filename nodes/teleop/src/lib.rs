@@ -77,6 +77,8 @@ pub static SPEC: KindSpec = KindSpec {
         doc: "velocity command at 10 Hz",
     }],
     clock: None,
+    recorder: false,
+    terminal: true,
     check_params,
     run,
 };
