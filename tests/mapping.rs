@@ -8,11 +8,11 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use beamflow_node_grid_mapper::eval::{score, truth_occupied, visibility, wall_thickness};
 use beamflow_robots::base::{Pose2, parse_tum, wrap};
 use beamflow_robots::lidar::Lds01;
 use beamflow_robots::mapfile::load_map;
 use beamflow_robots::world::World;
+use beamflow_slam::eval::{score, truth_occupied, visibility, wall_thickness};
 use common::*;
 
 fn root() -> &'static Path {

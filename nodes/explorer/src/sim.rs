@@ -3,11 +3,10 @@
 //! mapper → explorer answers the tick). For tests and tuning; the dataflow runs the same
 //! pieces as separate processes over Zenoh.
 
-use beamflow_node_grid_mapper::slam::{Mapper, MapperConfig};
-use beamflow_node_grid_mapper::{grid_message, scan_in};
 use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
 use beamflow_robots::lidar::Lds01;
 use beamflow_robots::world::World;
+use beamflow_slam::{Mapper, MapperConfig, grid_message, scan_in};
 use rand::SeedableRng;
 
 use crate::plan::PlanConfig;

@@ -2,11 +2,11 @@
 //! deterministically): prints the figures; the end-to-end tests over Zenoh assert the bars.
 
 use beamflow_node_explorer::sim::{explore, explore_then_goal};
-use beamflow_node_grid_mapper::eval::{score, truth_occupied, visibility};
-use beamflow_node_grid_mapper::map_grid;
 use beamflow_robots::base::SlipNoise;
 use beamflow_robots::lidar::Lds01;
 use beamflow_robots::world::World;
+use beamflow_slam::eval::{score, truth_occupied, visibility};
+use beamflow_slam::map_grid;
 
 fn world(name: &str) -> World {
     World::load(

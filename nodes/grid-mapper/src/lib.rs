@@ -3,7 +3,8 @@
 //! Each `scan` is paired with the odometry at its stamp (interpolated; the scan waits for the
 //! odometry that covers it), predicted forward from the last estimate by the odometry increment,
 //! corrected by point-to-line Gauss–Newton scan-to-map matching and integrated into a log-odds
-//! grid that grows as the robot explores ([`slam`] has the models and their sources). It
+//! grid that grows as the robot explores (the library crate `beamflow-slam`, `slam/`, has the
+//! models and their sources; this crate is its I/O). It
 //! publishes its estimated base `pose` (Pose2, frame `map`) for every scan and the `map`
 //! (OccupancyGrid, ROS semantics) every `map_period_s` of simulated time while it changes (every
 //! 10 periods when it does not).
@@ -15,19 +16,16 @@
 //! Without an `odom` input it maps from the scans alone (the odometry increment is taken as
 //! zero; matching does the rest).
 
-pub mod eval;
-pub mod slam;
-
 use std::collections::VecDeque;
 use std::io::Write;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Origin2D, Pose2D};
+use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Pose2D};
 use beamflow_robots::base::{Pose2, tum_line, wrap};
-use beamflow_robots::mapfile::{MapGrid, save_map};
+use beamflow_robots::mapfile::save_map;
 use serde::Deserialize;
 
-use crate::slam::{Mapper, MapperConfig, ScanIn};
+use beamflow_slam::{Mapper, MapperConfig, grid_message, map_grid, scan_in};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -185,49 +183,9 @@ impl OdomBuffer {
     }
 }
 
-/// A LaserScan in the mapper's terms.
-pub fn scan_in(s: &LaserScan) -> ScanIn {
-    ScanIn {
-        angle_min: s.angle_min,
-        angle_increment: s.angle_increment,
-        range_min: s.range_min,
-        range_max: s.range_max,
-        ranges: s.ranges.clone(),
-    }
-}
-
-/// The mapper's grid as a wire message.
-pub fn grid_message(mapper: &Mapper, stamp_ns: u64) -> OccupancyGrid {
-    let g = mapper.map();
-    OccupancyGrid {
-        header: Header::new(stamp_ns, "map"),
-        resolution: g.resolution,
-        width: g.width as u32,
-        height: g.height as u32,
-        origin: Origin2D {
-            x: g.origin_x,
-            y: g.origin_y,
-            theta: 0.0,
-        },
-        data: g.to_ros(),
-    }
-}
-
-/// The mapper's grid as a map_server map.
-pub fn map_grid(mapper: &Mapper) -> MapGrid {
-    let g = mapper.map();
-    MapGrid {
-        resolution: g.resolution,
-        origin: [g.origin_x, g.origin_y, 0.0],
-        width: g.width,
-        height: g.height,
-        data: g.to_ros().into_iter().map(|b| b as i8).collect(),
-    }
-}
-
 #[derive(Debug, serde::Serialize)]
 struct Summary {
-    counts: slam::MapperCounts,
+    counts: beamflow_slam::MapperCounts,
     scans_without_odometry: u64,
     /// Scans dropped for a stamp at or before one already processed (out of order, or the
     /// same scan offered again).
@@ -238,6 +196,10 @@ struct Summary {
     height: usize,
     resolution_m: f64,
     known_cells: usize,
+}
+
+fn known_cells(mapper: &Mapper) -> usize {
+    mapper.map().cells.iter().filter(|c| !c.is_nan()).count()
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
@@ -382,7 +344,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         width: mapper.map().width,
         height: mapper.map().height,
         resolution_m: mapper.map().resolution,
-        known_cells: mapper.map().cells.iter().filter(|c| !c.is_nan()).count(),
+        known_cells: known_cells(&mapper),
     };
     println!(
         "grid-mapper summary: {}",

@@ -1,21 +1,21 @@
-//! Mapper speed: one 360-beam LDS-01 scan integrated into the 5 cm grid, one scan match, the
-//! whole ACES log (440 scans) mapped, and one 20 × 20 m map put on the Zenoh wire.
+//! Mapper speed: one 360-beam LDS-01 scan integrated into the 5 cm grid, one scan match, and the
+//! whole ACES log (440 scans) mapped. The map on the Zenoh wire is the grid-mapper node's bench
+//! (`cargo bench -p beamflow-node-grid-mapper --bench map_wire`).
 //!
-//!     cargo bench -p beamflow-node-grid-mapper --bench mapping
+//!     cargo bench -p beamflow-slam --bench mapping
 
 use std::hint::black_box;
 
-use beamflow_messages::encode;
-use beamflow_node_grid_mapper::slam::{LogOddsGrid, Mapper, MapperConfig, ScanIn};
-use beamflow_node_grid_mapper::{grid_message, scan_in};
 use beamflow_robots::base::Pose2;
 use beamflow_robots::lidar::Lds01;
 use beamflow_robots::world::World;
+use beamflow_slam::carmen::read_log;
+use beamflow_slam::{LogOddsGrid, Mapper, MapperConfig, ScanIn, scan_in};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 
 fn house() -> World {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     World::load(&root.join("worlds/house.yaml")).expect("house")
 }
 
@@ -32,14 +32,12 @@ fn lds_scan(world: &World, pose: &Pose2) -> ScanIn {
 }
 
 fn aces() -> Vec<(ScanIn, Pose2)> {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let (records, _) =
-        beamflow_node_carmen_replay::read_log(&root.join("data/carmen/aces-corrected.log.gz"))
-            .expect("aces");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let (records, _) = read_log(&root.join("data/carmen/aces-corrected.log.gz")).expect("aces");
     records
         .iter()
         .map(|r| {
-            let s = beamflow_node_carmen_replay::scan_of(r, 0, 50.0);
+            let s = beamflow_slam::carmen::scan_of(r, 0, 50.0);
             (scan_in(&s), Pose2::from_array(r.odom))
         })
         .collect()
@@ -123,45 +121,6 @@ fn bench(c: &mut Criterion) {
         })
     });
     group.finish();
-
-    // A 20 × 20 m map (400 × 400 cells) to the Zenoh wire: ROS view, CBOR, put.
-    let mut big = Mapper::new(
-        MapperConfig {
-            initial_size_m: 20.0,
-            ..Default::default()
-        },
-        pose,
-    );
-    big.integrate(&scan, &pose);
-    assert_eq!(big.map().width, 400);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("rt");
-    let (session, publisher) = rt.block_on(async {
-        let mut cfg = beamflow_kit::zenoh::Config::default();
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-            .expect("cfg");
-        cfg.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
-            .expect("cfg");
-        let s = beamflow_kit::zenoh::open(cfg).await.expect("session");
-        let p = s
-            .declare_publisher("bench/mapper/map")
-            .await
-            .expect("publisher");
-        (s, p)
-    });
-    c.bench_function("publish a 20 x 20 m map (to_ros + CBOR + put)", |b| {
-        b.iter(|| {
-            let msg = grid_message(&big, 0);
-            let bytes = encode(&msg).expect("encode");
-            rt.block_on(async { publisher.put(bytes).await })
-                .expect("put");
-        })
-    });
-    drop(publisher);
-    drop(session);
 }
 
 criterion_group!(benches, bench);

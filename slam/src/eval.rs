@@ -14,7 +14,7 @@ use beamflow_robots::lidar::Lds01;
 use beamflow_robots::mapfile::{MapGrid, trinary};
 use beamflow_robots::world::World;
 
-use crate::slam::LogOddsGrid;
+use crate::LogOddsGrid;
 
 /// Scores of a map against the truth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
