@@ -21,7 +21,9 @@ fn dataflow(dir: &Path) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let text =
         std::fs::read_to_string(root.join("dataflows/tracking.yaml")).expect("tracking.yaml");
-    let text = text.replace("../models/", &format!("{}/models/", root.display()));
+    let text = text
+        .replace("../models/", &format!("{}/models/", root.display()))
+        .replace("../out/tracking/", "");
     let path = dir.join("tracking.yaml");
     std::fs::write(&path, text).expect("write dataflow");
     path

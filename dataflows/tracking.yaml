@@ -15,7 +15,7 @@ nodes:
     params:
       model: &model ../models/lbr-iiwa-report.yaml   # or ../models/lbr-iiwa7.yaml
       time: lockstep                           # starts at the model's home pose
-      summary_path: plant-summary.json
+      summary_path: ../out/tracking/plant-summary.json
     inputs:
       effort: pid/effort
   - id: pid
@@ -41,7 +41,7 @@ nodes:
       position_gain: 30                        # command-side pose loop, 1/s
       orientation_gain: 30
       score_after_s: 2.0
-      summary_path: tracking-summary.json
+      summary_path: ../out/tracking/tracking-summary.json
     inputs:
       state: plant/state
       target: target/observed

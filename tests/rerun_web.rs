@@ -65,10 +65,7 @@ fn the_web_viewer_draws_the_arm_in_headless_chromium() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     // In real time: a browser with a software rasterizer cannot take in a lockstep run's flood,
     // and a person watching live sees the arm move at its real pace.
-    let text = std::fs::read_to_string(root.join("dataflows/tracking.yaml"))
-        .expect("yaml")
-        .replace("../models/", &format!("{}/models/", root.display()))
-        .replace("time: lockstep", "time: realtime");
+    let text = shipped_dataflow_in(&s, "tracking.yaml").replace("time: lockstep", "time: realtime");
     assert!(text.contains("time: realtime"), "the plant's time mode");
     let file = s.write("flow.yaml", &text);
     let run = Running::start(

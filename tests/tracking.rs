@@ -25,10 +25,7 @@ fn run_tracking(
     edit: impl Fn(String) -> String,
 ) -> serde_json::Value {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text =
-        std::fs::read_to_string(root.join("dataflows/tracking.yaml")).expect("tracking.yaml");
-    let text = text.replace("../models/", &format!("{}/models/", root.display()));
+    let text = shipped_dataflow_in(s, "tracking.yaml");
     let file = s.write(&format!("{name}.yaml"), &edit(text));
     let mut run = Running::start(
         &file,

@@ -4,7 +4,6 @@
 
 mod common;
 
-use std::path::Path;
 use std::time::Duration;
 
 use beamflow_messages::{Header, JointEffort, NodeStats, Target, decode, encode};
@@ -14,12 +13,7 @@ use common::*;
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn flow(s: &Scratch) -> std::path::PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("dataflows/tracking.yaml")).expect("yaml");
-    s.write(
-        "flow.yaml",
-        &text.replace("../models/", &format!("{}/models/", root.display())),
-    )
+    s.write("flow.yaml", &shipped_dataflow_in(s, "tracking.yaml"))
 }
 
 fn summary(s: &Scratch) -> serde_json::Value {

@@ -241,6 +241,37 @@ pub fn default_dataflow_in(s: &Scratch) -> String {
         )
 }
 
+/// A shipped file under `dataflows/` as a test runs it: the data folders it names
+/// (`../models/`, `../worlds/`, `../data/`) made absolute, and its outputs (`../out/<dir>/`)
+/// put straight into `s`, so parallel tests never share an output and none writes into the
+/// source tree.
+pub fn shipped_dataflow_in(s: &Scratch, name: &str) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut text = std::fs::read_to_string(root.join("dataflows").join(name)).expect(name);
+    for data in ["models", "worlds", "data"] {
+        text = text.replace(
+            &format!("../{data}/"),
+            &format!("{}/{data}/", root.display()),
+        );
+    }
+    let scratch = format!("{}/", s.path("x").parent().expect("dir").display());
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find("../out/") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + "../out/".len()..];
+        // `../out/<dir>/file` → `<scratch>/file`; `../out/file` → `<scratch>/file`.
+        let skip = match after.find(['/', '\n', ' ']) {
+            Some(i) if after.as_bytes()[i] == b'/' => i + 1,
+            _ => 0,
+        };
+        out.push_str(&scratch);
+        rest = &after[skip..];
+    }
+    out.push_str(rest);
+    out
+}
+
 /// Runs a helper script of `tests/py/` with the tests' Python; its stdout, or a panic with its
 /// output.
 pub fn python_tool(script: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
