@@ -153,6 +153,40 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
         }
     }
 
+    // One keyboard: at most one node gets the terminal, and never one started elsewhere.
+    let mut keyboard: Option<&str> = None;
+    for (i, n) in df.nodes.iter().enumerate() {
+        if !n.wants_terminal() {
+            continue;
+        }
+        let at = pos.best(&format!("nodes[{i}].terminal"));
+        if n.external {
+            out.push(
+                Diagnostic::new(
+                    at,
+                    format!(
+                        "node `{}` is external: the launcher cannot hand it the terminal",
+                        n.id
+                    ),
+                )
+                .hint("remove `terminal: true`; a node started elsewhere reads its own keyboard"),
+            );
+        } else if let Some(first) = keyboard {
+            out.push(
+                Diagnostic::new(
+                    at,
+                    format!(
+                        "nodes `{first}` and `{}` both want the terminal; one run has one keyboard",
+                        n.id
+                    ),
+                )
+                .hint("set `terminal: false` on all but one (teleop asks for it by its kind)"),
+            );
+        } else {
+            keyboard = Some(&n.id);
+        }
+    }
+
     let mut first_seen: HashMap<&str, usize> = HashMap::new();
     for (i, n) in df.nodes.iter().enumerate() {
         let at = |field: &str| format!("nodes[{i}].{field}");
@@ -394,5 +428,26 @@ mod tests {
     fn exactly_one_start_mode() {
         let e = errors("nodes:\n  - id: a\n    node: target-motion\n    external: true\n");
         assert!(e[0].message.contains("exactly one"), "{e:?}");
+    }
+
+    #[test]
+    fn one_keyboard_per_run() {
+        let two = "nodes:\n  - id: a\n    node: teleop\n  - id: b\n    node: teleop\n";
+        let e = errors(two);
+        assert_eq!(e.len(), 1, "{e:?}");
+        assert!(
+            e[0].message.contains("`a` and `b` both want the terminal"),
+            "{e:?}"
+        );
+        assert_eq!(e[0].pos.map(|p| p.line), Some(4), "{e:?}");
+        // The second one may give it up.
+        let ok = "nodes:\n  - id: a\n    node: teleop\n  - id: b\n    node: teleop\n    terminal: false\n";
+        let df = check_source(ok, Path::new(".")).expect("valid");
+        assert!(df.nodes[0].wants_terminal() && !df.nodes[1].wants_terminal());
+        // Any node may ask, but not one started elsewhere.
+        let ext = "nodes:\n  - id: a\n    external: true\n    terminal: true\n    outputs: { cmd_vel: beamflow/Twist/v1 }\n";
+        let e = errors(ext);
+        assert!(e[0].message.contains("external"), "{e:?}");
+        assert_eq!(e[0].pos.map(|p| p.line), Some(4), "{e:?}");
     }
 }

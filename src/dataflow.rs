@@ -82,6 +82,11 @@ pub struct NodeDecl {
     /// runs unpinned.
     #[serde(default)]
     pub cpu_affinity: Option<Vec<usize>>,
+    /// This node gets the keyboard: the launcher's terminal as its standard input, and the
+    /// terminal's foreground process group while it runs (teleop asks by its kind). At most one
+    /// node per run; `false` for a kind that asks lets it go without.
+    #[serde(default)]
+    pub terminal: Option<bool>,
 }
 
 fn default_max_restarts() -> u32 {
@@ -145,6 +150,12 @@ impl NodeDecl {
     }
 
     /// The label of its kind: the built-in kind, `command` or `external`.
+    /// Whether this node gets the keyboard: its own `terminal:`, else its kind's wish.
+    pub fn wants_terminal(&self) -> bool {
+        self.terminal
+            .unwrap_or_else(|| self.spec().is_some_and(|s| s.terminal))
+    }
+
     /// Whether this node is a recorder (its kind says so): started first, stopped last.
     pub fn is_recorder(&self) -> bool {
         self.spec().is_some_and(|s| s.recorder)
@@ -205,6 +216,8 @@ pub struct NodePlan {
     pub max_restarts: u32,
     /// CPUs the process may run on (none: any).
     pub cpu_affinity: Option<Vec<usize>>,
+    /// Gets the keyboard ([`NodeDecl::wants_terminal`]).
+    pub terminal: bool,
 }
 
 impl Dataflow {
@@ -265,6 +278,7 @@ impl Dataflow {
             restart: decl.restart,
             max_restarts: decl.max_restarts,
             cpu_affinity: decl.cpu_affinity.clone(),
+            terminal: decl.wants_terminal(),
         })
     }
 }

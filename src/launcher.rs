@@ -20,6 +20,18 @@ use tokio::process::{Child, Command};
 use tokio::task::JoinSet;
 
 use crate::dataflow::{Dataflow, NodePlan, Restart, Start, base_dir, resolve_program};
+use crate::terminal::{Keyboard, NoKeyboard, take_foreground_in_child};
+
+/// What a node's standard input is.
+#[derive(Clone)]
+enum Stdin {
+    /// `/dev/null`: every node but the one that drives by hand.
+    Null,
+    /// The launcher's own standard input, a pipe or a file (no terminal to hand over).
+    Inherit,
+    /// The launcher's terminal, with its foreground process group while the node runs.
+    Keyboard(Arc<Keyboard>),
+}
 
 /// How long a node has to stop after SIGTERM before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(5);
@@ -109,7 +121,7 @@ async fn open_scope(zenoh_config: Option<PathBuf>) -> anyhow::Result<(ZenohScope
     )
 }
 
-fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Command> {
+fn command_for(plan: &NodePlan, exe: &Path, base: &Path, stdin: &Stdin) -> anyhow::Result<Command> {
     let mut cmd = match &plan.start {
         Start::Builtin(spec) => {
             let mut c = Command::new(exe);
@@ -137,15 +149,20 @@ fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Comma
     );
     cmd.envs(env.to_vars())
         .envs(&plan.extra_env)
-        .stdin(Stdio::null())
+        .stdin(match stdin {
+            Stdin::Null => Stdio::null(),
+            Stdin::Inherit | Stdin::Keyboard(_) => Stdio::inherit(),
+        })
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .kill_on_drop(true)
         .process_group(0);
     let launcher = std::process::id();
     let cpus = plan.cpu_affinity.as_deref().map(cpu_set);
-    // SAFETY: only async-signal-safe calls (prctl, getppid, sched_setaffinity, _exit) between
-    // fork and exec; the CPU set was built before the fork.
+    let foreground = matches!(stdin, Stdin::Keyboard(_));
+    // SAFETY: only async-signal-safe calls (prctl, getppid, sched_setaffinity, tcsetpgrp and
+    // the signal mask, _exit) between fork and exec; the CPU set was built before the fork. The
+    // child is already in its own process group (std sets it before the pre_exec hooks).
     unsafe {
         cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
@@ -157,6 +174,9 @@ fn command_for(plan: &NodePlan, exe: &Path, base: &Path) -> anyhow::Result<Comma
                 && libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) != 0
             {
                 return Err(std::io::Error::last_os_error());
+            }
+            if foreground {
+                take_foreground_in_child()?;
             }
             Ok(())
         });
@@ -236,12 +256,13 @@ async fn supervise(
     base: PathBuf,
     stop: Shutdown,
     width: usize,
+    stdin: Stdin,
 ) -> Outcome {
     let prefix = format!("[{:<width$}]", plan.id);
     let mut restarts = 0;
     let mut delay = FIRST_RESTART_DELAY;
     loop {
-        let spawned = command_for(&plan, &exe, &base).and_then(|mut c| {
+        let spawned = command_for(&plan, &exe, &base, &stdin).and_then(|mut c| {
             c.spawn()
                 .with_context(|| format!("starting node `{}`", plan.id))
         });
@@ -260,6 +281,9 @@ async fn supervise(
             plan.env.kind,
             child.id().unwrap_or(0)
         );
+        if let (Stdin::Keyboard(k), Some(pid)) = (&stdin, child.id()) {
+            k.lent(pid as libc::pid_t);
+        }
         if let Some(out) = child.stdout.take() {
             forward_lines(out, prefix.clone(), false);
         }
@@ -270,9 +294,26 @@ async fn supervise(
             s = child.wait() => s,
             _ = stop.wait() => {
                 let how = terminate(&mut child).await;
+                if let Stdin::Keyboard(k) = &stdin {
+                    k.take_back();
+                }
                 return Outcome::Stopped { restarts, how };
             }
         };
+        if let Stdin::Keyboard(k) = &stdin {
+            k.take_back();
+        }
+        // Ctrl-C reaches the node that holds the keyboard, not the launcher: its end, by
+        // itself or by SIGINT, is the user's end of the run.
+        let user_left = plan.terminal
+            && status.as_ref().is_ok_and(|s| {
+                use std::os::unix::process::ExitStatusExt;
+                s.success() || s.signal() == Some(libc::SIGINT)
+            });
+        if user_left {
+            stop.trigger(format!("node `{}` has left the keyboard", plan.id));
+            return Outcome::Finished { restarts };
+        }
         let (success, status) = match status {
             Ok(s) => (s.success(), s.to_string()),
             Err(e) => (false, e.to_string()),
@@ -519,6 +560,22 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         .collect();
     let mut waiting_for: std::collections::BTreeSet<String> = recorders.iter().cloned().collect();
     let recorder_stop = Shutdown::new();
+    // The keyboard, for the one node that drives by hand (`beamflow check` allows one).
+    let mut keyboard = None;
+    if let Some(d) = df.nodes.iter().find(|d| d.wants_terminal() && !d.external) {
+        match Keyboard::claim() {
+            Ok(k) => {
+                println!("beamflow: node `{}` has the keyboard", d.id);
+                keyboard = Some(Stdin::Keyboard(Arc::new(k)));
+            }
+            Err(why) => {
+                println!("beamflow: {}", why.explain(&d.id));
+                if why == NoKeyboard::NotATerminal {
+                    keyboard = Some(Stdin::Inherit);
+                }
+            }
+        }
+    }
     for decl in ordered {
         if !is_recorder(&decl) && !waiting_for.is_empty() {
             let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
@@ -566,7 +623,16 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         };
         let (exe, base) = (exe.clone(), base.clone());
         let id = decl.id.clone();
-        set.spawn(async move { (id, supervise(plan, exe, base, node_stop, width).await) });
+        let stdin = match (&keyboard, plan.terminal) {
+            (Some(k), true) => k.clone(),
+            _ => Stdin::Null,
+        };
+        set.spawn(async move {
+            (
+                id,
+                supervise(plan, exe, base, node_stop, width, stdin).await,
+            )
+        });
     }
 
     let mut outcomes: BTreeMap<String, Outcome> = BTreeMap::new();

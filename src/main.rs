@@ -12,6 +12,7 @@ mod kinds;
 mod launcher;
 mod plot;
 mod rerun_mode;
+mod terminal;
 mod yaml_pos;
 
 use std::path::{Path, PathBuf};

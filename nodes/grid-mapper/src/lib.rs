@@ -196,6 +196,8 @@ struct Summary {
     height: usize,
     resolution_m: f64,
     known_cells: usize,
+    /// Known cells of the first map published (its first scans): how much the run added.
+    first_map_known_cells: Option<usize>,
 }
 
 fn known_cells(mapper: &Mapper) -> usize {
@@ -242,6 +244,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut last_stamp: Option<u64> = None;
     let mut no_odom = 0u64;
     let mut out_of_order = 0u64;
+    let mut first_map_known = None;
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
     let stop = node.shutdown().clone();
     let has_odom = odom_in.is_some();
@@ -314,6 +317,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 Some(m) => (changed && t >= m + period) || t >= m + 10 * period,
             };
             if due {
+                if last_map_ns.is_none() {
+                    first_map_known = Some(known_cells(&mapper));
+                }
                 map_out.publish(&mut grid_message(&mapper, t)).await?;
                 last_map_ns = Some(t);
                 changed = false;
@@ -345,6 +351,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         height: mapper.map().height,
         resolution_m: mapper.map().resolution,
         known_cells: known_cells(&mapper),
+        first_map_known_cells: first_map_known,
     };
     println!(
         "grid-mapper summary: {}",

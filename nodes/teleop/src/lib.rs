@@ -11,8 +11,11 @@
 //! As in the original, the published command ramps toward the target by half a step per
 //! update (`makeSimpleProfile`). It publishes at 10 Hz, faster than the base's 0.5 s command
 //! timeout, so the base keeps moving while keys are idle and stops when teleop stops.
-//! It reads keys from the controlling terminal (`/dev/tty`, in non-canonical mode), so it works
-//! when launched by `beamflow run` too; without a terminal it reads standard input.
+//! It reads keys from standard input. When that is a terminal, it turns off line buffering and
+//! echo (keeping Ctrl-C) while it runs and puts the terminal's modes back when it ends, however
+//! it ends but SIGKILL. `beamflow run` hands this node the terminal (`KindSpec::terminal`): its
+//! standard input and the foreground process group, so keys reach it and Ctrl-C ends the run.
+//! A pipe works too (`printf wwwww | beamflow node teleop …`): the keys are read as they come.
 
 use std::io::Read;
 use std::time::Duration;
@@ -134,7 +137,8 @@ impl Teleop {
     }
 }
 
-/// Puts a terminal in non-canonical, no-echo mode; restores it on drop.
+/// Puts a terminal in non-canonical, no-echo mode (signals kept, so Ctrl-C still interrupts);
+/// restores it on drop.
 struct RawTerminal {
     fd: i32,
     saved: libc::termios,
@@ -176,18 +180,18 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut out = node.output::<Twist>("cmd_vel").await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u8>();
+    // Owned here, not by the reader thread: the process exits with that thread still blocked in
+    // `read`, and the terminal must be restored first.
+    // SAFETY: isatty takes a descriptor and has no other precondition.
+    let _raw = if unsafe { libc::isatty(libc::STDIN_FILENO) } == 1 {
+        RawTerminal::new(libc::STDIN_FILENO)
+    } else {
+        None
+    };
     std::thread::spawn(move || {
-        use std::os::fd::AsRawFd;
-        let tty = std::fs::File::open("/dev/tty");
-        let (mut reader, _raw): (Box<dyn Read>, Option<RawTerminal>) = match tty {
-            Ok(f) => {
-                let raw = RawTerminal::new(f.as_raw_fd());
-                (Box::new(f), raw)
-            }
-            Err(_) => (Box::new(std::io::stdin()), None),
-        };
+        let mut stdin = std::io::stdin().lock();
         let mut b = [0u8; 1];
-        while let Ok(1) = reader.read(&mut b) {
+        while let Ok(1) = stdin.read(&mut b) {
             if tx.send(b[0]).is_err() {
                 break;
             }
