@@ -6,8 +6,8 @@
 # report's 6-DOF arm, 1 kHz loop over Zenoh in lockstep. Mapping (dataflows/mapping.yaml): a
 # TurtleBot3 Burger with an LDS-01 explores a small house with drifting odometry and maps it.
 # The arm tracks for 150 s of simulated time; the base explores until the map is complete
-# (~130 s); the run ends when both are over. It writes out/tracking-summary.json (beam-to-target
-# error), out/plant-summary.json (real-time factor, per-tick latency), and out/mapping/ (the
+# (~130 s); the run ends when both are over. It writes out/evaluation.json (beam-to-target error
+# and limits, scored from the streams), out/tracking-summary.json (the tracker's own), out/plant-summary.json (real-time factor, per-tick latency), and out/mapping/ (the
 # map as map_server files, TUM trajectories, summaries) and out/beamflow.rrd (every stream,
 # for `rerun out/beamflow.rrd`); see README.md and ARCHITECTURE.md.
 namespace: demo
@@ -46,6 +46,19 @@ nodes:
       state: plant/state
       target: target/observed
       truth: target/truth
+  - id: evaluator                # scores the arm from the streams (nodes/evaluator)
+    node: evaluator
+    cpu_affinity: [1]
+    params:
+      model: *model
+      sad_m: 0.8
+      score_after_s: 2.0
+      summary_path: out/evaluation.json
+    inputs:
+      state: plant/state
+      truth: target/truth
+      effort: pid/effort
+      setpoint: tracker/setpoint
   - id: target
     node: target-motion
     cpu_affinity: [1]

@@ -61,3 +61,18 @@ nodes:
       observed: { latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }
     inputs:
       clock: plant/state
+  # Scores the run from the streams, apart from the tracker's own figures (nodes/evaluator):
+  # beam-to-target error from the measured joints and the truth, limits on what was commanded.
+  - id: evaluator
+    node: evaluator
+    cpu_affinity: [1]
+    params:
+      model: *model
+      sad_m: 0.8
+      score_after_s: 2.0
+      summary_path: ../out/tracking/evaluation.json
+    inputs:
+      state: plant/state
+      truth: target/truth
+      effort: pid/effort
+      setpoint: tracker/setpoint

@@ -14,6 +14,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_explorer::SPEC,
     &beamflow_node_teleop::SPEC,
     &beamflow_node_carmen_replay::SPEC,
+    &beamflow_node_evaluator::SPEC,
 ];
 
 /// Every built-in kind.

@@ -39,7 +39,18 @@ fn run_tracking(
     );
     let summary =
         std::fs::read_to_string(s.path("tracking-summary.json")).expect("tracker summary");
-    serde_json::from_str(&summary).expect("json")
+    let mut v: serde_json::Value = serde_json::from_str(&summary).expect("json");
+    // The evaluator's scores of the same run, from the streams (nodes/evaluator).
+    let evaluation = std::fs::read_to_string(s.path("evaluation.json")).expect("evaluation");
+    v["evaluator"] = serde_json::from_str(&evaluation).expect("json");
+    v
+}
+
+/// The evaluator's beam-point error statistic `key`, mm.
+fn evaluated_mm(v: &serde_json::Value, key: &str) -> f64 {
+    v["evaluator"]["beam_point_error_mm"][key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("evaluator {key}: {v}"))
 }
 
 fn mm(v: &serde_json::Value, key: &str) -> f64 {
@@ -58,23 +69,65 @@ fn breathing_meets_the_clinical_bar_and_prediction_is_what_gets_it_there() {
             "      prediction: false\n      sad_m: 0.8 ",
         )
     });
-    println!("with prediction: {}", with["error_to_truth_mm"]);
-    println!("without prediction: {}", without["error_to_truth_mm"]);
+    println!(
+        "with prediction: evaluator {}",
+        with["evaluator"]["beam_point_error_mm"]
+    );
+    println!("with prediction: tracker {}", with["error_to_truth_mm"]);
+    println!(
+        "without prediction: evaluator {}",
+        without["evaluator"]["beam_point_error_mm"]
+    );
     // 60 s at 1 kHz, scored from 2 s on.
-    assert!(with["samples"].as_u64().expect("n") >= 57_000, "{with}");
-    assert!(with["states"].as_u64().expect("n") >= 59_990, "{with}");
-    // The design's targets (Synchrony phantom tests: ~0.4 ± 0.6 mm, 1.4 mm at the 5 % tail).
-    assert!(mm(&with, "rms") <= 0.5, "RMS {} mm", mm(&with, "rms"));
-    assert!(mm(&with, "p95") <= 1.0, "p95 {} mm", mm(&with, "p95"));
+    let ev = &with["evaluator"];
+    assert!(ev["scored"].as_u64().expect("n") >= 57_000, "{ev}");
+    assert!(ev["states"].as_u64().expect("n") >= 59_990, "{ev}");
+    assert_eq!(ev["states_missing"], 0, "{ev}");
+    // The design's targets (Synchrony phantom tests: ~0.4 ± 0.6 mm, 1.4 mm at the 5 % tail),
+    // scored by the evaluator, from the streams.
+    assert!(
+        evaluated_mm(&with, "rms") <= 0.5,
+        "RMS {} mm",
+        evaluated_mm(&with, "rms")
+    );
+    assert!(
+        evaluated_mm(&with, "p95") <= 1.0,
+        "p95 {} mm",
+        evaluated_mm(&with, "p95")
+    );
+    // The tracker's own figures agree with the evaluator's within 0.01 mm.
+    for v in [&with, &without] {
+        for key in ["rms", "p95", "max"] {
+            let (own, outside) = (mm(v, key), evaluated_mm(v, key));
+            assert!(
+                (own - outside).abs() < 0.01,
+                "{key}: tracker {own} mm, evaluator {outside} mm"
+            );
+        }
+    }
     // Without prediction the arm lags the imaging latency: clearly worse.
     assert!(
-        mm(&without, "rms") >= 3.0 * mm(&with, "rms"),
+        evaluated_mm(&without, "rms") >= 3.0 * evaluated_mm(&with, "rms"),
         "{} vs {}",
-        mm(&without, "rms"),
-        mm(&with, "rms")
+        evaluated_mm(&without, "rms"),
+        evaluated_mm(&with, "rms")
     );
-    // Over every state sample of both runs: no joint beyond its position, speed or torque limit.
+    // Over every state sample of both runs: no joint beyond its position, speed or torque limit,
+    // and none commanded beyond one (every PID effort, every tracker setpoint).
     for v in [&with, &without] {
+        let ev = &v["evaluator"];
+        for check in [
+            "commanded_effort",
+            "setpoint_position",
+            "setpoint_velocity",
+            "state_limits",
+        ] {
+            assert!(
+                ev[check]["samples"].as_u64().expect("n") >= 59_000,
+                "{check}: {ev}"
+            );
+            assert_eq!(ev[check]["violations"], 0, "{check}: {ev}");
+        }
         assert_eq!(v["limit_violations"], 0, "{v}");
         assert!(v["max_speed_fraction_of_limit"].as_f64().expect("f") <= 1.0);
         assert!(v["max_torque_fraction_of_limit"].as_f64().expect("f") <= 1.0);

@@ -159,3 +159,116 @@ async fn garbage_and_nan_on_effort_and_target_are_counted_and_ignored() {
     );
     assert_eq!(v["limit_violations"], 0, "{v}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_torque_over_its_limit_is_caught_on_the_command_though_the_plant_clamped_it() {
+    // The test takes the PID's place (`external: true`, same key): it answers every lockstep
+    // state with gravity compensation and damping, and 20 answers carry ±1.2× joint 2's torque
+    // limit. The plant saturates (clamps) each, so its state never shows one; the evaluator
+    // checks what was commanded and must catch exactly those 20.
+    let _guard = SERIAL.lock().await;
+    let s = Scratch::new();
+    let text = shipped_dataflow_in(&s, "tracking.yaml");
+    let (a, b) = (
+        text.find("  - id: pid\n").expect("pid"),
+        text.find("  - id: tracker\n").expect("tracker"),
+    );
+    let text = format!(
+        "{}  - id: pid\n    external: true\n    outputs: {{ effort: beamflow/JointEffort/v1 }}\n{}",
+        &text[..a],
+        &text[b..]
+    );
+    let run = Running::start(
+        &s.write("flow.yaml", &text),
+        &["--for", "2s", "--timeout", "120s"],
+    );
+    let session = join_scope(&run.endpoint()).await;
+    let states = session
+        .declare_subscriber("tracking/plant/state")
+        .await
+        .expect("sub");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model =
+        beamflow_robots::arm::load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
+    let n = model.dof();
+    let limit = model.joints[1].limits.effort_nm;
+    const INJECTED: u64 = 20;
+    let (mut answered, mut injected) = (0u64, 0u64);
+    let encoding = "application/cbor;beamflow/JointEffort/v1";
+    loop {
+        let Ok(Ok(sample)) =
+            tokio::time::timeout(Duration::from_secs(5), states.recv_async()).await
+        else {
+            break; // the run is over: no more states
+        };
+        let st: beamflow_messages::JointState =
+            decode(&sample.encoding().to_string(), &sample.payload().to_bytes()).expect("state");
+        let (q, qd) = (
+            model.jvec(&st.position).expect("q"),
+            model.jvec(&st.velocity).expect("qd"),
+        );
+        // 2 N·m·s/rad: stable at 1 ms on the light wrist (20 was not).
+        let tau = beamflow_robots::arm::gravity_torques(&model, &q) - qd * 2.0;
+        let mut effort = tau.as_slice()[..n].to_vec();
+        let k = st.header.stamp_ns / 1_000_000;
+        if k >= 500 && k.is_multiple_of(50) && injected < INJECTED {
+            // Alternating signs: the kicks cancel, and the arm stays near where it was.
+            effort[1] = if injected % 2 == 0 { 1.2 } else { -1.2 } * limit;
+            injected += 1;
+        }
+        let bytes = encode(&JointEffort {
+            header: Header::new(st.header.stamp_ns, "world"),
+            effort,
+        })
+        .expect("encode");
+        session
+            .put("tracking/pid/effort", bytes)
+            .encoding(encoding)
+            .await
+            .expect("put");
+        answered += 1;
+    }
+    assert_eq!(injected, INJECTED, "answered {answered} states");
+    let mut run = run;
+    assert_eq!(
+        run.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let read = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(s.path(name)).expect(name)).expect("json")
+    };
+    let (ev, plant) = (read("evaluation.json"), read("plant-summary.json"));
+    println!(
+        "answered {answered} states; commanded: {}",
+        ev["commanded_effort"]
+    );
+    println!(
+        "state: {}, plant counters {}",
+        ev["state_limits"], plant["counters"]
+    );
+    // The plant clamped every one, and its state stayed within the limits…
+    assert_eq!(
+        plant["counters"]["saturated"].as_u64(),
+        Some(INJECTED),
+        "{plant}"
+    );
+    assert_eq!(ev["state_limits"]["violations"], 0, "{ev}");
+    assert!(
+        ev["state_limits"]["max_fraction_of_limit"]
+            .as_f64()
+            .expect("f")
+            <= 1.0 + 1e-9
+    );
+    // …and the evaluator caught every one on the command stream, and nothing else.
+    let c = &ev["commanded_effort"];
+    assert_eq!(c["violations"].as_u64(), Some(INJECTED), "{c}");
+    assert!(c["samples"].as_u64().expect("n") >= 1_900, "{c}");
+    let worst = c["max_fraction_of_limit"].as_f64().expect("f");
+    assert!((worst - 1.2).abs() < 1e-9, "{c}");
+    assert!(
+        c["first"].as_str().expect("first").contains("torque of"),
+        "{c}"
+    );
+}

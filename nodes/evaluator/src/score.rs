@@ -1,0 +1,454 @@
+//! The evaluator's pure core: scores from the streams alone, time from their stamps.
+//!
+//! Beam-to-target error: for every measured arm state at time t, the beam source and axis come
+//! from forward kinematics of the measured joints (tool frame, z along the beam), the beam point
+//! is the source + SAD · z, and the true target at t is interpolated linearly between the two
+//! truth samples around t (a 100 Hz breathing truth: the interpolation error is below 1 µm). The
+//! error is the distance from the beam point to the target; the off-axis distance is the
+//! target's distance from the beam's line (what a dose sees). A state waits for the truth sample
+//! after it; states newer than the last truth at the end are scored by extrapolating that truth
+//! with its velocity, and counted.
+//!
+//! Limits are checked on what was *commanded* (every effort on the effort stream, every
+//! setpoint's position and velocity) and on the measured state, each against the model's
+//! limits: a plant that clamps a torque hides it in its state, not in the command.
+
+use std::collections::VecDeque;
+
+use beamflow_messages::{JointEffort, JointSetpoint, JointState, Target};
+use beamflow_robots::arm::{ArmModel, forward};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+/// What the evaluator needs to know of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Config {
+    /// Source-to-axis distance: the beam point is this far along the tool's z, m.
+    pub sad_m: f64,
+    /// States before this time (s) are not scored (the arm settling onto the target).
+    pub score_after_s: f64,
+}
+
+/// Error statistics, mm.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Stats {
+    /// Root mean square, mm.
+    pub rms: f64,
+    /// 95th percentile (nearest rank), mm.
+    pub p95: f64,
+    /// Largest, mm.
+    pub max: f64,
+}
+
+impl Stats {
+    /// Of `v` (m), in mm; `None` when empty.
+    pub fn of(v: &[f64]) -> Option<Self> {
+        if v.is_empty() {
+            return None;
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let rms = (s.iter().map(|e| e * e).sum::<f64>() / s.len() as f64).sqrt();
+        Some(Self {
+            rms: rms * 1e3,
+            p95: s[((s.len() - 1) as f64 * 0.95).round() as usize] * 1e3,
+            max: s[s.len() - 1] * 1e3,
+        })
+    }
+}
+
+/// Limit checks of one kind of sample.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LimitCheck {
+    /// Samples checked.
+    pub samples: u64,
+    /// Samples with at least one joint past a limit.
+    pub violations: u64,
+    /// The largest |value| / limit seen, over every joint and sample (position: how far past
+    /// the nearer end, as a fraction of the range; 0 inside).
+    pub max_fraction_of_limit: f64,
+    /// The joint of the first violation, and what it was.
+    pub first: Option<String>,
+}
+
+impl LimitCheck {
+    fn check(&mut self, what: &str, t_s: f64, joint: &str, value: f64, limit: f64) -> bool {
+        let fraction = value.abs() / limit;
+        self.max_fraction_of_limit = self.max_fraction_of_limit.max(fraction);
+        // A NaN is past every limit.
+        let over = !(value.abs() <= limit * (1.0 + 1e-9));
+        if over && self.first.is_none() {
+            self.first = Some(format!(
+                "{what} of {joint} = {value:.6} at {t_s:.3} s (limit {limit})"
+            ));
+        }
+        over
+    }
+
+    fn check_position(&mut self, t_s: f64, joint: &str, q: f64, lower: f64, upper: f64) -> bool {
+        let past = (lower - q).max(q - upper).max(0.0) / (upper - lower);
+        self.max_fraction_of_limit = self.max_fraction_of_limit.max(past);
+        let over = !(q >= lower - 1e-9 && q <= upper + 1e-9);
+        if over && self.first.is_none() {
+            self.first = Some(format!(
+                "position of {joint} = {q:.6} rad at {t_s:.3} s (limits [{lower}, {upper}])"
+            ));
+        }
+        over
+    }
+
+    fn count(&mut self, violated: bool) {
+        self.samples += 1;
+        self.violations += u64::from(violated);
+    }
+}
+
+/// The evaluation of a run, as written to its summary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Evaluation {
+    /// States received.
+    pub states: u64,
+    /// States missing from the state stream (gaps in its `seq`).
+    pub states_missing: u64,
+    /// Truth samples received.
+    pub truth_samples: u64,
+    /// States scored (at or after `score_after_s`, with a truth).
+    pub scored: u64,
+    /// Of those, scored by extrapolating the last truth (no truth after them).
+    pub scored_by_extrapolation: u64,
+    /// Beam point to target, mm.
+    pub beam_point_error_mm: Option<Stats>,
+    /// Target's distance from the beam's line, mm.
+    pub off_axis_mm: Option<Stats>,
+    /// Commanded torques (the effort stream) against the torque limits.
+    pub commanded_effort: LimitCheck,
+    /// Commanded setpoint positions against the position limits.
+    pub setpoint_position: LimitCheck,
+    /// Commanded setpoint velocities against the speed limits.
+    pub setpoint_velocity: LimitCheck,
+    /// Measured positions, speeds and torques against the limits.
+    pub state_limits: LimitCheck,
+    /// Samples that did not fit the model (wrong joint count).
+    pub malformed: u64,
+}
+
+/// Scores a tracking run from its streams.
+pub struct Evaluator {
+    model: ArmModel,
+    config: Config,
+    truth: VecDeque<Target>,
+    /// Measured states waiting for a truth sample at or after their stamp: (t, beam point,
+    /// beam axis).
+    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>)>,
+    last_seq: Option<u64>,
+    errors: Vec<f64>,
+    off_axis: Vec<f64>,
+    out: Evaluation,
+}
+
+impl Evaluator {
+    /// An evaluator of runs of `model`.
+    pub fn new(model: ArmModel, config: Config) -> Self {
+        Self {
+            model,
+            config,
+            truth: VecDeque::new(),
+            pending: VecDeque::new(),
+            last_seq: None,
+            errors: Vec::new(),
+            off_axis: Vec::new(),
+            out: Evaluation::default(),
+        }
+    }
+
+    /// A measured arm state.
+    pub fn on_state(&mut self, s: &JointState) {
+        self.out.states += 1;
+        if let Some(last) = self.last_seq
+            && s.header.seq > last + 1
+        {
+            self.out.states_missing += s.header.seq - last - 1;
+        }
+        self.last_seq = Some(self.last_seq.map_or(s.header.seq, |l| l.max(s.header.seq)));
+        let Some(q) = self.model.jvec(&s.position) else {
+            self.out.malformed += 1;
+            return;
+        };
+        let t = s.header.stamp_s();
+        let mut violated = false;
+        for (i, j) in self.model.joints.iter().enumerate() {
+            let l = &j.limits;
+            let c = &mut self.out.state_limits;
+            violated |= c.check_position(t, &j.name, s.position[i], l.lower_rad, l.upper_rad);
+            let qd = s.velocity.get(i).copied().unwrap_or(0.0);
+            violated |= c.check("speed", t, &j.name, qd, l.velocity_rad_s);
+            let tau = s.effort.get(i).copied().unwrap_or(0.0);
+            violated |= c.check("torque", t, &j.name, tau, l.effort_nm);
+        }
+        self.out.state_limits.count(violated);
+        if t < self.config.score_after_s {
+            return;
+        }
+        let tool = forward(&self.model, &q).world_from_tool;
+        let axis: Vector3<f64> = tool.rotation.column(2).into_owned();
+        self.pending.push_back((t, tool.translation, axis));
+        self.score_pending(false);
+    }
+
+    /// A true target sample.
+    pub fn on_truth(&mut self, target: &Target) {
+        self.out.truth_samples += 1;
+        if self
+            .truth
+            .back()
+            .is_some_and(|b| target.header.stamp_ns <= b.header.stamp_ns)
+        {
+            return;
+        }
+        self.truth.push_back(target.clone());
+        self.score_pending(false);
+    }
+
+    /// A commanded torque.
+    pub fn on_effort(&mut self, e: &JointEffort) {
+        if e.effort.len() != self.model.dof() {
+            self.out.malformed += 1;
+            return;
+        }
+        let t = e.header.stamp_s();
+        let mut violated = false;
+        for (j, tau) in self.model.joints.iter().zip(&e.effort) {
+            violated |=
+                self.out
+                    .commanded_effort
+                    .check("torque", t, &j.name, *tau, j.limits.effort_nm);
+        }
+        self.out.commanded_effort.count(violated);
+    }
+
+    /// A commanded setpoint.
+    pub fn on_setpoint(&mut self, sp: &JointSetpoint) {
+        let n = self.model.dof();
+        if sp.position.len() != n || sp.velocity.len() != n {
+            self.out.malformed += 1;
+            return;
+        }
+        let t = sp.header.stamp_s();
+        let (mut bad_q, mut bad_v) = (false, false);
+        for (i, j) in self.model.joints.iter().enumerate() {
+            let l = &j.limits;
+            bad_q |= self.out.setpoint_position.check_position(
+                t,
+                &j.name,
+                sp.position[i],
+                l.lower_rad,
+                l.upper_rad,
+            );
+            bad_v |= self.out.setpoint_velocity.check(
+                "speed",
+                t,
+                &j.name,
+                sp.velocity[i],
+                l.velocity_rad_s,
+            );
+        }
+        self.out.setpoint_position.count(bad_q);
+        self.out.setpoint_velocity.count(bad_v);
+    }
+
+    /// The target at `t` from the truth around it, and whether it was extrapolated.
+    fn target_at(&self, t: f64) -> Option<(Vector3<f64>, bool)> {
+        let after = self.truth.iter().position(|s| s.header.stamp_s() >= t);
+        let (a, b) = match after {
+            Some(0) => (self.truth.front()?, None),
+            Some(i) => (&self.truth[i - 1], Some(&self.truth[i])),
+            None => (self.truth.back()?, None),
+        };
+        let pa = Vector3::from(a.position);
+        let ta = a.header.stamp_s();
+        Some(match b {
+            Some(b) => {
+                let tb = b.header.stamp_s();
+                let w = if tb > ta { (t - ta) / (tb - ta) } else { 0.0 };
+                (pa + (Vector3::from(b.position) - pa) * w, false)
+            }
+            // Before the first truth or past the last: along the sample's velocity.
+            None => (pa + Vector3::from(a.velocity) * (t - ta), after.is_none()),
+        })
+    }
+
+    /// Scores the pending states that have a truth sample after them (all of them at the end).
+    fn score_pending(&mut self, at_end: bool) {
+        while let Some(&(t, source, axis)) = self.pending.front() {
+            let covered = self.truth.back().is_some_and(|b| b.header.stamp_s() >= t);
+            // At the end, a state past the last truth is scored along its velocity.
+            let extrapolate = at_end && !self.truth.is_empty();
+            if !(covered || extrapolate) {
+                break;
+            }
+            self.pending.pop_front();
+            let Some((target, extrapolated)) = self.target_at(t) else {
+                break;
+            };
+            let beam_point = source + axis * self.config.sad_m;
+            self.errors.push((beam_point - target).norm());
+            let rel = target - source;
+            self.off_axis.push((rel - axis * rel.dot(&axis)).norm());
+            self.out.scored += 1;
+            self.out.scored_by_extrapolation += u64::from(extrapolated);
+        }
+        // Keep the truth a state still pending may need: the last sample before it, onwards.
+        let oldest = self.pending.front().map(|p| p.0);
+        while self.truth.len() > 2 && oldest.is_none_or(|t| self.truth[1].header.stamp_s() <= t) {
+            self.truth.pop_front();
+        }
+    }
+
+    /// States waiting for a truth sample after them.
+    pub fn pending_states(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// The evaluation so far, with every pending state scored.
+    pub fn finish(&mut self) -> Evaluation {
+        self.score_pending(true);
+        let mut out = self.out.clone();
+        out.beam_point_error_mm = Stats::of(&self.errors);
+        out.off_axis_mm = Stats::of(&self.off_axis);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use beamflow_messages::Header;
+    use beamflow_robots::arm::load_model;
+
+    fn model() -> ArmModel {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/lbr-iiwa-report.yaml");
+        load_model(&p).expect("model")
+    }
+
+    fn state(seq: u64, t_ns: u64, q: &[f64]) -> JointState {
+        let mut h = Header::new(t_ns, "world");
+        h.seq = seq;
+        JointState {
+            header: h,
+            position: q.to_vec(),
+            velocity: vec![0.0; q.len()],
+            effort: vec![0.0; q.len()],
+        }
+    }
+
+    fn truth(t_ns: u64, p: Vector3<f64>, v: Vector3<f64>) -> Target {
+        Target {
+            header: Header::new(t_ns, "world"),
+            position: p.into(),
+            velocity: v.into(),
+        }
+    }
+
+    const CFG: Config = Config {
+        sad_m: 0.8,
+        score_after_s: 0.0,
+    };
+
+    #[test]
+    fn a_target_on_the_beam_point_moved_off_axis_scores_its_offsets() {
+        let m = model();
+        let q = vec![0.1, 0.4, -0.3, 0.2, 0.5, -0.1];
+        let tool = forward(&m, &m.jvec(&q).expect("q")).world_from_tool;
+        let z: Vector3<f64> = tool.rotation.column(2).into_owned();
+        let x: Vector3<f64> = tool.rotation.column(0).into_owned();
+        let beam_point = tool.translation + z * 0.8;
+        let mut e = Evaluator::new(m, CFG);
+        // 1 mm across the beam and 3 mm along it, at the state's time between two truths that
+        // move along the beam (interpolated halfway).
+        let p0 = beam_point + x * 1e-3 + z * 2e-3;
+        let p1 = beam_point + x * 1e-3 + z * 4e-3;
+        e.on_truth(&truth(0, p0, Vector3::zeros()));
+        e.on_state(&state(1, 5_000_000, &q));
+        assert_eq!(e.pending_states(), 1, "waits for the truth after it");
+        e.on_truth(&truth(10_000_000, p1, Vector3::zeros()));
+        let out = e.finish();
+        assert_eq!((out.scored, out.scored_by_extrapolation), (1, 0));
+        let err = out.beam_point_error_mm.expect("scored");
+        assert_relative_eq!(err.rms, (1.0f64 + 9.0).sqrt(), epsilon = 1e-9);
+        assert_relative_eq!(out.off_axis_mm.expect("off").max, 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn states_after_the_last_truth_are_extrapolated_and_gaps_are_counted() {
+        let m = model();
+        let q = m.home_rad.clone().unwrap_or_else(|| vec![0.0; m.dof()]);
+        let tool = forward(&m, &m.jvec(&q).expect("q")).world_from_tool;
+        let bp = tool.translation + tool.rotation.column(2).into_owned() * 0.8;
+        let mut e = Evaluator::new(m, CFG);
+        // The target moves 10 mm/s along x; the arm stands still: 1 mm off after 0.1 s.
+        e.on_truth(&truth(0, bp, Vector3::new(0.01, 0.0, 0.0)));
+        e.on_state(&state(1, 100_000_000, &q));
+        e.on_state(&state(4, 100_000_000, &q));
+        let out = e.finish();
+        assert_eq!((out.scored, out.scored_by_extrapolation), (2, 2));
+        assert_eq!(out.states_missing, 2);
+        assert_relative_eq!(out.beam_point_error_mm.expect("e").max, 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn a_torque_the_plant_would_clamp_is_caught_on_the_command() {
+        let m = model();
+        let limit = m.joints[2].limits.effort_nm;
+        let mut e = Evaluator::new(m, CFG);
+        let mut tau = vec![0.0; 6];
+        e.on_effort(&JointEffort {
+            header: Header::new(0, "world"),
+            effort: tau.clone(),
+        });
+        tau[2] = -1.5 * limit;
+        e.on_effort(&JointEffort {
+            header: Header::new(1_000_000, "world"),
+            effort: tau.clone(),
+        });
+        tau[2] = f64::NAN;
+        e.on_effort(&JointEffort {
+            header: Header::new(2_000_000, "world"),
+            effort: tau,
+        });
+        e.on_effort(&JointEffort {
+            header: Header::new(3_000_000, "world"),
+            effort: vec![0.0; 5],
+        });
+        let out = e.finish();
+        let c = &out.commanded_effort;
+        assert_eq!((c.samples, c.violations, out.malformed), (3, 2, 1));
+        assert_relative_eq!(c.max_fraction_of_limit, 1.5, epsilon = 1e-12);
+        assert!(
+            c.first.as_deref().is_some_and(|f| f.contains("0.001 s")),
+            "{c:?}"
+        );
+    }
+
+    #[test]
+    fn setpoints_past_a_position_or_speed_limit_are_counted() {
+        let m = model();
+        let l = m.joints[0].limits;
+        let mut e = Evaluator::new(m, CFG);
+        let mut sp = JointSetpoint {
+            header: Header::new(0, "world"),
+            position: vec![0.0; 6],
+            velocity: vec![0.0; 6],
+        };
+        e.on_setpoint(&sp);
+        sp.position[0] = l.upper_rad + 0.01;
+        sp.velocity[0] = 2.0 * l.velocity_rad_s;
+        e.on_setpoint(&sp);
+        let out = e.finish();
+        assert_eq!(out.setpoint_position.violations, 1);
+        assert_eq!(out.setpoint_velocity.violations, 1);
+        assert_relative_eq!(out.setpoint_velocity.max_fraction_of_limit, 2.0);
+        assert!(out.setpoint_position.max_fraction_of_limit > 0.0);
+    }
+}
