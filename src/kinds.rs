@@ -31,3 +31,49 @@ pub fn find(name: &str) -> Option<&'static KindSpec> {
 pub fn names() -> impl Iterator<Item = &'static str> + Clone {
     all().iter().map(|k| k.kind)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// dora's node-hub rule: each node's README lists its ports with their schemas and shows a
+    /// YAML snippet. Every port a kind declares must have a table row `| `name` | … schema … |`
+    /// in `nodes/<kind>/README.md`, and a ```yaml block must use the kind.
+    #[test]
+    fn every_kind_readme_has_a_row_per_port_with_its_schema_and_a_yaml_snippet() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut missing = Vec::new();
+        for spec in all() {
+            let path = root.join("nodes").join(spec.kind).join("README.md");
+            let Ok(text) = std::fs::read_to_string(&path) else {
+                missing.push(format!("{}: no README", spec.kind));
+                continue;
+            };
+            for port in spec.inputs.iter().chain(spec.outputs) {
+                let row = format!("| `{}` |", port.name);
+                if !text
+                    .lines()
+                    .any(|l| l.starts_with(&row) && l.contains(port.schema))
+                {
+                    missing.push(format!(
+                        "{}: port `{}` ({})",
+                        spec.kind, port.name, port.schema
+                    ));
+                }
+            }
+            let snippet = text.split("```yaml").skip(1).any(|block| {
+                block
+                    .split("```")
+                    .next()
+                    .is_some_and(|b| b.contains(&format!("node: {}", spec.kind)))
+            });
+            if !snippet {
+                missing.push(format!(
+                    "{}: no ```yaml snippet with `node: {}`",
+                    spec.kind, spec.kind
+                ));
+            }
+        }
+        assert!(missing.is_empty(), "node READMEs lack: {missing:#?}");
+    }
+}
