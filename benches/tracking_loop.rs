@@ -1,9 +1,10 @@
-//! The tumour-tracking loop of four processes over Zenoh in lockstep, end to end.
+//! The tumour-tracking loop over Zenoh in lockstep, end to end: four loop processes and the
+//! passive evaluator, as shipped.
 //!
 //! `cargo bench --bench tracking_loop`
 //!
 //! Each iteration runs the shipped `dataflows/tracking.yaml` (arm-plant, joint-pid, ik-tracker,
-//! target-motion; 1 kHz) with `beamflow run --for 10s` in a scratch folder, so criterion's time
+//! target-motion, evaluator; 1 kHz) with `beamflow run --for 10s` in a scratch folder, so criterion's time
 //! is the wall time of 10 s of simulated tracking, start-up and shutdown included. After the
 //! criterion run the plant's own summaries are aggregated into the figures the README quotes:
 //! the real-time factor of the loop (simulated ÷ wall time between the first and last tick) and
@@ -61,7 +62,7 @@ fn main() {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(30));
     c.bench_function(
-        "tracking loop, 10 s simulated, 4 processes, lockstep",
+        "tracking loop, 10 s simulated, 4 processes + evaluator, lockstep",
         |b| {
             b.iter_custom(|iters| {
                 let mut total = Duration::ZERO;
