@@ -1,0 +1,373 @@
+//! `beamflow run`: starts every node of a dataflow as its own process and supervises it.
+//!
+//! The launcher hosts the run's isolated Zenoh scope (a router on a free loopback port, no
+//! multicast), so parallel runs never see each other. Each child gets its id, ports, parameters
+//! and the scope in its environment, runs in its own process group, and is sent SIGTERM if the
+//! launcher dies (`PR_SET_PDEATHSIG`); kit-based nodes also watch their parent.
+//!
+//! This file is the run's lifecycle; [`scope`] opens the Zenoh scope, [`supervise`] runs one
+//! node, [`run_end`] says when the run is over and [`report`] tells what it did.
+
+mod report;
+mod run_end;
+mod scope;
+mod supervise;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use beamflow_kit::{Shutdown, ZenohScope};
+use beamflow_messages::{JointState, NodeStats, decode};
+use tokio::task::JoinSet;
+
+use crate::dataflow::{Dataflow, Start, base_dir};
+use crate::terminal::{Keyboard, NoKeyboard};
+use report::Report;
+use run_end::RunEnd;
+use scope::open_scope;
+use supervise::{Outcome, Stdin, missing_cpus, supervise};
+
+/// Options of `beamflow run`.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this long (overrides the file's `duration`).
+    pub duration: Option<Duration>,
+    /// Wall-clock bound: stop and fail after this long, whatever happens.
+    pub timeout: Option<Duration>,
+    /// Join this Zenoh network instead of an isolated scope.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+/// Runs the dataflow at `path`; returns the process exit code.
+pub fn run(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Result<i32> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(run_async(path, df, opts))
+}
+
+async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Result<i32> {
+    let base = base_dir(path);
+    let exe = std::env::current_exe().context("locating the beamflow executable")?;
+    let zenoh_config = opts
+        .zenoh_config
+        .clone()
+        .or_else(|| df.zenoh.as_ref().map(|z| base.join(z)));
+    let (scope, session) = open_scope(zenoh_config).await?;
+    let scope_text = match &scope {
+        ZenohScope::Connect(e) => format!("isolated zenoh scope {}", e.join(",")),
+        ZenohScope::ConfigFile(p) => format!("zenoh config {p}"),
+        ZenohScope::Default => "zenoh defaults".to_owned(),
+    };
+    println!(
+        "beamflow: dataflow `{}` ({} nodes), {scope_text}",
+        df.namespace,
+        df.nodes.len()
+    );
+
+    // Every node's latest stats, for the summary.
+    let stats: Arc<Mutex<BTreeMap<String, NodeStats>>> = Arc::default();
+    let sink = stats.clone();
+    let _stats_sub = session
+        .declare_subscriber(format!("{}/@beamflow/*/stats", df.namespace))
+        .callback(move |sample| {
+            let encoding = sample.encoding().to_string();
+            if let Ok(s) = decode::<NodeStats>(&encoding, &sample.payload().to_bytes())
+                && let Ok(mut map) = sink.lock()
+            {
+                map.insert(s.node.clone(), s);
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to stats: {e}"))?;
+
+    let stop = Shutdown::new();
+    stop.install(None)?;
+    let started = Instant::now();
+    let duration = opts.duration.or_else(|| df.duration());
+    // A plant in the dataflow is its clock: `--for` is then simulated time, read from its stamps.
+    // Each plant also publishes its time at 10 Hz on `<ns>/@beamflow/<id>/clock`, so the
+    // launcher is not woken by every 1 kHz state. With several clocks (the arm and the base),
+    // the run ends when every one has reached `--for` or has been released: a node announces
+    // on `<ns>/@beamflow/<id>/done` that its work is over (the explorer, the map complete) and
+    // that releases the clocks it reads from. Without a clock, `--for` is wall time and a done
+    // announcement ends the run.
+    let clock_ids: Vec<String> = df
+        .nodes
+        .iter()
+        .filter(|n| {
+            n.node
+                .as_deref()
+                .and_then(crate::kinds::find)
+                .is_some_and(|spec| spec.clock.is_some())
+        })
+        .map(|n| n.id.clone())
+        .collect();
+    let upstream: BTreeMap<String, Vec<String>> = df
+        .nodes
+        .iter()
+        .map(|n| {
+            let from = n
+                .inputs
+                .values()
+                .filter_map(|i| i.from().split_once('/').map(|(id, _)| id.to_owned()))
+                .collect();
+            (n.id.clone(), from)
+        })
+        .collect();
+    let ending = Arc::new(Mutex::new(RunEnd::new(
+        clock_ids.clone(),
+        duration.map(|d| d.as_nanos() as u64),
+    )));
+    let mut _clock_subs = Vec::new();
+    if duration.is_some() {
+        for id in &clock_ids {
+            let key = format!("{}/@beamflow/{id}/clock", df.namespace);
+            println!(
+                "beamflow: --for {:?} of simulated time, clock {key}",
+                duration.unwrap_or_default()
+            );
+            let (s, e, id) = (stop.clone(), ending.clone(), id.clone());
+            _clock_subs.push(
+                session
+                    .declare_subscriber(key.clone())
+                    .callback(move |sample| {
+                        let encoding = sample.encoding().to_string();
+                        if let Ok(st) =
+                            decode::<JointState>(&encoding, &sample.payload().to_bytes())
+                            && let Ok(mut e) = e.lock()
+                            && let Some(reason) = e.tick(&id, st.header.stamp_ns)
+                        {
+                            s.trigger(reason);
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow::anyhow!("subscribing to the clock {key}: {e}"))?,
+            );
+        }
+    }
+    if let (Some(d), true) = (duration, clock_ids.is_empty()) {
+        let s = stop.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(d).await;
+            s.trigger(format!("--for {d:?} reached"));
+        });
+    }
+    let _done_sub = {
+        let (s, e) = (stop.clone(), ending.clone());
+        let prefix = format!("{}/@beamflow/", df.namespace);
+        session
+            .declare_subscriber(format!("{}/@beamflow/*/done", df.namespace))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let Some(id) = key
+                    .strip_prefix(&prefix)
+                    .and_then(|k| k.strip_suffix("/done"))
+                else {
+                    return;
+                };
+                let text = String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
+                println!("beamflow: node `{id}` is done: {text}");
+                let from = upstream.get(id).cloned().unwrap_or_default();
+                if let Ok(mut e) = e.lock()
+                    && let Some(reason) = e.done(id, &from, &text)
+                {
+                    s.trigger(reason);
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to done announcements: {e}"))?
+    };
+    let timed_out = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    if let Some(t) = opts.timeout {
+        let (s, flag) = (stop.clone(), timed_out.clone());
+        tokio::spawn(async move {
+            tokio::time::sleep(t).await;
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            s.trigger(format!("--timeout {t:?} reached"));
+        });
+    }
+
+    let width = df.nodes.iter().map(|n| n.id.len()).max().unwrap_or(0);
+    let mut set = JoinSet::new();
+    let mut kinds = BTreeMap::new();
+    // Recorders (rerun-mirror) start first, and the others only once each has said it is
+    // subscribed (`<ns>/@beamflow/<id>/ready`, at most 15 s): a recording then holds every
+    // sample from the first, and its counts match the publishers'.
+    let is_recorder = |d: &&crate::dataflow::NodeDecl| d.is_recorder();
+    let recorders: Vec<String> = df
+        .nodes
+        .iter()
+        .filter(is_recorder)
+        .map(|d| d.id.clone())
+        .collect();
+    let ready = session
+        .declare_subscriber(format!("{}/@beamflow/*/ready", df.namespace))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to ready announcements: {e}"))?;
+    let ordered: Vec<&crate::dataflow::NodeDecl> = df
+        .nodes
+        .iter()
+        .filter(is_recorder)
+        .chain(df.nodes.iter().filter(|d| !is_recorder(d)))
+        .collect();
+    let mut waiting_for: std::collections::BTreeSet<String> = recorders.iter().cloned().collect();
+    let recorder_stop = Shutdown::new();
+    // The keyboard, for the one node that drives by hand (`beamflow check` allows one).
+    let mut keyboard = None;
+    if let Some(d) = df.nodes.iter().find(|d| d.wants_terminal() && !d.external) {
+        match Keyboard::claim() {
+            Ok(k) => {
+                println!("beamflow: node `{}` has the keyboard", d.id);
+                keyboard = Some(Stdin::Keyboard(Arc::new(k)));
+            }
+            Err(why) => {
+                println!("beamflow: {}", why.explain(&d.id));
+                if why == NoKeyboard::NotATerminal {
+                    keyboard = Some(Stdin::Inherit);
+                }
+            }
+        }
+    }
+    for decl in ordered {
+        if !is_recorder(&decl) && !waiting_for.is_empty() {
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
+            while !waiting_for.is_empty() {
+                tokio::select! {
+                    s = ready.recv_async() => match s {
+                        Ok(s) => {
+                            let key = s.key_expr().as_str().to_owned();
+                            waiting_for.retain(|id| !key.ends_with(&format!("/{id}/ready")));
+                        }
+                        Err(_) => break,
+                    },
+                    _ = tokio::time::sleep_until(deadline) => {
+                        println!("beamflow: {} not ready after 15 s; starting the others anyway", waiting_for.iter().cloned().collect::<Vec<_>>().join(", "));
+                        waiting_for.clear();
+                    }
+                    _ = stop.wait() => break,
+                }
+            }
+        }
+        kinds.insert(decl.id.clone(), decl.kind_label().to_owned());
+        let mut plan = df
+            .plan_node(decl, &scope)
+            .with_context(|| format!("planning node `{}`", decl.id))?;
+        plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
+        if let Some(cpus) = &plan.cpu_affinity {
+            let missing = missing_cpus(cpus);
+            if !missing.is_empty() || cpus.is_empty() {
+                println!(
+                    "beamflow: warning: node `{}`: cpu_affinity {cpus:?} names CPUs this machine does not offer ({missing:?}); it runs unpinned",
+                    decl.id
+                );
+                plan.cpu_affinity = None;
+            }
+        }
+        if matches!(plan.start, Start::External) {
+            println!("beamflow: node `{}` is external: not started here", decl.id);
+            continue;
+        }
+        // Recorders stop last, once every other node has exited (and published its last).
+        let node_stop = if is_recorder(&decl) {
+            recorder_stop.clone()
+        } else {
+            stop.clone()
+        };
+        let (exe, base) = (exe.clone(), base.clone());
+        let id = decl.id.clone();
+        let stdin = match (&keyboard, plan.terminal) {
+            (Some(k), true) => k.clone(),
+            _ => Stdin::Null,
+        };
+        set.spawn(async move {
+            (
+                id,
+                supervise(plan, exe, base, node_stop, width, stdin).await,
+            )
+        });
+    }
+
+    let mut outcomes: BTreeMap<String, Outcome> = BTreeMap::new();
+    let started_others = df
+        .nodes
+        .iter()
+        .filter(|d| !recorders.contains(&d.id) && !d.external)
+        .count();
+    while !set.is_empty() {
+        tokio::select! {
+            Some(done) = set.join_next() => {
+                if let Ok((id, outcome)) = done {
+                    outcomes.insert(id, outcome);
+                }
+                let finished = outcomes.keys().filter(|id| !recorders.contains(id)).count();
+                if started_others > 0 && finished == started_others {
+                    stop.trigger("every node finished");
+                }
+            }
+            _ = stop.wait() => break,
+        }
+    }
+    if set.is_empty() {
+        stop.trigger("every node finished");
+    }
+    let reason = stop.reason().unwrap_or_default();
+    if !set.is_empty() {
+        println!("beamflow: stopping ({reason})");
+    }
+    let mut others = df
+        .nodes
+        .iter()
+        .filter(|d| !recorders.contains(&d.id) && !outcomes.contains_key(&d.id) && !d.external)
+        .count();
+    if others == 0 {
+        recorder_stop.trigger(reason.clone());
+    }
+    while let Some(done) = set.join_next().await {
+        if let Ok((id, outcome)) = done {
+            if !recorders.contains(&id) {
+                others = others.saturating_sub(1);
+                if others == 0 {
+                    // Let the last samples reach the recorders, then stop them.
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    recorder_stop.trigger(reason.clone());
+                }
+            }
+            outcomes.insert(id, outcome);
+        }
+    }
+    // Final stats are published just before each node exits; give the last ones a moment.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _ = session.close().await;
+
+    let elapsed = started.elapsed().as_secs_f64();
+    let stats = stats.lock().map(|m| m.clone()).unwrap_or_default();
+    report::print(&Report {
+        elapsed_s: elapsed,
+        reason: &reason,
+        width,
+        kinds: &kinds,
+        outcomes: &outcomes,
+        stats: &stats,
+    });
+    report::print_recordings(&df, &base);
+    let failed: Vec<&str> = outcomes
+        .iter()
+        .filter(|(_, o)| matches!(o, Outcome::Failed { .. }))
+        .map(|(id, _)| id.as_str())
+        .collect();
+    if timed_out.load(std::sync::atomic::Ordering::SeqCst) {
+        eprintln!("beamflow: the run hit its --timeout");
+        return Ok(1);
+    }
+    if !failed.is_empty() {
+        eprintln!("beamflow: node(s) failed: {}", failed.join(", "));
+        return Ok(1);
+    }
+    Ok(0)
+}

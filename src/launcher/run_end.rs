@@ -1,0 +1,98 @@
+//! When a run ends by itself: every clock at the duration, or released by a node that is done.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+/// When the run ends by itself: every clock at the duration or released by a done node.
+#[derive(Debug)]
+pub(super) struct RunEnd {
+    clocks: BTreeMap<String, bool>,
+    limit_ns: Option<u64>,
+    last_done: Option<String>,
+    ended: bool,
+}
+
+impl RunEnd {
+    pub(super) fn new(clocks: Vec<String>, limit_ns: Option<u64>) -> Self {
+        Self {
+            clocks: clocks.into_iter().map(|c| (c, false)).collect(),
+            limit_ns,
+            last_done: None,
+            ended: false,
+        }
+    }
+
+    fn finished(&mut self, why: String) -> Option<String> {
+        if self.ended || !self.clocks.values().all(|&v| v) {
+            return None;
+        }
+        self.ended = true;
+        Some(why)
+    }
+
+    /// Clock `id` reads `stamp_ns`.
+    pub(super) fn tick(&mut self, id: &str, stamp_ns: u64) -> Option<String> {
+        let limit = self.limit_ns?;
+        if stamp_ns < limit || self.clocks.get(id).copied().unwrap_or(true) {
+            return None;
+        }
+        self.clocks.insert(id.to_owned(), true);
+        let d = Duration::from_nanos(limit);
+        let why = match &self.last_done {
+            Some(t) => format!("--for {d:?} of simulated time reached; {t}"),
+            None => format!("--for {d:?} of simulated time reached"),
+        };
+        self.finished(why)
+    }
+
+    /// Node `id`, which reads from `from`, is done.
+    pub(super) fn done(&mut self, id: &str, from: &[String], text: &str) -> Option<String> {
+        let mut released = false;
+        for c in std::iter::once(id.to_owned()).chain(from.iter().cloned()) {
+            if let Some(v) = self.clocks.get_mut(&c) {
+                *v = true;
+                released = true;
+            }
+        }
+        let why = format!("{id}: {text}");
+        self.last_done = Some(why.clone());
+        if self.clocks.is_empty() || released {
+            self.finished(why)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RunEnd;
+
+    #[test]
+    fn every_clock_must_reach_the_duration_or_be_released() {
+        let mut e = RunEnd::new(vec!["arm".into(), "base".into()], Some(100));
+        assert!(e.tick("arm", 150).is_none(), "the base still runs");
+        assert!(
+            e.done("explorer", &["mapper".into()], "x").is_none(),
+            "not wired to a clock"
+        );
+        let why = e
+            .done("explorer2", &["base".into()], "map complete")
+            .expect("ends");
+        assert!(why.contains("map complete"));
+        assert!(e.tick("base", 500).is_none(), "ends once");
+
+        let mut e = RunEnd::new(vec![], None);
+        assert!(
+            e.done("replay", &[], "log over").is_some(),
+            "no clock: done ends the run"
+        );
+
+        let mut e = RunEnd::new(vec!["base".into()], None);
+        assert!(
+            e.tick("base", u64::MAX).is_none(),
+            "no duration: only a release ends it"
+        );
+        assert!(e.done("explorer", &["base".into()], "complete").is_some());
+    }
+}

@@ -1,0 +1,308 @@
+//! Supervising one node: its command line and environment, its standard input (the keyboard
+//! for the one node that asks), its process group and CPU set, its output forwarded with a
+//! prefix, its restart policy, and SIGTERM then SIGKILL when the run stops it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use beamflow_kit::Shutdown;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+use crate::dataflow::{NodePlan, Restart, Start, resolve_program};
+use crate::terminal::{Keyboard, take_foreground_in_child};
+
+/// What a node's standard input is.
+#[derive(Clone)]
+pub(super) enum Stdin {
+    /// `/dev/null`: every node but the one that drives by hand.
+    Null,
+    /// The launcher's own standard input, a pipe or a file (no terminal to hand over).
+    Inherit,
+    /// The launcher's terminal, with its foreground process group while the node runs.
+    Keyboard(Arc<Keyboard>),
+}
+
+/// How long a node has to stop after SIGTERM before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+/// First restart delay; doubles on each restart, up to [`MAX_RESTART_DELAY`].
+const FIRST_RESTART_DELAY: Duration = Duration::from_millis(200);
+const MAX_RESTART_DELAY: Duration = Duration::from_secs(5);
+
+/// How a node's supervision ended.
+#[derive(Debug, Clone)]
+pub(super) enum Outcome {
+    /// It exited by itself with success.
+    Finished { restarts: u32 },
+    /// The launcher stopped it.
+    Stopped { restarts: u32, how: String },
+    /// It failed and was not (or no more) restarted.
+    Failed { restarts: u32, status: String },
+}
+
+impl Outcome {
+    pub(super) fn restarts(&self) -> u32 {
+        match self {
+            Outcome::Finished { restarts }
+            | Outcome::Stopped { restarts, .. }
+            | Outcome::Failed { restarts, .. } => *restarts,
+        }
+    }
+
+    pub(super) fn describe(&self) -> String {
+        match self {
+            Outcome::Finished { .. } => "exited 0".to_owned(),
+            Outcome::Stopped { how, .. } => how.clone(),
+            Outcome::Failed { status, .. } => format!("FAILED ({status})"),
+        }
+    }
+}
+
+pub(super) fn command_for(
+    plan: &NodePlan,
+    exe: &Path,
+    base: &Path,
+    stdin: &Stdin,
+) -> anyhow::Result<Command> {
+    let mut cmd = match &plan.start {
+        Start::Builtin(spec) => {
+            let mut c = Command::new(exe);
+            c.arg("node").arg(spec.kind);
+            c
+        }
+        Start::Command(argv) => {
+            let program = argv.first().context("empty command")?;
+            let path = resolve_program(program, base)
+                .with_context(|| format!("executable `{program}` not found"))?;
+            let mut c = Command::new(path);
+            let dir = base.to_string_lossy();
+            c.args(argv[1..].iter().map(|a| a.replace("{dataflow_dir}", &dir)));
+            c
+        }
+        Start::External => anyhow::bail!("external nodes are not started"),
+    };
+    let mut env = plan.env.clone();
+    env.launcher_pid = Some(std::process::id());
+    env.dataflow_dir = Some(
+        std::fs::canonicalize(base)
+            .unwrap_or_else(|_| base.to_path_buf())
+            .to_string_lossy()
+            .into_owned(),
+    );
+    cmd.envs(env.to_vars())
+        .envs(&plan.extra_env)
+        .stdin(match stdin {
+            Stdin::Null => Stdio::null(),
+            Stdin::Inherit | Stdin::Keyboard(_) => Stdio::inherit(),
+        })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .process_group(0);
+    let launcher = std::process::id();
+    let cpus = plan.cpu_affinity.as_deref().map(cpu_set);
+    let foreground = matches!(stdin, Stdin::Keyboard(_));
+    // SAFETY: only async-signal-safe calls (prctl, getppid, sched_setaffinity, tcsetpgrp and
+    // the signal mask, _exit) between fork and exec; the CPU set was built before the fork. The
+    // child is already in its own process group (std sets it before the pre_exec hooks).
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            // The launcher may have died between fork and prctl.
+            if libc::getppid() as u32 != launcher {
+                libc::_exit(1);
+            }
+            if let Some(set) = &cpus
+                && libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            if foreground {
+                take_foreground_in_child()?;
+            }
+            Ok(())
+        });
+    }
+    Ok(cmd)
+}
+
+/// A CPU set of `cpus` (indices past the set's size are left out; see [`missing_cpus`]).
+pub(super) fn cpu_set(cpus: &[usize]) -> libc::cpu_set_t {
+    // SAFETY: cpu_set_t is a plain bit array; all zeros is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        if c < 8 * std::mem::size_of::<libc::cpu_set_t>() {
+            // SAFETY: `c` is within the set's bits.
+            unsafe { libc::CPU_SET(c, &mut set) };
+        }
+    }
+    set
+}
+
+/// The CPUs of `cpus` this process may not run on (so neither may its children).
+pub(super) fn missing_cpus(cpus: &[usize]) -> Vec<usize> {
+    // SAFETY: sched_getaffinity fills the zeroed set it is given.
+    let mut own: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    let ok = unsafe {
+        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut own) == 0
+    };
+    let bits = 8 * std::mem::size_of::<libc::cpu_set_t>();
+    cpus.iter()
+        .copied()
+        // SAFETY: CPU_ISSET reads a bit within the set.
+        .filter(|&c| !ok || c >= bits || !unsafe { libc::CPU_ISSET(c, &own) })
+        .collect()
+}
+
+pub(super) fn forward_lines<R>(reader: R, prefix: String, to_stderr: bool)
+where
+    R: tokio::io::AsyncRead + Unpin + Send + 'static,
+{
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(reader).lines();
+        while let Ok(Some(line)) = lines.next_line().await {
+            if to_stderr {
+                let _ = writeln!(std::io::stderr().lock(), "{prefix} {line}");
+            } else {
+                let _ = writeln!(std::io::stdout().lock(), "{prefix} {line}");
+            }
+        }
+    });
+}
+
+pub(super) fn signal_group(child: &Child, signal: libc::c_int) {
+    if let Some(pid) = child.id() {
+        // SAFETY: kill has no memory-safety preconditions; the group id is the child's pid.
+        unsafe {
+            libc::kill(-(pid as libc::pid_t), signal);
+        }
+    }
+}
+
+pub(super) async fn terminate(child: &mut Child) -> String {
+    signal_group(child, libc::SIGTERM);
+    match tokio::time::timeout(STOP_GRACE, child.wait()).await {
+        Ok(Ok(status)) if status.success() => "stopped".to_owned(),
+        Ok(Ok(status)) => format!("stopped ({status})"),
+        _ => {
+            signal_group(child, libc::SIGKILL);
+            let _ = child.wait().await;
+            format!("killed after {STOP_GRACE:?}")
+        }
+    }
+}
+
+pub(super) async fn supervise(
+    plan: NodePlan,
+    exe: PathBuf,
+    base: PathBuf,
+    stop: Shutdown,
+    width: usize,
+    stdin: Stdin,
+) -> Outcome {
+    let prefix = format!("[{:<width$}]", plan.id);
+    let mut restarts = 0;
+    let mut delay = FIRST_RESTART_DELAY;
+    loop {
+        let spawned = command_for(&plan, &exe, &base, &stdin).and_then(|mut c| {
+            c.spawn()
+                .with_context(|| format!("starting node `{}`", plan.id))
+        });
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) => {
+                return Outcome::Failed {
+                    restarts,
+                    status: format!("{e:#}"),
+                };
+            }
+        };
+        println!(
+            "beamflow: started node `{}` ({}), pid {}",
+            plan.id,
+            plan.env.kind,
+            child.id().unwrap_or(0)
+        );
+        if let (Stdin::Keyboard(k), Some(pid)) = (&stdin, child.id()) {
+            k.lent(pid as libc::pid_t);
+        }
+        if let Some(out) = child.stdout.take() {
+            forward_lines(out, prefix.clone(), false);
+        }
+        if let Some(err) = child.stderr.take() {
+            forward_lines(err, prefix.clone(), true);
+        }
+        let status = tokio::select! {
+            s = child.wait() => s,
+            _ = stop.wait() => {
+                let how = terminate(&mut child).await;
+                if let Stdin::Keyboard(k) = &stdin {
+                    k.take_back();
+                }
+                return Outcome::Stopped { restarts, how };
+            }
+        };
+        if let Stdin::Keyboard(k) = &stdin {
+            k.take_back();
+        }
+        // Ctrl-C reaches the node that holds the keyboard, not the launcher: its end, by
+        // itself or by SIGINT, is the user's end of the run.
+        let user_left = plan.terminal
+            && status.as_ref().is_ok_and(|s| {
+                use std::os::unix::process::ExitStatusExt;
+                s.success() || s.signal() == Some(libc::SIGINT)
+            });
+        if user_left {
+            stop.trigger(format!("node `{}` has left the keyboard", plan.id));
+            return Outcome::Finished { restarts };
+        }
+        let (success, status) = match status {
+            Ok(s) => (s.success(), s.to_string()),
+            Err(e) => (false, e.to_string()),
+        };
+        let restart = match plan.restart {
+            Restart::Never => false,
+            Restart::OnFailure => !success,
+            Restart::Always => true,
+        };
+        if !restart {
+            return if success {
+                Outcome::Finished { restarts }
+            } else {
+                eprintln!(
+                    "beamflow: node `{}` failed ({status}); restart policy `never`",
+                    plan.id
+                );
+                Outcome::Failed { restarts, status }
+            };
+        }
+        if restarts >= plan.max_restarts && success {
+            println!(
+                "beamflow: node `{}` exited ({status}); no restarts left ({restarts} used)",
+                plan.id
+            );
+            return Outcome::Finished { restarts };
+        }
+        if restarts >= plan.max_restarts {
+            eprintln!(
+                "beamflow: node `{}` failed for good ({status}) after {restarts} restarts",
+                plan.id
+            );
+            return Outcome::Failed { restarts, status };
+        }
+        restarts += 1;
+        eprintln!(
+            "beamflow: node `{}` exited ({status}); restart {restarts}/{} in {delay:?}",
+            plan.id, plan.max_restarts
+        );
+        tokio::select! {
+            _ = tokio::time::sleep(delay) => {}
+            _ = stop.wait() => return Outcome::Stopped { restarts, how: "stopped".into() },
+        }
+        delay = (delay * 2).min(MAX_RESTART_DELAY);
+    }
+}
