@@ -40,9 +40,13 @@ fn run_tracking(
     let summary =
         std::fs::read_to_string(s.path("tracking-summary.json")).expect("tracker summary");
     let mut v: serde_json::Value = serde_json::from_str(&summary).expect("json");
-    // The evaluator's scores of the same run, from the streams (nodes/evaluator).
-    let evaluation = std::fs::read_to_string(s.path("evaluation.json")).expect("evaluation");
-    v["evaluator"] = serde_json::from_str(&evaluation).expect("json");
+    // The evaluator's scores of the same run, from the streams (nodes/evaluator), when the run
+    // had one; a stale file from an earlier run in `s` is removed first.
+    let evaluation = s.path("evaluation.json");
+    if let Ok(text) = std::fs::read_to_string(&evaluation) {
+        v["evaluator"] = serde_json::from_str(&text).expect("json");
+        std::fs::remove_file(&evaluation).expect("remove");
+    }
     v
 }
 
@@ -179,8 +183,11 @@ fn recorded(s: &Scratch) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
 }
 
 /// The dataflow text with `motion` (a YAML flow map) and `observed` replaced, and the probe
-/// recording `plant/state` and `tracker/status`.
+/// recording `plant/state` and `tracker/status`. The probe is these tests' own evaluator, and
+/// the evaluator node is left out: on 2 cores a sixth process took enough CPU for Zenoh to drop
+/// statuses on their way to the probe (5 957 of ~8 000 in one full-suite run).
 fn with_motion(s: &Scratch, t: String, motion: &str, observed: &str) -> String {
+    let t = without_node(&t, "evaluator");
     let start = t.find("      motion:\n").expect("motion");
     let end = t.find("    inputs:\n      clock:").expect("target inputs");
     format!(

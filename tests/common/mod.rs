@@ -272,6 +272,26 @@ pub fn shipped_dataflow_in(s: &Scratch, name: &str) -> String {
     out
 }
 
+/// `text` (a dataflow file) without node `id`'s entry (from its `  - id:` line to the next).
+pub fn without_node(text: &str, id: &str) -> String {
+    let start = text
+        .find(&format!("  - id: {id}\n"))
+        .unwrap_or_else(|| panic!("no node `{id}`"));
+    let end = text[start + 1..]
+        .find("\n  - id: ")
+        .map_or(text.len(), |i| start + 1 + i + 1);
+    // A comment block just above the entry belongs to it.
+    let mut cut = start;
+    while let Some(prev) = text[..cut].trim_end_matches('\n').rfind('\n') {
+        if text[prev + 1..cut].trim_start().starts_with('#') {
+            cut = prev + 1;
+        } else {
+            break;
+        }
+    }
+    format!("{}{}", &text[..cut], &text[end..])
+}
+
 /// Runs a helper script of `tests/py/` with the tests' Python; its stdout, or a panic with its
 /// output.
 pub fn python_tool(script: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
