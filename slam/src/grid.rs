@@ -10,11 +10,15 @@
 //! - The cells a beam crosses come from the exact voxel traversal of Amanatides & Woo ("A fast
 //!   voxel traversal algorithm for ray tracing", Eurographics 1987): every cell the segment
 //!   touches, in order, none skipped.
-//! - Scan matching is Hector SLAM's (Kohlbrecher et al., "A flexible and scalable SLAM system
-//!   with full 3D motion estimation", SSRR 2011, §IV-B): Gauss–Newton on Σ (1 - M(Sᵢ(ξ)))² with
-//!   M the bilinearly interpolated map value, coarse to fine over grids of 4×, 2× and 1× the
-//!   cell size, each updated with every integrated scan. M here is the clamped log-odds scaled
-//!   to [0, 1] (monotone in the occupancy probability, no exp per lookup).
+//! - Scan matching, by default (`MatcherKind::Icp`): point-to-line Gauss–Newton (Censi, "An ICP
+//!   variant using a point-to-line metric", ICRA 2008) against lines fitted to the hit points
+//!   kept per cell, Huber-weighted, with the odometry prediction as a Gaussian prior.
+//! - The other matcher (`MatcherKind::Hector`) is Hector SLAM's (Kohlbrecher et al., "A flexible
+//!   and scalable SLAM system with full 3D motion estimation", SSRR 2011, §IV-B): Gauss–Newton
+//!   on Σ (1 - M(Sᵢ(ξ)))² with M the bilinearly interpolated map value, coarse to fine over
+//!   grids of 4×, 2× and 1× the cell size, each updated with every integrated scan. M here is
+//!   the clamped log-odds scaled to [0, 1] (monotone in the occupancy probability, no exp per
+//!   lookup). On the 5 cm grid it biased the pose by several cm, so it is not the default.
 //!
 //! Unknown cells are NaN: a cell no beam has touched is unknown (-1 on the wire), not 50 %.
 

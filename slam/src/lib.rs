@@ -3,8 +3,9 @@
 //! - [`grid`]: a growing log-odds occupancy grid, the inverse sensor model with exact ray
 //!   traversal, and scan-to-map matching (point-to-line and Hector's), the mapper that pairs
 //!   them ([`Mapper`]);
-//! - [`eval`]: scoring a map against the true world (written apart from the mapper's own
-//!   traversal is still to do: it shares [`LogOddsGrid`]), and wall thickness on real data;
+//! - [`eval`]: scoring a map against the true world, and wall thickness on real data (its
+//!   visibility still uses the grid's own ray traversal, [`LogOddsGrid`]; an independent one
+//!   is still to be written);
 //! - [`carmen`]: CARMEN log files (the Radish data sets);
 //! - [`wire`]: the grid and scans as messages and map_server maps.
 //!

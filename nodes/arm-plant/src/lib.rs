@@ -29,7 +29,7 @@ pub use beamflow_kit::TimeMode;
 pub struct Params {
     /// Arm description (relative to the dataflow file's folder).
     pub model: String,
-    /// Initial joint positions, degrees (default: all zero).
+    /// Initial joint positions, degrees (default: the model's `home`, else all zero).
     #[serde(default)]
     pub q0_deg: Option<Vec<f64>>,
     /// Integration step, s.

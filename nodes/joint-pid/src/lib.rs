@@ -640,8 +640,9 @@ mod tests {
             let mut pid = JointPid::new(
                 m.clone(),
                 &Params {
-                    // The gains of dataflows/tracking.yaml: ω_n = 40 rad/s, ζ = 1 on the diagonal of
-                    // M at the start pose (kp = Iω², kd = 2ζIω), integral zero at 2 rad/s.
+                    // Gains tuned at ω_n = 40 rad/s, ζ = 1 on the diagonal of M at the start pose
+                    // (kp = Iω², kd = 2ζIω), integral zero at 2 rad/s: an earlier tuning of
+                    // dataflows/tracking.yaml, which now uses ω_n = 100 rad/s.
                     kp: vec![6228.3, 9928.8, 2630.2, 110.9, 105.1, 11.5],
                     ki: vec![12456.6, 19857.6, 5260.4, 221.9, 210.1, 23.0],
                     kd: vec![311.415, 496.441, 131.509, 5.547, 5.253, 0.576],
