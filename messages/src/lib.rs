@@ -11,6 +11,8 @@
 //! Evolution: adding a field with `#[serde(default)]` is backward compatible (old readers ignore
 //! unknown keys, new readers default missing ones); anything else bumps the version in the schema.
 
+#![warn(missing_docs)]
+
 mod codec;
 mod types;
 

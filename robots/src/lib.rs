@@ -4,6 +4,8 @@
 //! No Zenoh, no Rerun, no wall clock: every function takes time and state explicitly; the only
 //! I/O is reading description files (arm models, worlds, maps) and writing map files.
 
+#![warn(missing_docs)]
+
 pub mod arm;
 pub mod base;
 pub mod lidar;

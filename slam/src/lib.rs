@@ -12,6 +12,8 @@
 //! The `grid-mapper` and `explorer` nodes (and the tests) use it; it knows nothing of Zenoh or
 //! Rerun, and depends only on `beamflow-messages` and `beamflow-robots` among our crates.
 
+#![warn(missing_docs)]
+
 pub mod carmen;
 pub mod eval;
 pub mod grid;

@@ -9,6 +9,8 @@
 //! Only this crate (and the launcher) talk to Zenoh directly; `messages` and `robots` know
 //! nothing of it.
 
+#![warn(missing_docs)]
+
 mod env;
 mod node;
 mod params;
