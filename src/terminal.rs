@@ -112,7 +112,8 @@ impl Drop for Keyboard {
 }
 
 /// Runs `f` with SIGTTOU blocked in this thread: a background process that changes the
-/// terminal is otherwise stopped by it (the kernel spares a caller that blocks it).
+/// terminal is otherwise stopped by it (the kernel spares a caller that blocks it). Only
+/// async-signal-safe calls, so a child may use it between fork and exec.
 fn with_sigttou_blocked(f: impl FnOnce()) {
     // SAFETY: sigemptyset/sigaddset fill a zeroed set; pthread_sigmask swaps this thread's mask
     // and the old one is put back.
@@ -134,19 +135,12 @@ fn with_sigttou_blocked(f: impl FnOnce()) {
 /// # Safety
 /// Call only between fork and exec.
 pub unsafe fn take_foreground_in_child() -> std::io::Result<()> {
-    // SAFETY: getpgrp, sigemptyset, sigaddset, pthread_sigmask and tcsetpgrp are
-    // async-signal-safe and take plain data.
-    unsafe {
-        let mut set: libc::sigset_t = std::mem::zeroed();
-        let mut old: libc::sigset_t = std::mem::zeroed();
-        libc::sigemptyset(&mut set);
-        libc::sigaddset(&mut set, libc::SIGTTOU);
-        libc::pthread_sigmask(libc::SIG_BLOCK, &set, &mut old);
-        let r = libc::tcsetpgrp(STDIN, libc::getpgrp());
-        libc::pthread_sigmask(libc::SIG_SETMASK, &old, std::ptr::null_mut());
-        if r != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
+    let mut r = 0;
+    // SAFETY: getpgrp and tcsetpgrp are async-signal-safe and take plain data; so are the
+    // signal-mask calls of `with_sigttou_blocked`.
+    with_sigttou_blocked(|| r = unsafe { libc::tcsetpgrp(STDIN, libc::getpgrp()) });
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
     }
     Ok(())
 }
