@@ -164,10 +164,14 @@ impl Evaluator {
     /// A measured arm state.
     pub fn on_state(&mut self, s: &JointState) {
         self.out.states += 1;
+        // Saturating: a `seq` from the network can be anything, up to u64::MAX.
         if let Some(last) = self.last_seq
-            && s.header.seq > last + 1
+            && s.header.seq > last.saturating_add(1)
         {
-            self.out.states_missing += s.header.seq - last - 1;
+            self.out.states_missing = self
+                .out
+                .states_missing
+                .saturating_add(s.header.seq - last - 1);
         }
         self.last_seq = Some(self.last_seq.map_or(s.header.seq, |l| l.max(s.header.seq)));
         let Some(q) = self.model.jvec(&s.position) else {
@@ -395,6 +399,21 @@ mod tests {
         assert_eq!((out.scored, out.scored_by_extrapolation), (2, 2));
         assert_eq!(out.states_missing, 2);
         assert_relative_eq!(out.beam_point_error_mm.expect("e").max, 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn a_seq_at_the_end_of_its_range_is_a_counted_gap_not_an_overflow() {
+        let m = model();
+        let q = vec![0.0; m.dof()];
+        let mut e = Evaluator::new(m, CFG);
+        e.on_state(&state(u64::MAX, 0, &q));
+        e.on_state(&state(u64::MAX, 1_000_000, &q));
+        e.on_state(&state(0, 2_000_000, &q));
+        assert_eq!(e.finish().states, 3);
+        let mut e = Evaluator::new(model(), CFG);
+        e.on_state(&state(0, 0, &q));
+        e.on_state(&state(u64::MAX, 1_000_000, &q));
+        assert_eq!(e.finish().states_missing, u64::MAX - 1);
     }
 
     #[test]
