@@ -1,14 +1,16 @@
-//! The tumour-tracking loop over Zenoh in lockstep, end to end: four loop processes and the
-//! passive evaluator, as shipped.
+//! The tumour-tracking loop over Zenoh in lockstep, end to end, as shipped (four loop nodes and
+//! the passive evaluator), each node its own process and then all in one (`--one-process`),
+//! back to back.
 //!
 //! `cargo bench --bench tracking_loop`
 //!
 //! Each iteration runs the shipped `dataflows/tracking.yaml` (arm-plant, joint-pid, ik-tracker,
-//! target-motion, evaluator; 1 kHz) with `beamflow run --for 10s` in a scratch folder, so criterion's time
-//! is the wall time of 10 s of simulated tracking, start-up and shutdown included. After the
-//! criterion run the plant's own summaries are aggregated into the figures the README quotes:
-//! the real-time factor of the loop (simulated ÷ wall time between the first and last tick) and
-//! the per-tick latency (state k published → effort k received, in the plant) p50 / p99.
+//! target-motion, evaluator; 1 kHz) with `beamflow run --for 10s` in a scratch folder, so
+//! criterion's time is the wall time of 10 s of simulated tracking, start-up and shutdown
+//! included. After each criterion run the plant's own summaries are aggregated into the figures
+//! the README quotes: the real-time factor of the loop (simulated ÷ wall time between the first
+//! and last tick) and the per-tick latency (state k published → effort k received, in the plant)
+//! p50 / p99.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -30,12 +32,13 @@ fn dataflow(dir: &Path) -> PathBuf {
     path
 }
 
-/// One run; returns the plant's summary.
-fn run(file: &Path) -> serde_json::Value {
+/// One run (`extra` added to `beamflow run`); returns the plant's summary.
+fn run(file: &Path, extra: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_beamflow"))
         .args(["run"])
         .arg(file)
         .args(["--for", &format!("{SIM_S}s"), "--timeout", "300s"])
+        .args(extra)
         .output()
         .expect("beamflow run");
     assert!(
@@ -55,27 +58,37 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 fn main() {
     let dir = tempfile::tempdir().expect("scratch");
     let file = dataflow(dir.path());
-    let mut summaries = Vec::new();
     let mut c = Criterion::default()
         .configure_from_args()
         .sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(30));
-    c.bench_function(
-        "tracking loop, 10 s simulated, 4 processes + evaluator, lockstep",
-        |b| {
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                for _ in 0..iters {
-                    let t = Instant::now();
-                    summaries.push(run(&file));
-                    total += t.elapsed();
-                }
-                total
-            })
-        },
-    );
+    for (name, extra) in [
+        ("4 processes + evaluator", &[][..]),
+        ("one process (--one-process)", &["--one-process"][..]),
+    ] {
+        let mut summaries = Vec::new();
+        c.bench_function(
+            &format!("tracking loop, 10 s simulated, {name}, lockstep"),
+            |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    for _ in 0..iters {
+                        let t = Instant::now();
+                        summaries.push(run(&file, extra));
+                        total += t.elapsed();
+                    }
+                    total
+                })
+            },
+        );
+        report(name, &summaries);
+    }
     c.final_summary();
+}
+
+/// Prints the figures of `summaries` (median [min, max] over runs).
+fn report(name: &str, summaries: &[serde_json::Value]) {
     if summaries.is_empty() {
         return;
     }
@@ -100,7 +113,7 @@ fn main() {
     }
     println!();
     println!(
-        "{} runs of {SIM_S} s simulated (median [min, max] over runs):",
+        "{name}: {} runs of {SIM_S} s simulated (median [min, max] over runs):",
         rtf.len()
     );
     println!(

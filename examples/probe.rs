@@ -5,11 +5,14 @@
 //! input key with plain `zenoh`, and writes one JSON line per sample to the file given as its
 //! argument: `{"port", "key", "encoding", "recv_ns", "value"}` where `value` is the CBOR payload
 //! as JSON and `recv_ns` the arrival time (monotonic, since the probe started). It stops on
-//! SIGTERM or SIGINT. The end-to-end tests use it as a `command:` node:
+//! SIGTERM or SIGINT. Once subscribed it puts `<BEAMFLOW_NAMESPACE>/@beamflow/<id>/ready`, so
+//! with `recorder: true` the other nodes start only after it and it misses no sample. The
+//! end-to-end tests use it as a `command:` node:
 //!
 //! ```yaml
 //! - id: probe
 //!   command: ["../../target/release/examples/probe", "received.jsonl"]
+//!   recorder: true
 //!   inputs: { target: { from: target/truth, schema: beamflow/Target/v1 } }
 //! ```
 
@@ -83,6 +86,16 @@ async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         subscribers.push(sub);
     }
     drop(tx);
+    // Subscribed: say so, for a run that has it as a recorder (`recorder: true`), whose other
+    // nodes start only then, so the first samples are not lost.
+    if let (Ok(ns), Ok(id)) = (
+        std::env::var("BEAMFLOW_NAMESPACE"),
+        std::env::var("BEAMFLOW_NODE_ID"),
+    ) {
+        session
+            .put(format!("{ns}/@beamflow/{id}/ready"), "ready")
+            .await?;
+    }
     println!(
         "probe: recording {} input(s) to {out_path}",
         subscribers.len()

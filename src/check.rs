@@ -187,6 +187,33 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
         }
     }
 
+    // Groups: only built-in kinds share a process, and a group is not named after a node.
+    for (i, n) in df.nodes.iter().enumerate() {
+        let Some(group) = &n.group else { continue };
+        let at = pos.best(&format!("nodes[{i}].group"));
+        if !n.can_share_a_process() {
+            let why = if n.node.is_none() {
+                "it is not a built-in kind (a `command:` or external node is its own process)"
+            } else if n.is_recorder() {
+                "it is a recorder (it starts first and stops last)"
+            } else {
+                "it has the keyboard (the standard input of its own process)"
+            };
+            out.push(
+                Diagnostic::new(at, format!("node `{}` cannot share a process: {why}", n.id))
+                    .hint("remove its `group:`"),
+            );
+        } else if df.node(group).is_some() {
+            out.push(
+                Diagnostic::new(
+                    at,
+                    format!("group `{group}` of node `{}` has the name of a node", n.id),
+                )
+                .hint("name groups apart from nodes: the launcher prefixes the group's output with it"),
+            );
+        }
+    }
+
     let mut first_seen: HashMap<&str, usize> = HashMap::new();
     for (i, n) in df.nodes.iter().enumerate() {
         let at = |field: &str| format!("nodes[{i}].{field}");
@@ -449,5 +476,44 @@ mod tests {
         let e = errors(ext);
         assert!(e[0].message.contains("external"), "{e:?}");
         assert_eq!(e[0].pos.map(|p| p.line), Some(4), "{e:?}");
+    }
+
+    #[test]
+    fn a_recorder_by_kind_or_by_the_file() {
+        let text = "nodes:\n  - id: mirror\n    node: rerun-mirror\n  - id: log\n    command: [/bin/true]\n    recorder: true\n  - id: plain\n    command: [/bin/true]\n  - id: quiet\n    node: rerun-mirror\n    recorder: false\n";
+        let df = check_source(text, Path::new(".")).expect("valid");
+        let is: Vec<bool> = df.nodes.iter().map(|n| n.is_recorder()).collect();
+        assert_eq!(is, [true, true, false, false]);
+    }
+
+    #[test]
+    fn only_built_in_kinds_share_a_process() {
+        let ok = "nodes:\n  - id: a\n    node: teleop\n    terminal: false\n    group: g\n  - id: b\n    node: teleop\n    terminal: false\n    group: g\n";
+        let df = check_source(ok, Path::new(".")).expect("valid");
+        assert!(df.nodes.iter().all(|n| n.group.as_deref() == Some("g")));
+        for (bad, says) in [
+            (
+                "  - id: c\n    command: [/bin/true]\n    group: g\n",
+                "not a built-in kind",
+            ),
+            (
+                "  - id: c\n    node: rerun-mirror\n    group: g\n",
+                "recorder",
+            ),
+            ("  - id: c\n    node: teleop\n    group: g\n", "keyboard"),
+            (
+                "  - id: c\n    node: teleop\n    terminal: false\n    group: a\n",
+                "name of a node",
+            ),
+        ] {
+            let e = errors(&format!(
+                "nodes:\n  - id: a\n    node: teleop\n    terminal: false\n{bad}"
+            ));
+            assert_eq!(e.len(), 1, "{bad}: {e:?}");
+            assert!(e[0].message.contains(says), "{bad}: {e:?}");
+            // The `group:` line: the last of `bad`, after the file's first four lines.
+            let line = 4 + bad.lines().count();
+            assert_eq!(e[0].pos.map(|p| p.line), Some(line), "{bad}: {e:?}");
+        }
     }
 }

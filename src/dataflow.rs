@@ -87,6 +87,16 @@ pub struct NodeDecl {
     /// node per run; `false` for a kind that asks lets it go without.
     #[serde(default)]
     pub terminal: Option<bool>,
+    /// This node records: the launcher starts it first and the others only once it has put
+    /// `<ns>/@beamflow/<id>/ready` (at most 15 s), and stops it last, so it holds every sample
+    /// of the run (rerun-mirror asks by its kind; a `command:` logger asks with `true`).
+    #[serde(default)]
+    pub recorder: Option<bool>,
+    /// Runs this node in one process with the other nodes of the same group name (one Zenoh
+    /// session between them); unset: its own process. Only built-in kinds that are neither
+    /// recorders nor keyboard nodes can share (`beamflow check` says so).
+    #[serde(default)]
+    pub group: Option<String>,
 }
 
 fn default_max_restarts() -> u32 {
@@ -156,9 +166,19 @@ impl NodeDecl {
             .unwrap_or_else(|| self.spec().is_some_and(|s| s.terminal))
     }
 
-    /// Whether this node is a recorder (its kind says so): started first, stopped last.
+    /// Whether this node may share a process: a built-in kind, not a recorder (it starts first
+    /// and stops last) and not the keyboard node (it owns the process's standard input).
+    pub fn can_share_a_process(&self) -> bool {
+        matches!(self.start(), Some(Start::Builtin(_)))
+            && !self.is_recorder()
+            && !self.wants_terminal()
+    }
+
+    /// Whether this node is a recorder (its own `recorder:`, else its kind's): started first,
+    /// stopped last.
     pub fn is_recorder(&self) -> bool {
-        self.spec().is_some_and(|s| s.recorder)
+        self.recorder
+            .unwrap_or_else(|| self.spec().is_some_and(|s| s.recorder))
     }
 
     /// The built-in kind's declaration, if this node is one.
@@ -218,6 +238,9 @@ pub struct NodePlan {
     pub cpu_affinity: Option<Vec<usize>>,
     /// Gets the keyboard ([`NodeDecl::wants_terminal`]).
     pub terminal: bool,
+    /// The nodes this process runs when it is a group (`group:`), each as its own `NodeEnv`;
+    /// empty for a process of one node.
+    pub members: Vec<NodeEnv>,
 }
 
 impl Dataflow {
@@ -279,6 +302,50 @@ impl Dataflow {
             max_restarts: decl.max_restarts,
             cpu_affinity: decl.cpu_affinity.clone(),
             terminal: decl.wants_terminal(),
+            members: Vec::new(),
+        })
+    }
+
+    /// The plan of one process running `decls` (a `group:`, named `name`): the members' plans,
+    /// with the restart policy they share (`never` unless all agree), the fewest restarts any
+    /// allows, every variable of their `env:`, and the union of their CPU sets (any CPU if one
+    /// of them has none).
+    pub fn plan_group(
+        &self,
+        name: &str,
+        decls: &[&NodeDecl],
+        zenoh: &ZenohScope,
+    ) -> Option<NodePlan> {
+        let plans: Vec<NodePlan> = decls
+            .iter()
+            .map(|d| self.plan_node(d, zenoh))
+            .collect::<Option<_>>()?;
+        let first = plans.first()?.clone();
+        let restart = if plans.iter().all(|p| p.restart == first.restart) {
+            first.restart
+        } else {
+            Restart::Never
+        };
+        let cpu_affinity = plans
+            .iter()
+            .map(|p| p.cpu_affinity.clone())
+            .collect::<Option<Vec<_>>>()
+            .map(|sets| {
+                let mut all: Vec<usize> = sets.into_iter().flatten().collect();
+                all.sort_unstable();
+                all.dedup();
+                all
+            });
+        Some(NodePlan {
+            id: name.to_owned(),
+            start: first.start.clone(),
+            env: first.env.clone(),
+            extra_env: plans.iter().flat_map(|p| p.extra_env.clone()).collect(),
+            restart,
+            max_restarts: plans.iter().map(|p| p.max_restarts).min().unwrap_or(0),
+            cpu_affinity,
+            terminal: false,
+            members: plans.into_iter().map(|p| p.env).collect(),
         })
     }
 }

@@ -52,6 +52,10 @@ enum Cmd {
         /// dataflow has none).
         #[arg(long, value_parser = rerun_mode::parse)]
         rerun: Option<rerun_mode::RerunMode>,
+        /// Run every built-in node that can share a process (not recorders, not the keyboard
+        /// node) in one process with one Zenoh session: same keys, schemas and stats.
+        #[arg(long)]
+        one_process: bool,
     },
     /// Check a dataflow file: print every problem with its line and column.
     Check {
@@ -63,6 +67,10 @@ enum Cmd {
         /// The dataflow file.
         file: PathBuf,
     },
+    /// Run several nodes in this one process (started by the launcher for a `group:`, with
+    /// their environments in BEAMFLOW_GROUP).
+    #[command(hide = true)]
+    Group,
     /// Run one node. Started by the launcher with its environment, or by hand with
     /// `--dataflow FILE --id ID` (e.g. on another machine).
     Node {
@@ -112,11 +120,22 @@ fn run() -> anyhow::Result<u8> {
             timeout,
             zenoh_config,
             rerun,
+            one_process,
         } => {
             let mut df = match load_checked(&file) {
                 Ok(df) => df,
                 Err(code) => return Ok(code),
             };
+            if one_process {
+                // The group's name, apart from every node id.
+                let mut name = "one-process".to_owned();
+                while df.node(&name).is_some() {
+                    name.push('_');
+                }
+                for n in df.nodes.iter_mut() {
+                    n.group = n.can_share_a_process().then(|| name.clone());
+                }
+            }
             if let Some(mode) = &rerun {
                 rerun_mode::apply(&mut df, mode).map_err(|e| anyhow::anyhow!("--rerun: {e}"))?;
             }
@@ -141,6 +160,24 @@ fn run() -> anyhow::Result<u8> {
             }
             Err(code) => Ok(code),
         },
+        Cmd::Group => {
+            beamflow_kit::init_tracing();
+            let var = beamflow_kit::env_vars::GROUP;
+            let text = std::env::var(var).with_context(|| format!("{var} is not set"))?;
+            let envs: Vec<beamflow_kit::NodeEnv> =
+                serde_json::from_str(&text).with_context(|| format!("{var} is not valid"))?;
+            let members = envs
+                .into_iter()
+                .map(|env| {
+                    let spec = kinds::find(&env.kind).with_context(|| {
+                        format!("node `{}`: unknown kind `{}`", env.id, env.kind)
+                    })?;
+                    Ok((spec, env))
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            beamflow_kit::run_group(members)?;
+            Ok(0)
+        }
         Cmd::Node {
             kind,
             dataflow,

@@ -21,13 +21,24 @@ fn root() -> &'static Path {
 
 /// The shipped mapping dataflow with its outputs in `s`, `edit` applied; runs it to the end.
 fn run_mapping(s: &Scratch, edit: impl Fn(String) -> String) -> serde_json::Value {
+    run_mapping_with(s, &[], edit)
+}
+
+/// [`run_mapping`] with `extra` arguments to `beamflow run`.
+fn run_mapping_with(
+    s: &Scratch,
+    extra: &[&str],
+    edit: impl Fn(String) -> String,
+) -> serde_json::Value {
     let text =
         std::fs::read_to_string(root().join("dataflows/mapping.yaml")).expect("mapping.yaml");
     let text = text
         .replace("../worlds/", &format!("{}/worlds/", root().display()))
         .replace("../out/mapping/", &format!("{}/", s.path("").display()));
     let file = s.write("mapping.yaml", &edit(text));
-    let mut run = Running::start(&file, &["--timeout", "600s"]);
+    let mut args = vec!["--timeout", "600s"];
+    args.extend_from_slice(extra);
+    let mut run = Running::start(&file, &args);
     assert_eq!(
         run.wait(Duration::from_secs(600)),
         Some(0),
@@ -35,6 +46,9 @@ fn run_mapping(s: &Scratch, edit: impl Fn(String) -> String) -> serde_json::Valu
         run.stderr()
     );
     let out = run.stdout();
+    if extra.contains(&"--one-process") {
+        assert_eq!(out.matches("beamflow: started node").count(), 1, "{out}");
+    }
     assert!(
         out.contains("map complete after"),
         "the explorer finished: {out}"
@@ -117,6 +131,13 @@ fn the_explorer_maps_the_house_unattended_and_the_map_matches_the_world() {
         "no drift: {sums}"
     );
     check_house_run(&s, &sums, "house, exact odometry");
+}
+
+#[test]
+fn in_one_process_the_explorer_maps_the_house_as_well() {
+    let s = Scratch::new();
+    let sums = run_mapping_with(&s, &["--one-process"], |t| t);
+    check_house_run(&s, &sums, "house, drifting odometry, one process");
 }
 
 #[test]

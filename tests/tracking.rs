@@ -24,13 +24,24 @@ fn run_tracking(
     seconds: u32,
     edit: impl Fn(String) -> String,
 ) -> serde_json::Value {
+    run_tracking_with(s, name, seconds, &[], edit).0
+}
+
+/// [`run_tracking`] with `extra` arguments to `beamflow run`; also returns its standard output.
+fn run_tracking_with(
+    s: &Scratch,
+    name: &str,
+    seconds: u32,
+    extra: &[&str],
+    edit: impl Fn(String) -> String,
+) -> (serde_json::Value, String) {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let text = shipped_dataflow_in(s, "tracking.yaml");
     let file = s.write(&format!("{name}.yaml"), &edit(text));
-    let mut run = Running::start(
-        &file,
-        &["--for", &format!("{seconds}s"), "--timeout", "600s"],
-    );
+    let seconds = format!("{seconds}s");
+    let mut args = vec!["--for", &seconds, "--timeout", "600s"];
+    args.extend_from_slice(extra);
+    let mut run = Running::start(&file, &args);
     assert_eq!(
         run.wait(Duration::from_secs(600)),
         Some(0),
@@ -47,7 +58,7 @@ fn run_tracking(
         v["evaluator"] = serde_json::from_str(&text).expect("json");
         std::fs::remove_file(&evaluation).expect("remove");
     }
-    v
+    (v, run.stdout())
 }
 
 /// The evaluator's beam-point error statistic `key`, mm.
@@ -141,6 +152,52 @@ fn breathing_meets_the_clinical_bar_and_prediction_is_what_gets_it_there() {
 }
 
 #[test]
+fn in_one_process_the_same_nodes_meet_the_same_bar() {
+    let s = Scratch::new();
+    let (v, out) = run_tracking_with(&s, "one", 30, &["--one-process"], |t| t);
+    assert!(
+        out.contains(
+            "group `one-process` runs plant, pid, tracker, target, evaluator in one process"
+        ),
+        "{out}"
+    );
+    assert_eq!(
+        out.matches("beamflow: started node").count(),
+        1,
+        "one process: {out}"
+    );
+    println!(
+        "one process: evaluator {}",
+        v["evaluator"]["beam_point_error_mm"]
+    );
+    let ev = &v["evaluator"];
+    assert!(ev["states"].as_u64().expect("n") >= 29_990, "{ev}");
+    assert_eq!(ev["states_missing"], 0, "{ev}");
+    assert!(evaluated_mm(&v, "rms") <= 0.5, "{ev}");
+    assert!(evaluated_mm(&v, "p95") <= 1.0, "{ev}");
+    for key in ["rms", "p95", "max"] {
+        let (own, outside) = (mm(&v, key), evaluated_mm(&v, key));
+        assert!((own - outside).abs() < 0.01, "{key}: {own} vs {outside}");
+    }
+    for check in [
+        "commanded_effort",
+        "setpoint_position",
+        "setpoint_velocity",
+        "state_limits",
+    ] {
+        assert_eq!(ev[check]["violations"], 0, "{check}: {ev}");
+    }
+    // Each node still counts its own ports in the run's report.
+    for row in ["plant ", "pid ", "tracker ", "target ", "evaluator "] {
+        assert!(
+            out.lines()
+                .any(|l| l.trim_start().starts_with(row) && l.contains("received")),
+            "{row}: {out}"
+        );
+    }
+}
+
+#[test]
 fn a_recorded_trace_is_tracked_within_limits() {
     // `tests/fixtures/breathing_trace.csv` (synthetic, irregular cycles, drift and hysteresis;
     // its script says how it was made), offset to 800 mm along the beam.
@@ -183,15 +240,16 @@ fn recorded(s: &Scratch) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
 }
 
 /// The dataflow text with `motion` (a YAML flow map) and `observed` replaced, and the probe
-/// recording `plant/state` and `tracker/status`. The probe is these tests' own evaluator, and
-/// the evaluator node is left out: on 2 cores a sixth process took enough CPU for Zenoh to drop
-/// statuses on their way to the probe (5 957 of ~8 000 in one full-suite run).
+/// recording `plant/state` and `tracker/status`. The probe is these tests' own evaluator and a
+/// recorder (`recorder: true`): the other nodes start once it has subscribed. Started with the
+/// others, it once subscribed ~0.9 s of wall time late in CI, and the lockstep loop had run
+/// 4.3 s of simulated time by then (3 734 of 8 000 statuses). The evaluator node is left out.
 fn with_motion(s: &Scratch, t: String, motion: &str, observed: &str) -> String {
     let t = without_node(&t, "evaluator");
     let start = t.find("      motion:\n").expect("motion");
     let end = t.find("    inputs:\n      clock:").expect("target inputs");
     format!(
-        "{}      motion: {motion}\n      observed: {observed}\n{}  - id: probe\n    command: [\"{}\", \"{}\"]\n    inputs:\n      state: {{ from: plant/state, schema: beamflow/JointState/v1 }}\n      status: {{ from: tracker/status, schema: beamflow/TrackingStatus/v1 }}\n",
+        "{}      motion: {motion}\n      observed: {observed}\n{}  - id: probe\n    command: [\"{}\", \"{}\"]\n    recorder: true\n    inputs:\n      state: {{ from: plant/state, schema: beamflow/JointState/v1 }}\n      status: {{ from: tracker/status, schema: beamflow/TrackingStatus/v1 }}\n",
         &t[..start],
         &t[end..],
         probe().display(),

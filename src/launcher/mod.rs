@@ -193,7 +193,12 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         });
     }
 
-    let width = df.nodes.iter().map(|n| n.id.len()).max().unwrap_or(0);
+    let width = df
+        .nodes
+        .iter()
+        .map(|n| n.group.as_ref().unwrap_or(&n.id).len())
+        .max()
+        .unwrap_or(0);
     let mut set = JoinSet::new();
     let mut kinds = BTreeMap::new();
     // Recorders (rerun-mirror) start first, and the others only once each has said it is
@@ -234,6 +239,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             }
         }
     }
+    let mut started_groups = std::collections::BTreeSet::new();
     for decl in ordered {
         if !is_recorder(&decl) && !waiting_for.is_empty() {
             let deadline = tokio::time::Instant::now() + Duration::from_secs(15);
@@ -254,10 +260,31 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
                 }
             }
         }
-        kinds.insert(decl.id.clone(), decl.kind_label().to_owned());
-        let mut plan = df
-            .plan_node(decl, &scope)
-            .with_context(|| format!("planning node `{}`", decl.id))?;
+        // A group is one process, started where its first member stands in the file.
+        let members: Vec<&crate::dataflow::NodeDecl> = match &decl.group {
+            Some(g) if started_groups.insert(g.clone()) => df
+                .nodes
+                .iter()
+                .filter(|d| d.group.as_ref() == Some(g))
+                .collect(),
+            Some(_) => continue,
+            None => vec![decl],
+        };
+        for m in &members {
+            kinds.insert(m.id.clone(), m.kind_label().to_owned());
+        }
+        let ids: Vec<String> = members.iter().map(|m| m.id.clone()).collect();
+        let mut plan = match &decl.group {
+            Some(g) => {
+                println!(
+                    "beamflow: group `{g}` runs {} in one process",
+                    ids.join(", ")
+                );
+                df.plan_group(g, &members, &scope)
+            }
+            None => df.plan_node(decl, &scope),
+        }
+        .with_context(|| format!("planning node `{}`", decl.id))?;
         plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
         if let Some(cpus) = &plan.cpu_affinity {
             let missing = missing_cpus(cpus);
@@ -280,14 +307,13 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             stop.clone()
         };
         let (exe, base) = (exe.clone(), base.clone());
-        let id = decl.id.clone();
         let stdin = match (&keyboard, plan.terminal) {
             (Some(k), true) => k.clone(),
             _ => Stdin::Null,
         };
         set.spawn(async move {
             (
-                id,
+                ids,
                 supervise(plan, exe, base, node_stop, width, stdin).await,
             )
         });
@@ -302,8 +328,10 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     while !set.is_empty() {
         tokio::select! {
             Some(done) = set.join_next() => {
-                if let Ok((id, outcome)) = done {
-                    outcomes.insert(id, outcome);
+                if let Ok((ids, outcome)) = done {
+                    for id in ids {
+                        outcomes.insert(id, outcome.clone());
+                    }
                 }
                 let finished = outcomes.keys().filter(|id| !recorders.contains(id)).count();
                 if started_others > 0 && finished == started_others {
@@ -329,16 +357,18 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         recorder_stop.trigger(reason.clone());
     }
     while let Some(done) = set.join_next().await {
-        if let Ok((id, outcome)) = done {
-            if !recorders.contains(&id) {
-                others = others.saturating_sub(1);
-                if others == 0 {
-                    // Let the last samples reach the recorders, then stop them.
-                    tokio::time::sleep(Duration::from_millis(200)).await;
-                    recorder_stop.trigger(reason.clone());
+        if let Ok((ids, outcome)) = done {
+            for id in ids {
+                if !recorders.contains(&id) {
+                    others = others.saturating_sub(1);
+                    if others == 0 {
+                        // Let the last samples reach the recorders, then stop them.
+                        tokio::time::sleep(Duration::from_millis(200)).await;
+                        recorder_stop.trigger(reason.clone());
+                    }
                 }
+                outcomes.insert(id, outcome.clone());
             }
-            outcomes.insert(id, outcome);
         }
     }
     // Final stats are published just before each node exits; give the last ones a moment.

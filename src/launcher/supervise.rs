@@ -13,6 +13,8 @@ use beamflow_kit::Shutdown;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
+use beamflow_kit::NodeEnv;
+
 use crate::dataflow::{NodePlan, Restart, Start, resolve_program};
 use crate::terminal::{Keyboard, take_foreground_in_child};
 
@@ -69,6 +71,11 @@ pub(super) fn command_for(
     stdin: &Stdin,
 ) -> anyhow::Result<Command> {
     let mut cmd = match &plan.start {
+        Start::Builtin(_) if !plan.members.is_empty() => {
+            let mut c = Command::new(exe);
+            c.arg("group");
+            c
+        }
         Start::Builtin(spec) => {
             let mut c = Command::new(exe);
             c.arg("node").arg(spec.kind);
@@ -93,6 +100,22 @@ pub(super) fn command_for(
             .to_string_lossy()
             .into_owned(),
     );
+    if !plan.members.is_empty() {
+        let members: Vec<NodeEnv> = plan
+            .members
+            .iter()
+            .map(|m| NodeEnv {
+                launcher_pid: env.launcher_pid,
+                dataflow_dir: env.dataflow_dir.clone(),
+                run_until_ns: env.run_until_ns,
+                ..m.clone()
+            })
+            .collect();
+        cmd.env(
+            beamflow_kit::env_vars::GROUP,
+            serde_json::to_string(&members)?,
+        );
+    }
     cmd.envs(env.to_vars())
         .envs(&plan.extra_env)
         .stdin(match stdin {

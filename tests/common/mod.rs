@@ -27,6 +27,12 @@ pub fn probe() -> PathBuf {
     p
 }
 
+/// Whether this suite runs every dataflow with `--one-process` (`BEAMFLOW_TEST_ONE_PROCESS=1`;
+/// the README gives the command for the tracking and mapping suites).
+pub fn one_process_suite() -> bool {
+    std::env::var("BEAMFLOW_TEST_ONE_PROCESS").is_ok_and(|v| v == "1")
+}
+
 /// A scratch folder for one test's dataflow files and outputs.
 pub struct Scratch(tempfile::TempDir);
 
@@ -70,6 +76,10 @@ impl Running {
             .arg("run")
             .arg(file)
             .args(args)
+            .args(
+                (one_process_suite() && !args.contains(&"--one-process"))
+                    .then_some("--one-process"),
+            )
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()

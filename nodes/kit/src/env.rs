@@ -35,6 +35,9 @@ pub mod env_vars {
     pub const DATAFLOW_DIR: &str = "BEAMFLOW_DATAFLOW_DIR";
     /// Simulated time (ns) at which the run ends (`--for`): a lockstep clock stops there.
     pub const RUN_UNTIL_NS: &str = "BEAMFLOW_RUN_UNTIL_NS";
+    /// For a process that runs several nodes (`beamflow group`): JSON array of their
+    /// `NodeEnv`s; the other variables then describe the first.
+    pub const GROUP: &str = "BEAMFLOW_GROUP";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.

@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 mod env;
+mod inline;
 mod node;
 mod params;
 mod ports;
@@ -20,7 +21,7 @@ mod shutdown;
 mod spec;
 
 pub use env::{NodeEnv, env_vars};
-pub use node::{ClockOut, Node, init_tracing, run_node};
+pub use node::{ClockOut, Node, init_tracing, run_group, run_node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};

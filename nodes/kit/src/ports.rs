@@ -284,15 +284,9 @@ impl<M: Message> Output<M> {
 
     /// Stamps `message.header.seq` with this port's next sequence number and publishes it.
     pub async fn publish(&mut self, message: &mut M) -> anyhow::Result<()> {
-        message.header_mut().seq = self.seq;
-        encode_into(message, &mut self.buffer)?;
-        self.publisher
-            .put(self.buffer.as_slice())
-            .await
-            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
-        self.seq += 1;
-        self.counters.published.fetch_add(1, Ordering::Relaxed);
-        Ok(())
+        // Zenoh's put resolves at once (an express sample goes to the link, a co-located
+        // subscriber gets it inline), so the async form is the same call.
+        self.publish_now(message)
     }
 
     /// [`Output::publish`] without an executor: for a Zenoh callback, which must not await.
@@ -300,9 +294,8 @@ impl<M: Message> Output<M> {
     pub fn publish_now(&mut self, message: &mut M) -> anyhow::Result<()> {
         message.header_mut().seq = self.seq;
         encode_into(message, &mut self.buffer)?;
-        self.publisher
-            .put(self.buffer.as_slice())
-            .wait()
+        let (publisher, buffer) = (&self.publisher, self.buffer.as_slice());
+        crate::inline::publishing(|| publisher.put(buffer).wait())
             .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
         self.seq += 1;
         self.counters.published.fetch_add(1, Ordering::Relaxed);
