@@ -76,4 +76,44 @@ mod tests {
         }
         assert!(missing.is_empty(), "node READMEs lack: {missing:#?}");
     }
+
+    /// The parameter names a kind accepts, from serde's own message for an unknown one
+    /// ("unknown field `x`, expected one of `a`, `b`"; "expected `a`" for one; "there are no
+    /// fields" for none), so the list cannot drift from the parameter struct.
+    fn param_names(spec: &KindSpec) -> Vec<String> {
+        let probe = serde_json::json!({ "__no_such_parameter__": 0 });
+        let Err(e) = (spec.check_params)(&probe) else {
+            panic!("{}: an unknown parameter was accepted", spec.kind);
+        };
+        let Some((_, expected)) = e.message.split_once("expected") else {
+            return Vec::new();
+        };
+        expected
+            .split('`')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_owned)
+            .collect()
+    }
+
+    /// Every parameter of every kind is named in its README, in backticks (a table row or the
+    /// text), so a user reading the README sees all a kind takes.
+    #[test]
+    fn every_kind_readme_names_each_of_its_parameters() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut missing = Vec::new();
+        let mut total = 0;
+        for spec in all() {
+            let path = root.join("nodes").join(spec.kind).join("README.md");
+            let text = std::fs::read_to_string(&path).unwrap_or_default();
+            for name in param_names(spec) {
+                total += 1;
+                if !text.contains(&format!("`{name}`")) && !text.contains(&format!("{name}:")) {
+                    missing.push(format!("{}: parameter `{name}`", spec.kind));
+                }
+            }
+        }
+        assert!(total >= 40, "parameters found: {total}");
+        assert!(missing.is_empty(), "node READMEs lack: {missing:#?}");
+    }
 }

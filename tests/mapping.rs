@@ -15,6 +15,12 @@ use beamflow_robots::world::World;
 use beamflow_slam::eval::{score, truth_occupied, visibility, wall_thickness};
 use common::*;
 
+/// The house runs, one at a time. The explorer drives on the mapper's latest map and pose,
+/// which are not part of the base's lockstep, so a run's result depends on how the machine
+/// keeps up: with six mapping runs at once on 2 cores, one drifting-odometry run in a full
+/// suite scored occupied F1 0.85 (0.98 alone). See the determinism tests.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
@@ -38,6 +44,7 @@ fn run_mapping_with(
     let file = s.write("mapping.yaml", &edit(text));
     let mut args = vec!["--timeout", "600s"];
     args.extend_from_slice(extra);
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut run = Running::start(&file, &args);
     assert_eq!(
         run.wait(Duration::from_secs(600)),

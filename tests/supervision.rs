@@ -109,6 +109,61 @@ nodes:
     );
 }
 
+/// A node that fails in a shared process stops its group, as a crash stops a process; the run
+/// names every member as failed, and the nodes outside the group run on to the end.
+#[test]
+fn a_failing_member_stops_its_group_and_the_others_run_on() {
+    let s = Scratch::new();
+    let model =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/lbr-iiwa-report.yaml");
+    let file = s.write(
+        "flow.yaml",
+        &format!(
+            r#"
+namespace: grp
+nodes:
+  - id: target
+    node: target-motion
+    group: two
+  - id: tracker
+    node: ik-tracker
+    group: two
+    params: {{ model: /nonexistent/model.yaml }}
+    inputs: {{ state: plant/state, target: target/observed }}
+  - id: plant
+    node: arm-plant
+    params: {{ model: {m} }}
+    inputs: {{ effort: pid/effort }}
+  - id: pid
+    node: joint-pid
+    params: {{ model: {m} }}
+    inputs: {{ state: plant/state, setpoint: tracker/setpoint }}
+"#,
+            m = model.display()
+        ),
+    );
+    let mut run = Running::start(&file, &["--for", "3s", "--timeout", "60s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(60)),
+        Some(1),
+        "{}",
+        run.stdout()
+    );
+    let out = run.stdout();
+    assert!(
+        out.contains("group `two` runs target, tracker in one process"),
+        "{out}"
+    );
+    let err = run.stderr();
+    assert!(
+        err.contains("[two    ] beamflow: error: /nonexistent/model.yaml"),
+        "the member's error: {err}"
+    );
+    assert!(err.contains("node(s) failed: target, tracker"), "{err}");
+    // The plant and the PID ran their 3 s: 3 000 ticks.
+    assert!(out.contains("\"ticks\":3000"), "{out}");
+}
+
 fn two_node_flow(s: &Scratch) -> std::path::PathBuf {
     let out = s.path("probe.jsonl");
     s.write(

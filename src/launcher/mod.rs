@@ -196,7 +196,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     let width = df
         .nodes
         .iter()
-        .map(|n| n.group.as_ref().unwrap_or(&n.id).len())
+        .map(|n| n.id.len().max(n.group.as_ref().map_or(0, String::len)))
         .max()
         .unwrap_or(0);
     let mut set = JoinSet::new();

@@ -203,6 +203,8 @@ pub struct Tracker {
     start: Option<Pose>,
     last_obs_arrival_ns: Option<u64>,
     last_stamp_ns: Option<u64>,
+    /// The answer to the state at `last_stamp_ns`.
+    last_answer: Option<(JointSetpoint, TrackingStatus)>,
     truth: Option<Target>,
     scores: Scores,
 }
@@ -245,6 +247,7 @@ impl Tracker {
             start: None,
             last_obs_arrival_ns: None,
             last_stamp_ns: None,
+            last_answer: None,
             truth: None,
             scores: Scores::default(),
         }
@@ -267,7 +270,22 @@ impl Tracker {
     }
 
     /// One cycle on the arm state `state`: the setpoint to publish and the status.
+    ///
+    /// A state with the stamp of the last one (the plant offers state 0 until it is answered)
+    /// gets the same answer again and changes nothing: the run does not depend on how many
+    /// offers start-up took.
     pub fn step(&mut self, state: &JointState) -> Option<(JointSetpoint, TrackingStatus)> {
+        if self.last_stamp_ns == Some(state.header.stamp_ns)
+            && let Some(answer) = &self.last_answer
+        {
+            return Some(answer.clone());
+        }
+        let answer = self.step_new(state);
+        self.last_answer.clone_from(&answer);
+        answer
+    }
+
+    fn step_new(&mut self, state: &JointState) -> Option<(JointSetpoint, TrackingStatus)> {
         let n = self.model.dof();
         let q = self.model.jvec(&state.position)?;
         let t_ns = state.header.stamp_ns;
@@ -630,6 +648,25 @@ mod tests {
             position: p.into(),
             velocity: [0.0; 3],
         }
+    }
+
+    /// The plant offers state 0 until it is answered: each offer gets the same answer, and the
+    /// tracker's counts and clock do not move, so start-up leaves no trace in the run.
+    #[test]
+    fn a_repeated_state_gets_the_same_answer_and_changes_nothing() {
+        let m = model();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let (mut once, mut thrice) = (tracker(), tracker());
+        let first = once.step(&state(&m, 0, &q0)).expect("step");
+        for _ in 0..3 {
+            let again = thrice.step(&state(&m, 0, &q0)).expect("step");
+            assert_eq!(again.0.position, first.0.position);
+            assert_eq!(again.1.status, first.1.status);
+        }
+        for t in [&mut once, &mut thrice] {
+            t.step(&state(&m, 1_000_000, &q0)).expect("step");
+        }
+        assert_eq!(once.summary(), thrice.summary());
     }
 
     #[test]

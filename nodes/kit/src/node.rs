@@ -334,7 +334,8 @@ pub fn run_node(spec: &'static KindSpec, env: NodeEnv) -> anyhow::Result<()> {
 /// --one-process`) until each has finished: one Zenoh session (opened as the first member's
 /// environment says) shared by all, so a put to a co-located subscriber is delivered in
 /// process; each node keeps its own id, ports, stats, parameters and stop flag. SIGINT, SIGTERM
-/// or the launcher's death stops them all. The error of the first member that failed, if any.
+/// or the launcher's death stops them all, and so does a member that fails. The error of the first
+/// member that failed, if any.
 pub fn run_group(members: Vec<(&'static KindSpec, NodeEnv)>) -> anyhow::Result<()> {
     anyhow::ensure!(!members.is_empty(), "a group of no nodes");
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -372,7 +373,19 @@ pub fn run_group(members: Vec<(&'static KindSpec, NodeEnv)>) -> anyhow::Result<(
                 from.wait().await;
                 to.trigger(from.reason().unwrap_or_default());
             });
-            nodes.push((node.env.id.clone(), tokio::spawn(drive(node))));
+            // A member that fails stops the group, as a crash stops a process: the launcher's
+            // restart policy then applies to the group as a whole.
+            let (id, group) = (node.env.id.clone(), process.clone());
+            nodes.push((
+                id.clone(),
+                tokio::spawn(async move {
+                    let result = drive(node).await;
+                    if result.is_err() {
+                        group.trigger(format!("node `{id}` failed"));
+                    }
+                    result
+                }),
+            ));
         }
         let grouped = nodes.len() > 1;
         let mut first_error = None;
