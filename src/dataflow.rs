@@ -261,6 +261,29 @@ impl Dataflow {
             .and_then(|d| parse_duration(d).ok())
     }
 
+    /// Output port of node `id` → the built-in nodes whose inputs the file wires to it (a
+    /// `command:` or external node gives no sign that it has subscribed, so none waits for it).
+    pub fn readers_of(&self, id: &str) -> BTreeMap<String, Vec<String>> {
+        let mut readers: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for n in self
+            .nodes
+            .iter()
+            .filter(|n| matches!(n.start(), Some(Start::Builtin(_))))
+        {
+            for input in n.inputs.values() {
+                if let Some((node, port)) = input.from().split_once('/')
+                    && node == id
+                {
+                    let ids = readers.entry(port.to_owned()).or_default();
+                    if !ids.contains(&n.id) {
+                        ids.push(n.id.clone());
+                    }
+                }
+            }
+        }
+        readers
+    }
+
     /// The plan of node `decl` in Zenoh scope `zenoh`.
     pub fn plan_node(&self, decl: &NodeDecl, zenoh: &ZenohScope) -> Option<NodePlan> {
         let start = decl.start()?;
@@ -295,6 +318,7 @@ impl Dataflow {
                 launcher_pid: None,
                 dataflow_dir: None,
                 run_until_ns: None,
+                readers: self.readers_of(&decl.id),
             },
             start,
             extra_env: decl.env.clone(),
@@ -414,6 +438,31 @@ pub fn resolve_program(program: &str, base: &Path) -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A clock waits for the built-in nodes wired to its output, not for a `command:` one
+    /// (it gives no sign of having subscribed).
+    #[test]
+    fn the_readers_of_an_output_are_the_built_in_nodes_wired_to_it() {
+        let text = "nodes:\n  - id: plant\n    node: arm-plant\n    params: { model: m.yaml }\n    inputs: { effort: pid/effort }\n  - id: pid\n    node: joint-pid\n    params: { model: m.yaml }\n    inputs: { state: plant/state }\n  - id: mirror\n    node: rerun-mirror\n    inputs: { a: plant/state, b: pid/effort }\n  - id: log\n    command: [/bin/true]\n    inputs: { s: { from: plant/state, schema: beamflow/JointState/v1 } }\n";
+        let df: Dataflow = serde_yaml_ng::from_str(text).expect("yaml");
+        assert_eq!(
+            df.readers_of("plant"),
+            [(
+                "state".to_owned(),
+                vec!["pid".to_owned(), "mirror".to_owned()]
+            )]
+            .into()
+        );
+        assert_eq!(
+            df.readers_of("pid"),
+            [(
+                "effort".to_owned(),
+                vec!["plant".to_owned(), "mirror".to_owned()]
+            )]
+            .into()
+        );
+        assert!(df.readers_of("log").is_empty());
+    }
 
     #[test]
     fn durations() {

@@ -4,10 +4,10 @@
 //! wall clock.
 //!
 //! Not deterministic yet, so not tested here (ARCHITECTURE.md, "Determinism"):
-//! - the tracking loop at start-up: the plant starts on the PID's first answer, whether or not
-//!   the tracker and target-motion have subscribed; in one process 1 run in 4 differed (a
-//!   start-up setpoint at 0.50 of a speed limit instead of 0.10), the rest were bit-identical;
-//!   as separate processes, which tick first sees an imaging observation also varies;
+//! - the tracking loop at start-up: in one process 1 run in 4 differs (a start-up setpoint at
+//!   0.50 of a speed limit instead of 0.10), the rest are bit-identical, though the plant now
+//!   waits for its readers before state 0; as separate processes, which tick first sees an
+//!   imaging observation also varies;
 //! - the house mapping, in any mode: the explorer drives on the mapper's latest map and pose,
 //!   which are not part of the base's lockstep (one process: explored in 132.8 s and 134.2 s
 //!   of simulated time in two runs).

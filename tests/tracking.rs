@@ -187,6 +187,13 @@ fn in_one_process_the_same_nodes_meet_the_same_bar() {
     ] {
         assert_eq!(ev[check]["violations"], 0, "{check}: {ev}");
     }
+    // The plant waited for its readers to subscribe (their liveliness tokens), so state 0
+    // went out once and was answered: 30 001 states, none offered again.
+    assert!(
+        out.lines()
+            .any(|l| l.trim_start().starts_with("plant ") && l.contains("state → 30001 published")),
+        "{out}"
+    );
     // Each node still counts its own ports in the run's report.
     for row in ["plant ", "pid ", "tracker ", "target ", "evaluator "] {
         assert!(

@@ -409,6 +409,18 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 s.on_effort(&e)
             })
             .await?;
+        // Every node the dataflow wires to the state has subscribed before state 0 goes out,
+        // so none misses the start and the run does not depend on who came up first.
+        let missing = node
+            .wait_for_readers("state", Duration::from_secs_f64(p.startup_timeout_s))
+            .await;
+        if !missing.is_empty() {
+            tracing::warn!(
+                "starting without {}: not subscribed to the state after {} s",
+                missing.join(", "),
+                p.startup_timeout_s
+            );
+        }
         // Start-up: offer state 0 until the controller answers it; then the effort callback
         // drives the ticks and this task only watches for missed answers.
         let deadline = Instant::now() + Duration::from_secs_f64(p.startup_timeout_s);

@@ -38,6 +38,9 @@ pub mod env_vars {
     /// For a process that runs several nodes (`beamflow group`): JSON array of their
     /// `NodeEnv`s; the other variables then describe the first.
     pub const GROUP: &str = "BEAMFLOW_GROUP";
+    /// JSON object: output port → ids of the built-in nodes that read it (a clock waits for
+    /// them to subscribe before its first tick).
+    pub const READERS: &str = "BEAMFLOW_READERS";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -71,6 +74,10 @@ pub struct NodeEnv {
     /// stops advancing there: a lockstep clock would otherwise run on, as fast as it can, after
     /// its work is done while another clock is still short of the end.
     pub run_until_ns: Option<u64>,
+    /// Output port → ids of the built-in nodes the dataflow wires to it (they say they have
+    /// subscribed with a liveliness token, [`crate::Node::wait_for_readers`]).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub readers: BTreeMap<String, Vec<String>>,
 }
 
 /// Why the environment could not be read.
@@ -137,6 +144,12 @@ impl NodeEnv {
         if let Some(until) = self.run_until_ns {
             vars.push((RUN_UNTIL_NS.to_owned(), until.to_string()));
         }
+        if !self.readers.is_empty() {
+            vars.push((
+                READERS.to_owned(),
+                serde_json::to_string(&self.readers).unwrap_or_else(|_| "{}".to_owned()),
+            ));
+        }
         for (port, key) in &self.inputs {
             vars.push((port_var(INPUT_PREFIX, port), key.clone()));
         }
@@ -189,7 +202,13 @@ impl NodeEnv {
         };
         let launcher_pid = parse_opt(&get, LAUNCHER_PID, "a pid")?;
         let run_until_ns = parse_opt(&get, RUN_UNTIL_NS, "a time in ns")?;
+        let readers =
+            serde_json::from_value(parse_json(READERS, "{}")?).map_err(|e| EnvError::Invalid {
+                name: READERS,
+                reason: e.to_string(),
+            })?;
         Ok(Self {
+            readers,
             stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
             kind: get(KIND).unwrap_or_default(),
             inputs: ports(INPUTS)?,
@@ -244,6 +263,7 @@ mod tests {
             launcher_pid: Some(42),
             dataflow_dir: Some("/tmp/flows".into()),
             run_until_ns: Some(150_000_000_000),
+            readers: [("truth".to_owned(), vec!["tracker".to_owned()])].into(),
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

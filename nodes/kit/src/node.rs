@@ -25,6 +25,8 @@ pub struct Node {
     session: zenoh::Session,
     shutdown: Shutdown,
     ports: Arc<Mutex<Vec<Arc<PortCounters>>>>,
+    /// One liveliness token per wired input, alive as long as the node: "subscribed to it".
+    tokens: Arc<Mutex<Vec<zenoh::liveliness::LivelinessToken>>>,
     started: Instant,
 }
 
@@ -38,6 +40,7 @@ impl Node {
             session,
             shutdown: Shutdown::new(),
             ports: Arc::default(),
+            tokens: Arc::default(),
             started: Instant::now(),
         })
     }
@@ -92,6 +95,64 @@ impl Node {
         }
     }
 
+    /// The liveliness key that says node `reader` has subscribed to `key` (`<ns>/<node>/<port>`):
+    /// `<ns>/@beamflow/<reader>/reads/<node>/<port>`.
+    fn reads_key(namespace: &str, reader: &str, key: &str) -> String {
+        let source = key
+            .strip_prefix(namespace)
+            .and_then(|k| k.strip_prefix('/'))
+            .unwrap_or(key);
+        format!("{namespace}/@beamflow/{reader}/reads/{source}")
+    }
+
+    /// Declares that this node has subscribed to `key` (see [`Node::wait_for_readers`]).
+    async fn declare_reading(&self, key: &str) {
+        let token_key = Self::reads_key(&self.env.namespace, &self.env.id, key);
+        match self.session.liveliness().declare_token(token_key).await {
+            Ok(token) => {
+                if let Ok(mut tokens) = self.tokens.lock() {
+                    tokens.push(token);
+                }
+            }
+            Err(e) => tracing::warn!("declaring that {key} is read: {e}"),
+        }
+    }
+
+    /// Waits (at most `timeout`) until every built-in node the dataflow wires to output
+    /// `port` has subscribed to it, as their liveliness tokens say. A clock calls it before its
+    /// first tick, so no reader misses the start of a lockstep run and the run does not depend
+    /// on the order in which the nodes came up. Returns the readers still missing.
+    pub async fn wait_for_readers(&self, port: &str, timeout: Duration) -> Vec<String> {
+        let Some(readers) = self.env.readers.get(port).filter(|r| !r.is_empty()) else {
+            return Vec::new();
+        };
+        let key = match self.env.outputs.get(port) {
+            Some(k) => k.clone(),
+            None => format!("{}/{}/{port}", self.env.namespace, self.env.id),
+        };
+        let deadline = Instant::now() + timeout;
+        loop {
+            let mut missing: Vec<String> = readers.clone();
+            if let Ok(replies) = self
+                .session
+                .liveliness()
+                .get(format!("{}/@beamflow/*/reads/**", self.env.namespace))
+                .await
+            {
+                while let Ok(reply) = replies.recv_async().await {
+                    if let Ok(sample) = reply.result() {
+                        let k = sample.key_expr().as_str();
+                        missing.retain(|r| Self::reads_key(&self.env.namespace, r, &key) != k);
+                    }
+                }
+            }
+            if missing.is_empty() || Instant::now() >= deadline || self.shutdown.is_set() {
+                return missing;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+
     fn register(&self, counters: &Arc<PortCounters>) {
         if let Ok(mut ports) = self.ports.lock() {
             ports.push(counters.clone());
@@ -112,6 +173,7 @@ impl Node {
             .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
         let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
         self.register(&counters);
+        self.declare_reading(key).await;
         Ok(Some(Input::new(&self.env.id, subscriber, counters)))
     }
 
@@ -160,6 +222,7 @@ impl Node {
             })
             .await
             .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+        self.declare_reading(key).await;
         Ok(Some(CallbackInput::new(subscriber, counters)))
     }
 
@@ -366,6 +429,7 @@ pub fn run_group(members: Vec<(&'static KindSpec, NodeEnv)>) -> anyhow::Result<(
                 session: session.clone(),
                 shutdown: Shutdown::new(),
                 ports: Arc::default(),
+                tokens: Arc::default(),
                 started: Instant::now(),
             };
             let (from, to) = (process.clone(), node.shutdown.clone());
