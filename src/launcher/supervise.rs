@@ -9,11 +9,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
-use beamflow_kit::Shutdown;
+use beamflow_kit::{NodeEnv, Shutdown};
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
-
-use beamflow_kit::NodeEnv;
 
 use crate::dataflow::{NodePlan, Restart, Start, resolve_program};
 use crate::terminal::{Keyboard, take_foreground_in_child};
