@@ -15,13 +15,16 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use beamflow_kit::zenoh::Wait;
-use beamflow_kit::{KindSpec, Node, Output, ParamError, PortSpec, parse_params};
+use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, JointEffort, JointState, Message};
 use beamflow_robots::arm::{ArmModel, ArmState, JVec, load_model, rk4_step};
 use serde::Deserialize;
 
 pub use beamflow_kit::TimeMode;
+
+mod lockstep;
+
+pub use lockstep::{CLOCK_DECIMATION, Lockstep, OFFER_EVERY, PlantOut};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -240,47 +243,11 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-/// The simulation clock also goes, every this many ticks, to `<ns>/@beamflow/<id>/clock` (the
-/// launcher's `--for` in simulated time listens there, not to the 1 kHz state).
-const CLOCK_DECIMATION: u64 = 100;
-
 fn percentile(sorted: &[u32], p: f64) -> u32 {
     if sorted.is_empty() {
         return 0;
     }
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
-/// The plant's 10 Hz clock for the launcher's `--for`, published from the effort callback.
-struct ClockOut {
-    session: beamflow_kit::zenoh::Session,
-    key: String,
-    encoding: String,
-}
-
-impl ClockOut {
-    fn new(node: &Node) -> Self {
-        Self {
-            session: node.session().clone(),
-            key: format!("{}/@beamflow/{}/clock", node.env().namespace, node.id()),
-            encoding: format!("{};{}", beamflow_messages::MEDIA_TYPE, JointState::SCHEMA),
-        }
-    }
-
-    fn publish(&self, stamp_ns: u64) {
-        let mut state = JointState {
-            header: Header::new(stamp_ns, "world"),
-            ..Default::default()
-        };
-        state.header.seq = stamp_ns;
-        if let Ok(bytes) = beamflow_messages::encode(&state) {
-            let _ = self
-                .session
-                .put(&self.key, bytes)
-                .encoding(self.encoding.as_str())
-                .wait();
-        }
-    }
 }
 
 /// The answer to the current realtime tick, filled by the effort callback.
@@ -299,66 +266,6 @@ impl Default for RealtimeSlot {
             answer: None,
             latency_us: 0,
         }
-    }
-}
-
-/// Lockstep ticks, driven from Zenoh's receive thread: the effort answering tick k steps the
-/// plant and publishes state k+1 at once (one wake-up per hop; see `Node::input_callback`).
-struct Lockstep {
-    plant: ArmPlant,
-    state_out: Output<JointState>,
-    clock: ClockOut,
-    k: u64,
-    dt_ns: u64,
-    /// When state k went out.
-    sent: Instant,
-    /// State 0 has been answered.
-    started: bool,
-    stopped: bool,
-    /// The run's end (`--for`): the state at this time is the last one.
-    until_ns: Option<u64>,
-    latencies_us: Vec<u32>,
-    failed: Option<String>,
-}
-
-impl Lockstep {
-    fn on_effort(&mut self, e: &JointEffort) {
-        if self.stopped || e.header.stamp_ns != self.k * self.dt_ns {
-            return; // an answer to an older tick, or one after the end
-        }
-        self.plant.command(e);
-        if self.started {
-            let us = self.sent.elapsed().as_micros().min(u32::MAX as u128) as u32;
-            self.latencies_us.push(us);
-        }
-        self.started = true;
-        self.advance();
-    }
-
-    /// Steps to tick k+1 and publishes its state.
-    /// The last state of the run is out: nothing more to step or to wait for.
-    fn at_end(&self) -> bool {
-        self.until_ns.is_some_and(|u| self.k * self.dt_ns >= u)
-    }
-
-    fn advance(&mut self) {
-        if self.stopped || self.at_end() {
-            return;
-        }
-        self.plant.step();
-        self.k += 1;
-        if let Err(e) = self.publish_state() {
-            self.failed.get_or_insert(e.to_string());
-        }
-        if self.k.is_multiple_of(CLOCK_DECIMATION) || self.at_end() {
-            self.clock.publish(self.k * self.dt_ns);
-        }
-    }
-
-    fn publish_state(&mut self) -> anyhow::Result<()> {
-        let mut s = self.plant.state_message(self.k);
-        self.sent = Instant::now();
-        self.state_out.publish_now(&mut s)
     }
 }
 
@@ -390,30 +297,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let timeout = Duration::from_secs_f64(p.effort_timeout_ms * 1e-3);
     let started = Instant::now();
     let (counters, k, mut latencies_us) = if p.time == TimeMode::Lockstep {
-        let clock = ClockOut::new(&node);
-        let stepper = Arc::new(Mutex::new(Lockstep {
-            plant,
-            state_out,
-            clock,
-            k: 0,
-            dt_ns,
-            sent: Instant::now(),
-            started: false,
-            stopped: false,
-            until_ns: node.env().run_until_ns,
-            latencies_us: Vec::new(),
-            failed: None,
-        }));
-        let _effort_in = node
-            .input_into("effort", &stepper, |s: &mut Lockstep, e: JointEffort| {
-                s.on_effort(&e)
-            })
-            .await?;
         // Every node the dataflow wires to the state has subscribed before state 0 goes out,
-        // so none misses the start and the run does not depend on who came up first.
-        let missing = node
-            .wait_for_readers("state", Duration::from_secs_f64(p.startup_timeout_s))
-            .await;
+        // so none misses the start and the run does not depend on who came up first. The
+        // start-up limit covers this wait and the first answer together.
+        let startup = Duration::from_secs_f64(p.startup_timeout_s);
+        let waited = Instant::now();
+        let missing = node.wait_for_readers("state", startup).await;
         if !missing.is_empty() {
             tracing::warn!(
                 "starting without {}: not subscribed to the state after {} s",
@@ -421,45 +310,25 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 p.startup_timeout_s
             );
         }
-        // Start-up: offer state 0 until the controller answers it; then the effort callback
-        // drives the ticks and this task only watches for missed answers.
-        let deadline = Instant::now() + Duration::from_secs_f64(p.startup_timeout_s);
-        let offer = Duration::from_millis(100);
-        let period = (timeout / 4).clamp(Duration::from_millis(1), offer);
-        let mut last_offer: Option<Instant> = None;
-        loop {
-            {
-                let mut s = stepper
-                    .lock()
-                    .map_err(|_| anyhow::anyhow!("the plant state was poisoned by a panic"))?;
-                if let Some(e) = s.failed.take() {
-                    anyhow::bail!(e);
-                }
-                if !s.started {
-                    anyhow::ensure!(
-                        Instant::now() < deadline,
-                        "no effort answered the first state within {} s",
-                        p.startup_timeout_s
-                    );
-                    if last_offer.is_none_or(|t| t.elapsed() >= offer) {
-                        s.publish_state()?;
-                        last_offer = Some(Instant::now());
-                    }
-                } else if !s.at_end() && s.sent.elapsed() >= timeout {
-                    s.plant.counters.missed += 1;
-                    s.advance();
-                }
+        let left = startup
+            .saturating_sub(waited.elapsed())
+            .max(OFFER_EVERY * 5);
+        let core = Lockstep::new(plant, dt_ns, node.env().run_until_ns, timeout, left);
+        let (mut state_out, clock) = (state_out, node.clock_out());
+        let mut driver = node.driver(core, move |o| match o {
+            PlantOut::State(mut s) => state_out.publish_now(&mut s),
+            PlantOut::Clock(t) => {
+                clock.publish(t);
+                Ok(())
             }
-            tokio::select! {
-                _ = stop.wait() => break,
-                _ = tokio::time::sleep(period) => {}
-            }
-        }
-        let mut s = stepper
-            .lock()
-            .map_err(|_| anyhow::anyhow!("the plant state was poisoned by a panic"))?;
-        s.stopped = true;
-        (s.plant.counters, s.k, std::mem::take(&mut s.latencies_us))
+        });
+        driver.input("effort", |e: JointEffort| e).await?;
+        let mut core = driver.run().await?;
+        (
+            core.plant.counters,
+            core.ticks(),
+            std::mem::take(&mut core.latencies_us),
+        )
     } else {
         // Realtime: a dedicated thread paces the ticks with the OS's high-resolution sleep
         // (tokio's timers have a 1 ms grain: at 1 kHz they made every deadline a coin toss),
@@ -473,7 +342,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 }
             })
             .await?;
-        let clock = ClockOut::new(&node);
+        let clock = node.clock_out();
         let tick_ns = (p.dt_s / p.speed * 1e9).round() as u64;
         let stop_flag = stop.clone();
         let ticker =

@@ -12,16 +12,21 @@
 //! (`CONTROL_MOTOR_TIMEOUT` in `turtlebot3_core.ino`). Walls stop the base (counted contacts).
 
 use std::io::Write;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Header, Message, Odometry, Pose2D, Twist};
-use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise, tum_line};
+use beamflow_messages::{Message, Odometry, Pose2D, Twist};
+use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
 use beamflow_robots::world::World;
 use rand::SeedableRng;
 use serde::Deserialize;
 
 pub use beamflow_kit::TimeMode;
+
+mod core;
+
+pub use core::{BaseConfig, BaseCore, BaseCounters, BaseOut, OFFER_EVERY, Pacing};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -155,33 +160,6 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-/// Command bookkeeping: the newest command and when (simulated time) it was given.
-#[derive(Debug, Default, Clone, Copy)]
-struct Command {
-    v: f64,
-    omega: f64,
-    stamp_ns: Option<u64>,
-}
-
-impl Command {
-    /// The command to apply at `t`: the newest one, or a stop once it is older than the timeout
-    /// (counted once per command that timed out while moving).
-    fn effective(&mut self, t: u64, timeout_ns: u64, timed_out: &mut u64) -> (f64, f64) {
-        if self
-            .stamp_ns
-            .is_some_and(|s| t.saturating_sub(s) <= timeout_ns)
-        {
-            return (self.v, self.omega);
-        }
-        if self.stamp_ns.is_some() && (self.v != 0.0 || self.omega != 0.0) {
-            *timed_out += 1;
-            self.v = 0.0;
-            self.omega = 0.0;
-        }
-        (0.0, 0.0)
-    }
-}
-
 #[derive(Debug, serde::Serialize)]
 struct Summary {
     ticks: u64,
@@ -197,6 +175,8 @@ struct Summary {
     odom_error_m: f64,
 }
 
+type TumFile = Arc<Mutex<Option<std::io::BufWriter<std::fs::File>>>>;
+
 fn tum_writer(
     node: &Node,
     path: &Option<String>,
@@ -208,6 +188,16 @@ fn tum_writer(
     }
     let f = std::fs::File::create(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(Some(std::io::BufWriter::new(f)))
+}
+
+fn write_line(file: &TumFile, line: &str) -> anyhow::Result<()> {
+    let mut guard = file
+        .lock()
+        .map_err(|_| anyhow::anyhow!("a trajectory file was poisoned by a panic"))?;
+    if let Some(w) = guard.as_mut() {
+        writeln!(w, "{line}")?;
+    }
+    Ok(())
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
@@ -222,147 +212,66 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         start.y,
         world_path.display()
     );
-    let mut base = BaseSim::new(p.burger, start, p.odom_noise);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
-    let mut cmd_in = node.input_opt::<Twist>("cmd_vel").await?;
+    let base = BaseSim::new(p.burger, start, p.odom_noise);
+    let rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
     let mut odom_out = node.output::<Odometry>("odom").await?;
     let mut truth_out = node.output::<Pose2D>("truth").await?;
     let clock = node.clock_out();
-    let mut truth_tum = tum_writer(&node, &p.trajectory_path)?;
-    let mut odom_tum = tum_writer(&node, &p.odom_trajectory_path)?;
-    let stop = node.shutdown().clone();
-    let dt_ns = (p.dt_s * 1e9).round() as u64;
-    let cmd_timeout_ns = (p.cmd_timeout_s * 1e9) as u64;
-    let clock_every = ((0.1 / p.dt_s).round() as u64).max(1);
-    let traj_every = ((p.trajectory_period_s / p.dt_s).round() as u64).max(1);
-    let answer_timeout = Duration::from_secs_f64(p.answer_timeout_ms * 1e-3);
-    let lockstep = p.time == TimeMode::Lockstep && cmd_in.is_some();
-    let mut cmd = Command::default();
-    let (mut missed, mut timed_out, mut distance) = (0u64, 0u64, 0.0f64);
+    let truth_tum: TumFile = Arc::new(Mutex::new(tum_writer(&node, &p.trajectory_path)?));
+    let odom_tum: TumFile = Arc::new(Mutex::new(tum_writer(&node, &p.odom_trajectory_path)?));
+    let lockstep = p.time == TimeMode::Lockstep && node.env().inputs.contains_key("cmd_vel");
+    let config = BaseConfig {
+        dt_ns: (p.dt_s * 1e9).round() as u64,
+        cmd_timeout_ns: (p.cmd_timeout_s * 1e9) as u64,
+        clock_every: ((0.1 / p.dt_s).round() as u64).max(1),
+        traj_every: ((p.trajectory_period_s / p.dt_s).round() as u64).max(1),
+        until_ns: node.env().run_until_ns,
+        pacing: if lockstep {
+            Pacing::Lockstep {
+                answer: Duration::from_secs_f64(p.answer_timeout_ms * 1e-3),
+                startup: Duration::from_secs_f64(p.startup_timeout_s),
+            }
+        } else {
+            Pacing::Paced(Duration::from_secs_f64(p.dt_s / p.speed))
+        },
+    };
     let started = Instant::now();
-    let mut k: u64 = 0;
-    let mut answered_first = false;
-    let mut next_wall = Instant::now();
-    'ticks: loop {
-        let t = k * dt_ns;
-        // Publish tick k.
-        let mut odom = Odometry {
-            header: Header::new(t, "odom"),
-            x: base.odom.x,
-            y: base.odom.y,
-            theta: base.odom.theta,
-            v: base.v,
-            omega: base.omega,
-        };
-        odom_out.publish(&mut odom).await?;
-        let mut truth = Pose2D {
-            header: Header::new(t, "map"),
-            x: base.truth.x,
-            y: base.truth.y,
-            theta: base.truth.theta,
-        };
-        truth_out.publish(&mut truth).await?;
-        if k.is_multiple_of(clock_every) {
-            clock.publish(t);
+    let core = BaseCore::new(base, start, world, rng, config);
+    // The route writes the TUM lines; an error writing them stops the node.
+    let (truth_file, odom_file) = (truth_tum.clone(), odom_tum.clone());
+    let mut driver = node.driver(core, move |o| {
+        match o {
+            BaseOut::Odom(mut m) => odom_out.publish_now(&mut m)?,
+            BaseOut::Truth(mut m) => truth_out.publish_now(&mut m)?,
+            BaseOut::Clock(t) => clock.publish(t),
+            BaseOut::TruthTum(line) => write_line(&truth_file, &line)?,
+            BaseOut::OdomTum(line) => write_line(&odom_file, &line)?,
         }
-        if k.is_multiple_of(traj_every) {
-            if let Some(w) = truth_tum.as_mut() {
-                writeln!(w, "{}", tum_line(t as f64 * 1e-9, &base.truth))?;
-            }
-            if let Some(w) = odom_tum.as_mut() {
-                let o = start.compose(&base.odom);
-                writeln!(w, "{}", tum_line(t as f64 * 1e-9, &o))?;
-            }
+        Ok(())
+    });
+    driver.input_opt("cmd_vel", |c: Twist| c).await?;
+    let core = driver.run().await?;
+    for file in [&truth_tum, &odom_tum] {
+        if let Ok(mut guard) = file.lock()
+            && let Some(w) = guard.as_mut()
+        {
+            w.flush()?;
         }
-        // The run's end (`--for`): tick k was the last; hold here until the launcher stops us.
-        if node.env().run_until_ns.is_some_and(|until| t >= until) {
-            clock.publish(t);
-            stop.wait().await;
-            break 'ticks;
-        }
-        // Gather commands: in lockstep until the answer to tick k arrives.
-        if let Some(input) = cmd_in.as_mut() {
-            if lockstep {
-                let limit = if answered_first {
-                    answer_timeout
-                } else {
-                    Duration::from_secs_f64(p.startup_timeout_s)
-                };
-                let deadline = tokio::time::Instant::now() + limit;
-                let mut reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
-                loop {
-                    tokio::select! {
-                        _ = stop.wait() => break 'ticks,
-                        m = input.recv() => match m {
-                            Some(c) => {
-                                let s = c.header.stamp_ns;
-                                if cmd.stamp_ns.is_none_or(|old| s >= old) {
-                                    cmd = Command { v: c.linear[0], omega: c.angular[2], stamp_ns: Some(s) };
-                                }
-                                if s >= t {
-                                    answered_first = true;
-                                    break;
-                                }
-                            }
-                            None => break 'ticks,
-                        },
-                        _ = tokio::time::sleep_until(deadline) => {
-                            anyhow::ensure!(answered_first, "no cmd_vel answered the first tick within {} s", p.startup_timeout_s);
-                            missed += 1;
-                            break;
-                        }
-                        _ = tokio::time::sleep_until(reoffer), if !answered_first => {
-                            // Nobody listened yet: offer tick 0 again.
-                            odom_out.publish(&mut odom).await?;
-                            truth_out.publish(&mut truth).await?;
-                            reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
-                        }
-                    }
-                }
-            } else {
-                while let Some(c) = input.try_recv() {
-                    cmd = Command {
-                        v: c.linear[0],
-                        omega: c.angular[2],
-                        stamp_ns: Some(t),
-                    };
-                }
-            }
-        }
-        if !lockstep {
-            next_wall += Duration::from_secs_f64(p.dt_s / p.speed);
-            tokio::select! {
-                _ = stop.wait() => break 'ticks,
-                _ = tokio::time::sleep_until(next_wall.into()) => {}
-            }
-        } else if stop.is_set() {
-            break;
-        }
-        // Step to tick k+1.
-        let (v, w) = cmd.effective(t, cmd_timeout_ns, &mut timed_out);
-        let before = base.truth;
-        base.step(v, w, p.dt_s, &world, &mut rng);
-        distance += (base.truth.x - before.x).hypot(base.truth.y - before.y);
-        k += 1;
     }
-    for w in [truth_tum.as_mut(), odom_tum.as_mut()]
-        .into_iter()
-        .flatten()
-    {
-        w.flush()?;
-    }
-    let sim = (k * dt_ns) as f64 * 1e-9;
+    let k = core.counters.ticks;
+    let sim = core.t_ns() as f64 * 1e-9;
     let wall = started.elapsed().as_secs_f64();
-    let o = start.compose(&base.odom);
+    let base = &core.base;
+    let o = core.start.compose(&base.odom);
     let summary = Summary {
         ticks: k,
         sim_time_s: sim,
         wall_time_s: wall,
         realtime_factor: if wall > 0.0 { sim / wall } else { 0.0 },
         contacts: base.contacts,
-        missed_answers: missed,
-        timed_out_commands: timed_out,
-        distance_m: distance,
+        missed_answers: core.counters.missed_answers,
+        timed_out_commands: core.counters.timed_out_commands,
+        distance_m: core.counters.distance_m,
         truth: base.truth.to_array(),
         odom_in_world: o.to_array(),
         odom_error_m: (o.x - base.truth.x).hypot(o.y - base.truth.y),
@@ -375,48 +284,4 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         node.write_summary(path, &summary)?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
-    use rand::SeedableRng;
-
-    #[test]
-    fn the_base_stops_within_one_timeout_after_commands_stop() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut base = BaseSim::new(Burger::default(), Pose2::default(), SlipNoise::default());
-        let world = World::default();
-        let dt_ns = 20_000_000u64;
-        let timeout_ns = 500_000_000u64;
-        let mut cmd = Command::default();
-        let mut timed_out = 0;
-        // Commands at 10 Hz until 2 s, then none.
-        let mut stopped_at = None;
-        for k in 0..200u64 {
-            let t = k * dt_ns;
-            if t < 2_000_000_000 && k.is_multiple_of(5) {
-                cmd = Command {
-                    v: 0.2,
-                    omega: 0.5,
-                    stamp_ns: Some(t),
-                };
-            }
-            let (v, w) = cmd.effective(t, timeout_ns, &mut timed_out);
-            base.step(v, w, 0.02, &world, &mut rng);
-            if t > 2_000_000_000 && base.v == 0.0 && base.omega == 0.0 && stopped_at.is_none() {
-                stopped_at = Some(t);
-            }
-        }
-        // The last command was at 1.9 s: dropped after 2.4 s, then braking at the acceleration
-        // limits (0.2 m/s at 2.5 m/s², 0.5 rad/s at 3.2 rad/s²) takes 0.16 s more.
-        let stop = stopped_at.expect("stopped") as f64 * 1e-9;
-        assert!(
-            stop <= 1.9 + 0.5 + 0.16 + 0.04 + 1e-9,
-            "stopped at {stop} s"
-        );
-        assert!(stop > 2.4, "not before the timeout: {stop}");
-        assert_eq!(timed_out, 1);
-    }
 }

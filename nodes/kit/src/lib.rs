@@ -3,14 +3,17 @@
 //!
 //! A node kind is a [`KindSpec`]: its ports with their schemas (so `beamflow check` can verify
 //! the wiring before anything starts), a parameter check, and an async `run` that takes a
-//! [`Node`]. The node's logic lives in a pure `step` of its own crate; `run` only opens ports and
-//! moves samples between them and `step`.
+//! [`Node`]. The node's logic is a [`Step`] of its own crate — inputs in, outputs out, time passed
+//! in, no network, no wall clock — and `run` hands it to the kit's [`Driver`], which wires the
+//! ports, fires its timers from the kit's [`Clock`] and turns its failure into the node's. Its
+//! tests drive the same core with a [`Harness`] on a [`MockClock`].
 //!
 //! Only this crate (and the launcher) talk to Zenoh directly; `messages` and `robots` know
 //! nothing of it.
 
 #![warn(missing_docs)]
 
+mod clock;
 mod env;
 mod inline;
 mod node;
@@ -19,7 +22,9 @@ mod ports;
 mod session;
 mod shutdown;
 mod spec;
+mod step;
 
+pub use clock::{Clock, MockClock, WallClock};
 pub use env::{NodeEnv, env_vars};
 pub use node::{ClockOut, Node, init_tracing, run_group, run_node};
 pub use params::{ParamError, parse_params};
@@ -27,6 +32,7 @@ pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
+pub use step::{Driver, Harness, Offer, OfferDue, Outbox, Step};
 
 /// How a plant paces its ticks (design, "Time"): the plant of each system is its clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]

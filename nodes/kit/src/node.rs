@@ -7,6 +7,7 @@ use anyhow::{Context, bail};
 use beamflow_messages::{Header, MEDIA_TYPE, Message, NodeStats, encode};
 use serde::de::DeserializeOwned;
 
+use crate::clock::{Clock, WallClock};
 use crate::ports::{CallbackInput, Checker, Input, Output, PortCounters};
 use crate::{KindSpec, NodeEnv, Shutdown, open_session, parse_params};
 
@@ -27,7 +28,8 @@ pub struct Node {
     ports: Arc<Mutex<Vec<Arc<PortCounters>>>>,
     /// One liveliness token per wired input, alive as long as the node: "subscribed to it".
     tokens: Arc<Mutex<Vec<zenoh::liveliness::LivelinessToken>>>,
-    started: Instant,
+    /// The kit's clock for this node's timeouts, started when the node was.
+    clock: WallClock,
 }
 
 impl Node {
@@ -41,7 +43,7 @@ impl Node {
             shutdown: Shutdown::new(),
             ports: Arc::default(),
             tokens: Arc::default(),
-            started: Instant::now(),
+            clock: WallClock::new(),
         })
     }
 
@@ -63,6 +65,12 @@ impl Node {
     /// The stop flag.
     pub fn shutdown(&self) -> &Shutdown {
         &self.shutdown
+    }
+
+    /// The clock this node's timeouts read (monotonic, from the node's start). A core gets
+    /// its readings from the [`crate::Driver`], never from the wall itself.
+    pub fn clock(&self) -> WallClock {
+        self.clock
     }
 
     /// The node's parameters as its typed struct; an error names the node and the field.
@@ -348,7 +356,7 @@ impl Node {
             Err(_) => Vec::new(),
         };
         NodeStats {
-            header: Header::new(self.started.elapsed().as_nanos() as u64, ""),
+            header: Header::new(self.clock.now().as_nanos() as u64, ""),
             node: self.env.id.clone(),
             kind: self.spec.kind.to_owned(),
             ports,
@@ -430,7 +438,7 @@ pub fn run_group(members: Vec<(&'static KindSpec, NodeEnv)>) -> anyhow::Result<(
                 shutdown: Shutdown::new(),
                 ports: Arc::default(),
                 tokens: Arc::default(),
-                started: Instant::now(),
+                clock: WallClock::new(),
             };
             let (from, to) = (process.clone(), node.shutdown.clone());
             tokio::spawn(async move {

@@ -1,0 +1,254 @@
+//! The node's core ([`beamflow_kit::Step`]): each state joined with the setpoint it needs,
+//! then answered with the PID's effort.
+//!
+//! In lockstep, state k is answered with the setpoint of tick k−1 (one tick of pipeline,
+//! deterministic), whichever of the two arrives last; a setpoint answering a state the PID
+//! has not seen yet waits for that state. If the setpoint does not come within `wait` of the
+//! state (kit-clock time: the tracker died or froze), the state is answered with the newest
+//! setpoint there is, which the PID treats as stale once it is `setpoint_timeout_s` old in
+//! simulated time. Out of lockstep every state is answered at once.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use beamflow_kit::{Outbox, Step};
+use beamflow_messages::{JointEffort, JointSetpoint, JointState};
+
+use crate::pid::JointPid;
+
+/// An input of the PID node.
+#[derive(Debug, Clone)]
+pub enum PidIn {
+    /// The measured joint state (the clock).
+    State(JointState),
+    /// The desired joint positions and velocities.
+    Setpoint(JointSetpoint),
+}
+
+/// The join and the controller.
+pub struct PidJoin {
+    /// The controller.
+    pub pid: JointPid,
+    lockstep: bool,
+    wait: Duration,
+    latest: Option<JointSetpoint>,
+    /// Setpoints that came before the state preceding them, oldest first.
+    early: VecDeque<JointSetpoint>,
+    /// A state waiting for the setpoint of the previous tick, and when it came.
+    pending: Option<(JointState, Duration)>,
+    last_state_stamp: Option<u64>,
+    step_ns: u64,
+    /// States answered after waiting `wait` for their setpoint in vain.
+    pub waits_timed_out: u64,
+}
+
+impl PidJoin {
+    /// A join around `pid`; `lockstep` as the parameter, `wait` as `lockstep_wait_ms`.
+    pub fn new(pid: JointPid, lockstep: bool, wait: Duration) -> Self {
+        Self {
+            pid,
+            lockstep,
+            wait,
+            latest: None,
+            early: VecDeque::new(),
+            pending: None,
+            last_state_stamp: None,
+            step_ns: 1_000_000,
+            waits_timed_out: 0,
+        }
+    }
+
+    fn on_state(&mut self, now: Duration, state: JointState, out: &mut Outbox<JointEffort>) {
+        let t = state.header.stamp_ns;
+        while let Some(e) = self.early.pop_front_if(|e| e.header.stamp_ns < t) {
+            self.latest = Some(e);
+        }
+        if let Some(l) = self.last_state_stamp
+            && t > l
+        {
+            self.step_ns = t - l;
+        }
+        self.last_state_stamp = Some(t);
+        // Lockstep: the setpoint answering the previous tick must be in before this one is
+        // answered (once the tracker runs at all).
+        if self.lockstep && self.waits_for_setpoint(t) {
+            self.pending = Some((state, now));
+        } else {
+            self.pending = None;
+            self.answer(&state, out);
+        }
+    }
+
+    fn on_setpoint(&mut self, setpoint: JointSetpoint, out: &mut Outbox<JointEffort>) {
+        if self
+            .last_state_stamp
+            .is_some_and(|t| setpoint.header.stamp_ns >= t && self.latest.is_some())
+        {
+            self.early.push_back(setpoint);
+            return;
+        }
+        self.latest = Some(setpoint);
+        if let Some((state, _)) = &self.pending
+            && !self.waits_for_setpoint(state.header.stamp_ns)
+            && let Some((state, _)) = self.pending.take()
+        {
+            self.answer(&state, out);
+        }
+    }
+
+    fn waits_for_setpoint(&self, t: u64) -> bool {
+        self.latest
+            .as_ref()
+            .is_some_and(|s| s.header.stamp_ns + self.step_ns < t)
+    }
+
+    fn answer(&mut self, state: &JointState, out: &mut Outbox<JointEffort>) {
+        if let Some((effort, _)) = self.pid.step(state, self.latest.as_ref()) {
+            out.emit(effort);
+        }
+    }
+}
+
+impl Step for PidJoin {
+    type In = PidIn;
+    type Out = JointEffort;
+
+    fn on_input(&mut self, now: Duration, input: PidIn, out: &mut Outbox<JointEffort>) {
+        match input {
+            PidIn::State(s) => self.on_state(now, s, out),
+            PidIn::Setpoint(s) => self.on_setpoint(s, out),
+        }
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        self.pending.as_ref().map(|(_, at)| *at + self.wait)
+    }
+
+    /// The setpoint did not come in time: the state is answered with the newest one.
+    fn on_timer(&mut self, now: Duration, out: &mut Outbox<JointEffort>) {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|(_, at)| now >= *at + self.wait)
+            && let Some((state, _)) = self.pending.take()
+        {
+            self.waits_timed_out += 1;
+            self.answer(&state, out);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+    use beamflow_messages::Header;
+    use beamflow_robots::arm::load_model;
+
+    const MS: Duration = Duration::from_millis(1);
+    const TICK: u64 = 1_000_000;
+    const Q: [f64; 6] = [0.0, 0.5, -0.8, 0.0, 1.3, 0.0];
+
+    fn join(lockstep: bool) -> Harness<PidJoin> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/lbr-iiwa-report.yaml");
+        let model = load_model(&path).expect("model");
+        let params = crate::Params::parse(&serde_json::json!({"model": "m"})).expect("params");
+        let pid = JointPid::new(model, &params).expect("pid");
+        Harness::new(PidJoin::new(pid, lockstep, 100 * MS))
+    }
+
+    fn state(k: u64) -> PidIn {
+        PidIn::State(JointState {
+            header: Header::new(k * TICK, "world"),
+            position: Q.to_vec(),
+            velocity: vec![0.0; 6],
+            effort: vec![0.0; 6],
+        })
+    }
+
+    /// A setpoint answering state k, `dq` rad from Q on joint 0.
+    fn setpoint(k: u64, dq: f64) -> PidIn {
+        let mut position = Q.to_vec();
+        position[0] += dq;
+        PidIn::Setpoint(JointSetpoint {
+            header: Header::new(k * TICK, "world"),
+            position,
+            velocity: vec![0.0; 6],
+        })
+    }
+
+    fn stamps(e: &[JointEffort]) -> Vec<u64> {
+        e.iter().map(|e| e.header.stamp_ns / TICK).collect()
+    }
+
+    #[test]
+    fn each_state_is_answered_with_the_setpoint_of_the_tick_before_whatever_comes_first() {
+        let mut h = join(true);
+        // Tick 0 has no setpoint yet: answered at once (holding where the arm is).
+        assert_eq!(stamps(&h.input(state(0))), [0]);
+        assert!(h.input(setpoint(0, 0.001)).is_empty());
+        // State 1 needs setpoint 0, which is in: answered at once.
+        let e1 = h.input(state(1));
+        assert_eq!(stamps(&e1), [1]);
+        // State 2 comes before setpoint 1: it waits, and setpoint 1 releases it.
+        assert!(h.input(state(2)).is_empty(), "waits for setpoint 1");
+        let e2 = h.input(setpoint(1, 0.002));
+        assert_eq!(stamps(&e2), [2]);
+        // The tracker ran ahead: setpoint 2 before state 2's successor... and setpoint 3 even
+        // before state 3: it waits for state 3 and is not used for it.
+        assert!(h.input(setpoint(2, 0.003)).is_empty());
+        assert!(h.input(setpoint(3, 0.004)).is_empty());
+        let e3 = h.input(state(3));
+        assert_eq!(stamps(&e3), [3]);
+        let e4 = h.input(state(4));
+        assert_eq!(stamps(&e4), [4]);
+        // The torque on joint 0 grows with the setpoint used: 1 mrad steps: 2 for state 2 (setpoint 1),
+        // 3 for state 3 (setpoint 2), 4 for state 4 (setpoint 3).
+        assert!(e2[0].effort[0] < e3[0].effort[0] && e3[0].effort[0] < e4[0].effort[0]);
+        assert_eq!(h.core.waits_timed_out, 0);
+        assert!(
+            h.advance(Duration::from_secs(1)).is_empty(),
+            "nothing was pending"
+        );
+    }
+
+    #[test]
+    fn a_state_whose_setpoint_never_comes_is_answered_after_the_wait_and_not_before() {
+        let mut h = join(true);
+        h.input(state(0));
+        h.input(setpoint(0, 0.001));
+        h.input(state(1));
+        assert!(h.input(state(2)).is_empty());
+        assert!(h.advance(99 * MS).is_empty(), "still inside the wait");
+        let e = h.advance(MS);
+        assert_eq!(stamps(&e), [2], "answered with setpoint 0, the newest");
+        assert_eq!(h.core.waits_timed_out, 1);
+        // A setpoint for it arriving late changes nothing.
+        assert!(h.input(setpoint(1, 0.002)).is_empty());
+    }
+
+    #[test]
+    fn out_of_lockstep_every_state_is_answered_at_once() {
+        let mut h = join(false);
+        h.input(state(0));
+        h.input(setpoint(0, 0.001));
+        for k in 1..5 {
+            assert_eq!(stamps(&h.input(state(k))), [k]);
+        }
+        assert_eq!(h.core.next_timer(), None);
+    }
+
+    #[test]
+    fn an_invalid_state_gets_no_answer() {
+        let mut h = join(true);
+        let bad = PidIn::State(JointState {
+            header: Header::new(0, "world"),
+            position: vec![0.0; 3],
+            velocity: vec![0.0; 3],
+            effort: vec![],
+        });
+        assert!(h.input(bad).is_empty());
+        assert!(h.advance(Duration::from_secs(1)).is_empty());
+    }
+}
