@@ -16,16 +16,19 @@
 //! Without an `odom` input it maps from the scans alone (the odometry increment is taken as
 //! zero; matching does the rest).
 
-use std::collections::VecDeque;
 use std::io::Write;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Pose2D};
-use beamflow_robots::base::{Pose2, tum_line, wrap};
+use beamflow_messages::{LaserScan, Message, OccupancyGrid, Odometry, Pose2D};
+use beamflow_robots::base::Pose2;
 use beamflow_robots::mapfile::save_map;
 use serde::Deserialize;
 
-use beamflow_slam::{Mapper, MapperConfig, grid_message, map_grid, scan_in};
+use beamflow_slam::{Mapper, MapperConfig, map_grid};
+
+mod core;
+
+pub use core::{MapperCore, MapperIn, MapperOut, OdomBuffer, PairingCounts, known_cells};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -132,57 +135,6 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-/// Odometry poses by stamp, for pairing each scan with the odometry at its time.
-#[derive(Debug, Default)]
-pub struct OdomBuffer {
-    samples: VecDeque<(u64, Pose2)>,
-}
-
-impl OdomBuffer {
-    /// Adds a sample (out-of-order ones are dropped).
-    pub fn push(&mut self, stamp_ns: u64, pose: Pose2) {
-        if self.samples.back().is_some_and(|(t, _)| *t >= stamp_ns) {
-            return;
-        }
-        self.samples.push_back((stamp_ns, pose));
-        while self.samples.len() > 4096 {
-            self.samples.pop_front();
-        }
-    }
-
-    /// The pose at `t` if the buffer covers it (linear interpolation; yaw along the short way).
-    pub fn at(&self, t: u64) -> Option<Pose2> {
-        let last = self.samples.back()?;
-        if last.0 < t {
-            return None;
-        }
-        let i = self.samples.partition_point(|(s, _)| *s < t);
-        let (t1, p1) = self.samples[i];
-        if t1 == t || i == 0 {
-            return Some(p1);
-        }
-        let (t0, p0) = self.samples[i - 1];
-        let f = (t - t0) as f64 / (t1 - t0) as f64;
-        Some(Pose2::new(
-            p0.x + f * (p1.x - p0.x),
-            p0.y + f * (p1.y - p0.y),
-            wrap(p0.theta + f * wrap(p1.theta - p0.theta)),
-        ))
-    }
-
-    /// The newest pose.
-    pub fn latest(&self) -> Option<Pose2> {
-        self.samples.back().map(|s| s.1)
-    }
-
-    /// Drops samples older than `t` except the one just before it.
-    pub fn trim(&mut self, t: u64) {
-        while self.samples.len() > 2 && self.samples[1].0 < t {
-            self.samples.pop_front();
-        }
-    }
-}
-
 #[derive(Debug, serde::Serialize)]
 struct Summary {
     counts: beamflow_slam::MapperCounts,
@@ -200,15 +152,9 @@ struct Summary {
     first_map_known_cells: Option<usize>,
 }
 
-fn known_cells(mapper: &Mapper) -> usize {
-    mapper.map().cells.iter().filter(|c| !c.is_nan()).count()
-}
-
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut mapper = Mapper::new(p.mapper, Pose2::from_array(p.initial_pose));
-    let mut scans = node.input::<LaserScan>("scan").await?;
-    let mut odom_in = node.input_opt::<Odometry>("odom").await?;
+    let mapper = Mapper::new(p.mapper, Pose2::from_array(p.initial_pose));
     let mut map_out = node.output::<OccupancyGrid>("map").await?;
     let mut pose_out = node.output::<Pose2D>("pose").await?;
     let save_key = format!("{}/{}/save", node.env().namespace, node.id());
@@ -217,7 +163,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .declare_queryable(save_key.clone())
         .await
         .map_err(|e| anyhow::anyhow!("declaring the queryable {save_key}: {e}"))?;
-    let mut trajectory = match &p.trajectory_path {
+    let trajectory = match &p.trajectory_path {
         Some(path) => {
             let path = node.env().resolve_path(path);
             if let Some(dir) = path.parent() {
@@ -236,106 +182,67 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         let yaml = save_map(&map_grid(mapper), &stem)?;
         Ok(yaml.display().to_string())
     };
-    let mut odom = OdomBuffer::default();
-    let mut pending: VecDeque<(LaserScan, std::time::Instant)> = VecDeque::new();
-    let mut last_map_ns: Option<u64> = None;
-    let mut changed = false;
-    // The stamp of the last scan processed (`None` before the first).
-    let mut last_stamp: Option<u64> = None;
-    let mut no_odom = 0u64;
-    let mut out_of_order = 0u64;
-    let mut first_map_known = None;
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
-    let stop = node.shutdown().clone();
-    let has_odom = odom_in.is_some();
-    loop {
-        tokio::select! {
-            _ = stop.wait() => break,
-            Some(s) = scans.recv() => pending.push_back((s, std::time::Instant::now())),
-            Some(o) = async { match odom_in.as_mut() { Some(i) => i.recv().await, None => std::future::pending().await } } => {
-                odom.push(o.header.stamp_ns, Pose2::new(o.x, o.y, o.theta));
-            }
-            Ok(q) = queryable.recv_async() => {
-                let stem = q.payload().and_then(|b| String::from_utf8(b.to_bytes().to_vec()).ok())
-                    .filter(|s| !s.trim().is_empty())
-                    .map(|s| node.env().resolve_path(s.trim()))
-                    .or_else(|| default_stem.clone());
-                let reply = save(&mapper, stem);
-                match reply {
-                    Ok(path) => {
-                        tracing::info!("map saved on request: {path}");
-                        let _ = q.reply(save_key.clone(), path).await;
-                    }
-                    Err(e) => { let _ = q.reply_err(e.to_string()).await; }
+    let period = std::time::Duration::from_secs_f64(p.map_period_s);
+    let has_odom = node.env().inputs.contains_key("odom");
+    let core = MapperCore::new(mapper, has_odom, wait, period);
+    let trajectory = std::sync::Arc::new(std::sync::Mutex::new(trajectory));
+    let tum = trajectory.clone();
+    let mut driver = node.driver(core, move |o| {
+        match o {
+            MapperOut::Pose(mut m) => pose_out.publish_now(&mut m)?,
+            MapperOut::Map(mut m) => map_out.publish_now(&mut m)?,
+            MapperOut::Tum(line) => {
+                if let Ok(mut guard) = tum.lock()
+                    && let Some(w) = guard.as_mut()
+                {
+                    writeln!(w, "{line}")?;
                 }
-            }
-            _ = tokio::time::sleep(wait) => {}
-        }
-        // Process every scan whose odometry has arrived (or waited too long).
-        while let Some((scan, since)) = pending.front() {
-            let t = scan.header.stamp_ns;
-            let o = if !has_odom {
-                Some(Pose2::default())
-            } else {
-                match odom.at(t) {
-                    Some(o) => Some(o),
-                    None if since.elapsed() >= wait => {
-                        no_odom += 1;
-                        odom.latest().or(Some(Pose2::default()))
-                    }
-                    None => None,
-                }
-            };
-            let Some(o) = o else { break };
-            let Some((scan, _)) = pending.pop_front() else {
-                break;
-            };
-            if let Some(last) = last_stamp.filter(|&last| t <= last) {
-                out_of_order += 1;
-                tracing::debug!("scan at {t} ns dropped: not after {last} ns");
-                continue;
-            }
-            last_stamp = Some(t);
-            let out = mapper.on_scan(&scan_in(&scan), o);
-            odom.trim(t);
-            let mut pose = Pose2D {
-                header: Header::new(t, "map"),
-                x: out.pose.x,
-                y: out.pose.y,
-                theta: out.pose.theta,
-            };
-            pose_out.publish(&mut pose).await?;
-            if let Some(w) = trajectory.as_mut() {
-                writeln!(w, "{}", tum_line(t as f64 * 1e-9, &out.pose))?;
-            }
-            changed |= out.integrated;
-            // Every map_period_s while the map changes; an unchanged map only every
-            // 10 × map_period_s (for subscribers that joined late), not every period.
-            let period = (p.map_period_s * 1e9) as u64;
-            let due = match last_map_ns {
-                None => true,
-                Some(m) => (changed && t >= m + period) || t >= m + 10 * period,
-            };
-            if due {
-                if last_map_ns.is_none() {
-                    first_map_known = Some(known_cells(&mapper));
-                }
-                map_out.publish(&mut grid_message(&mapper, t)).await?;
-                last_map_ns = Some(t);
-                changed = false;
             }
         }
-    }
-    // Every processed scan went through `on_scan`: a stamp here means the map has scans.
-    if let Some(t) = last_stamp {
-        map_out.publish(&mut grid_message(&mapper, t)).await?;
-    }
-    if let Some(w) = trajectory.as_mut() {
+        Ok(())
+    });
+    driver.input("scan", MapperIn::Scan).await?;
+    driver.input_opt("odom", MapperIn::Odom).await?;
+    // Save requests: the map as it stands between two scans.
+    let handle = driver.handle();
+    let saver_stem = default_stem.clone();
+    let saver_env = node.env().clone();
+    let saver_key = save_key.clone();
+    let saver = tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let stem = q
+                .payload()
+                .and_then(|b| String::from_utf8(b.to_bytes().to_vec()).ok())
+                .filter(|s| !s.trim().is_empty())
+                .map(|s| saver_env.resolve_path(s.trim()))
+                .or_else(|| saver_stem.clone());
+            let reply = handle
+                .with(|c| save(&c.mapper, stem))
+                .unwrap_or_else(|| Err(anyhow::anyhow!("the mapper has stopped")));
+            match reply {
+                Ok(path) => {
+                    tracing::info!("map saved on request: {path}");
+                    let _ = q.reply(saver_key.clone(), path).await;
+                }
+                Err(e) => {
+                    let _ = q.reply_err(e.to_string()).await;
+                }
+            }
+        }
+    });
+    let core = driver.run().await;
+    saver.abort();
+    let core = core?;
+    if let Ok(mut guard) = trajectory.lock()
+        && let Some(w) = guard.as_mut()
+    {
         w.flush()?;
     }
+    let mapper = &core.mapper;
     let saved = match &default_stem {
         Some(stem) if mapper.counts.scans > 0 => {
-            let path = save(&mapper, Some(stem.clone()))?;
+            let path = save(mapper, Some(stem.clone()))?;
             println!("grid-mapper: map saved to {path}");
             Some(path)
         }
@@ -343,15 +250,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     };
     let summary = Summary {
         counts: mapper.counts,
-        scans_without_odometry: no_odom,
-        scans_out_of_order: out_of_order,
-        maps_published: map_out.counters().published(),
+        scans_without_odometry: core.counts.scans_without_odometry,
+        scans_out_of_order: core.counts.scans_out_of_order,
+        maps_published: core.counts.maps,
         saved,
         width: mapper.map().width,
         height: mapper.map().height,
         resolution_m: mapper.map().resolution,
-        known_cells: known_cells(&mapper),
-        first_map_known_cells: first_map_known,
+        known_cells: known_cells(mapper),
+        first_map_known_cells: core.first_map_known_cells,
     };
     println!(
         "grid-mapper summary: {}",

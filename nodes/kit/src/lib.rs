@@ -32,7 +32,7 @@ pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
-pub use step::{Driver, Harness, Offer, OfferDue, Outbox, Step};
+pub use step::{CoreHandle, Driver, Harness, Offer, OfferDue, Outbox, Step};
 
 /// How a plant paces its ticks (design, "Time"): the plant of each system is its clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]

@@ -47,6 +47,12 @@ pub trait Step: Send + 'static {
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<Self::Out>) {
         let _ = (now, out);
     }
+
+    /// The node is stopping (its stop flag was set): its last outputs, routed before the
+    /// driver returns (a mapper's final map).
+    fn stop(&mut self, now: Duration, out: &mut Outbox<Self::Out>) {
+        let _ = (now, out);
+    }
 }
 
 /// What a core's call produced: outputs in order, and whether the node is to stop.
@@ -155,7 +161,9 @@ type Route<O> = Box<dyn FnMut(O) -> anyhow::Result<()> + Send>;
 
 /// A core and its routing, behind the driver's lock.
 struct Driven<S: Step> {
-    core: S,
+    /// The core; taken out when the driver returns (a callback still in flight then finds
+    /// nothing to call).
+    core: Option<S>,
     route: Route<S::Out>,
     clock: Arc<dyn Clock>,
     outbox: Outbox<S::Out>,
@@ -173,8 +181,11 @@ impl<S: Step> Driven<S> {
         if self.failed.is_some() || self.finished {
             return;
         }
+        let Some(core) = self.core.as_mut() else {
+            return;
+        };
         let now = self.clock.now();
-        f(&mut self.core, now, &mut self.outbox);
+        f(core, now, &mut self.outbox);
         for o in self.outbox.take() {
             if let Err(e) = (self.route)(o) {
                 self.failed.get_or_insert(format!("{e:#}"));
@@ -184,7 +195,7 @@ impl<S: Step> Driven<S> {
             self.failed.get_or_insert(why);
         }
         self.finished |= self.outbox.finished;
-        self.timer = self.core.next_timer();
+        self.timer = self.core.as_ref().and_then(|c| c.next_timer());
         // A later timer needs no wake-up (the task wakes at the earlier one and sleeps on):
         // the hot path of a lockstep loop, whose timeout moves every tick, stays free of it.
         let earlier = self
@@ -219,7 +230,7 @@ impl Node {
         Driver {
             node: self.clone(),
             driven: Arc::new(Mutex::new(Driven {
-                core,
+                core: Some(core),
                 route: Box::new(route),
                 clock: clock.clone(),
                 outbox: Outbox::default(),
@@ -277,6 +288,7 @@ impl<S: Step> Driver<S> {
     pub async fn run(self) -> anyhow::Result<S> {
         let stop = self.node.shutdown().clone();
         self.lock()?.call(|core, now, out| core.start(now, out));
+        let mut stopped = false;
         loop {
             let timer = {
                 let mut d = self.lock()?;
@@ -294,7 +306,10 @@ impl<S: Step> Driver<S> {
                 None => Duration::from_secs(3600),
             };
             tokio::select! {
-                _ = stop.wait() => break,
+                _ = stop.wait() => {
+                    stopped = true;
+                    break;
+                }
                 _ = self.wake.notified() => {}
                 _ = tokio::time::sleep(sleep), if !sleep.is_zero() => {}
                 _ = std::future::ready(()), if sleep.is_zero() => {}
@@ -304,19 +319,53 @@ impl<S: Step> Driver<S> {
                 d.call(|core, now, out| core.on_timer(now, out));
             }
         }
+        if stopped {
+            let mut d = self.lock()?;
+            d.call(|core, now, out| core.stop(now, out));
+            if let Some(why) = &d.failed {
+                anyhow::bail!("node `{}`: {why}", self.node.id());
+            }
+        }
+        let core = self.lock()?.core.take();
         drop(self.inputs);
-        let driven = Arc::try_unwrap(self.driven)
-            .map_err(|_| anyhow::anyhow!("the core is still shared after its inputs closed"))?;
-        let d = driven
-            .into_inner()
-            .map_err(|_| anyhow::anyhow!("the core was poisoned by a panic"))?;
-        Ok(d.core)
+        core.ok_or_else(|| anyhow::anyhow!("node `{}`: the core was taken twice", self.node.id()))
+    }
+
+    /// A handle on the core for the node's other tasks (a queryable that saves a map): it
+    /// does not keep the core alive once [`Driver::run`] has returned.
+    pub fn handle(&self) -> CoreHandle<S> {
+        CoreHandle {
+            driven: Arc::downgrade(&self.driven),
+        }
     }
 
     fn lock(&self) -> anyhow::Result<std::sync::MutexGuard<'_, Driven<S>>> {
         self.driven
             .lock()
             .map_err(|_| anyhow::anyhow!("node `{}`: poisoned by a panic", self.node.id()))
+    }
+}
+
+/// Access to a driven core from outside its ports (see [`Driver::handle`]).
+pub struct CoreHandle<S: Step> {
+    driven: std::sync::Weak<Mutex<Driven<S>>>,
+}
+
+impl<S: Step> Clone for CoreHandle<S> {
+    fn clone(&self) -> Self {
+        Self {
+            driven: self.driven.clone(),
+        }
+    }
+}
+
+impl<S: Step> CoreHandle<S> {
+    /// Runs `f` on the core, between its calls; `None` once the driver has returned (or a
+    /// panic poisoned the core).
+    pub fn with<R>(&self, f: impl FnOnce(&S) -> R) -> Option<R> {
+        let driven = self.driven.upgrade()?;
+        let d = driven.lock().ok()?;
+        d.core.as_ref().map(f)
     }
 }
 
@@ -368,6 +417,11 @@ impl<S: Step> Harness<S> {
     /// [`Step::start`]; what it emitted.
     pub fn start(&mut self) -> Vec<S::Out> {
         self.call(|core, now, out| core.start(now, out))
+    }
+
+    /// [`Step::stop`]; what it emitted.
+    pub fn stop(&mut self) -> Vec<S::Out> {
+        self.call(|core, now, out| core.stop(now, out))
     }
 
     /// One input now; what it emitted.

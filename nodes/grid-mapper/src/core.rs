@@ -1,0 +1,385 @@
+//! The mapper's core ([`beamflow_kit::Step`]): scans paired with the odometry at their
+//! stamps, mapped in stamp order, and the map's schedule.
+//!
+//! - A scan waits for the odometry that covers its stamp (interpolated), at most `odom_wait`
+//!   of kit-clock time; then it is mapped with the newest odometry there is, and counted.
+//!   Without an odometry input the increment is taken as zero.
+//! - A scan stamped at or before one already mapped (out of order, or offered again) is
+//!   dropped, and counted.
+//! - The map goes out with the first scan, then every `map_period` of simulated time while
+//!   it changes, every 10 periods when it does not, and once more when the node stops.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use beamflow_kit::{Outbox, Step};
+use beamflow_messages::{Header, LaserScan, OccupancyGrid, Odometry, Pose2D};
+use beamflow_robots::base::{Pose2, tum_line, wrap};
+use beamflow_slam::{Mapper, grid_message, scan_in};
+
+/// An input of the mapper.
+#[derive(Debug, Clone)]
+pub enum MapperIn {
+    /// A lidar scan.
+    Scan(LaserScan),
+    /// Wheel odometry.
+    Odom(Odometry),
+}
+
+/// An output of the mapper.
+#[derive(Debug, Clone)]
+pub enum MapperOut {
+    /// The estimated base pose of a scan, frame `map`.
+    Pose(Pose2D),
+    /// The map.
+    Map(OccupancyGrid),
+    /// A line of the estimated trajectory's TUM file.
+    Tum(String),
+}
+
+/// Counters of the pairing.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PairingCounts {
+    /// Scans mapped with the newest odometry after waiting `odom_wait` for theirs.
+    pub scans_without_odometry: u64,
+    /// Scans dropped for a stamp at or before one already mapped.
+    pub scans_out_of_order: u64,
+    /// Maps sent.
+    pub maps: u64,
+}
+
+/// The mapper, its odometry buffer and its schedule.
+pub struct MapperCore {
+    /// The SLAM mapper.
+    pub mapper: Mapper,
+    has_odom: bool,
+    odom_wait: Duration,
+    map_period_ns: u64,
+    odom: OdomBuffer,
+    pending: VecDeque<(LaserScan, Duration)>,
+    last_map_ns: Option<u64>,
+    changed: bool,
+    last_stamp: Option<u64>,
+    /// Known cells of the first map sent.
+    pub first_map_known_cells: Option<usize>,
+    /// Counters.
+    pub counts: PairingCounts,
+}
+
+/// Cells of the map that are known (free or occupied).
+pub fn known_cells(mapper: &Mapper) -> usize {
+    mapper.map().cells.iter().filter(|c| !c.is_nan()).count()
+}
+
+impl MapperCore {
+    /// A core around `mapper`; `has_odom` when the odometry input is wired.
+    pub fn new(mapper: Mapper, has_odom: bool, odom_wait: Duration, map_period: Duration) -> Self {
+        Self {
+            mapper,
+            has_odom,
+            odom_wait,
+            map_period_ns: map_period.as_nanos().min(u128::from(u64::MAX)) as u64,
+            odom: OdomBuffer::default(),
+            pending: VecDeque::new(),
+            last_map_ns: None,
+            changed: false,
+            last_stamp: None,
+            first_map_known_cells: None,
+            counts: PairingCounts::default(),
+        }
+    }
+
+    /// The stamp of the last scan mapped.
+    pub fn last_stamp(&self) -> Option<u64> {
+        self.last_stamp
+    }
+
+    /// Maps every pending scan whose odometry is in (or has waited long enough).
+    fn drain(&mut self, now: Duration, out: &mut Outbox<MapperOut>) {
+        while let Some((scan, since)) = self.pending.front() {
+            let t = scan.header.stamp_ns;
+            let o = if !self.has_odom {
+                Pose2::default()
+            } else {
+                match self.odom.at(t) {
+                    Some(o) => o,
+                    None if now >= *since + self.odom_wait => {
+                        self.counts.scans_without_odometry += 1;
+                        self.odom.latest().unwrap_or_default()
+                    }
+                    None => break,
+                }
+            };
+            let Some((scan, _)) = self.pending.pop_front() else {
+                break;
+            };
+            if let Some(last) = self.last_stamp.filter(|&last| t <= last) {
+                self.counts.scans_out_of_order += 1;
+                tracing::debug!("scan at {t} ns dropped: not after {last} ns");
+                continue;
+            }
+            self.map_scan(&scan, o, out);
+        }
+    }
+
+    fn map_scan(&mut self, scan: &LaserScan, odom: Pose2, out: &mut Outbox<MapperOut>) {
+        let t = scan.header.stamp_ns;
+        self.last_stamp = Some(t);
+        let r = self.mapper.on_scan(&scan_in(scan), odom);
+        self.odom.trim(t);
+        out.emit(MapperOut::Pose(Pose2D {
+            header: Header::new(t, "map"),
+            x: r.pose.x,
+            y: r.pose.y,
+            theta: r.pose.theta,
+        }));
+        out.emit(MapperOut::Tum(tum_line(t as f64 * 1e-9, &r.pose)));
+        self.changed |= r.integrated;
+        let period = self.map_period_ns;
+        let due = match self.last_map_ns {
+            None => true,
+            Some(m) => (self.changed && t >= m + period) || t >= m + 10 * period,
+        };
+        if due {
+            if self.last_map_ns.is_none() {
+                self.first_map_known_cells = Some(known_cells(&self.mapper));
+            }
+            self.send_map(t, out);
+        }
+    }
+
+    fn send_map(&mut self, t: u64, out: &mut Outbox<MapperOut>) {
+        out.emit(MapperOut::Map(grid_message(&self.mapper, t)));
+        self.counts.maps += 1;
+        self.last_map_ns = Some(t);
+        self.changed = false;
+    }
+}
+
+impl Step for MapperCore {
+    type In = MapperIn;
+    type Out = MapperOut;
+
+    fn on_input(&mut self, now: Duration, input: MapperIn, out: &mut Outbox<MapperOut>) {
+        match input {
+            MapperIn::Scan(s) => self.pending.push_back((s, now)),
+            MapperIn::Odom(o) => self
+                .odom
+                .push(o.header.stamp_ns, Pose2::new(o.x, o.y, o.theta)),
+        }
+        self.drain(now, out);
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        self.pending
+            .front()
+            .map(|(_, since)| *since + self.odom_wait)
+    }
+
+    fn on_timer(&mut self, now: Duration, out: &mut Outbox<MapperOut>) {
+        self.drain(now, out);
+    }
+
+    /// The final map: every mapped scan went through it.
+    fn stop(&mut self, _now: Duration, out: &mut Outbox<MapperOut>) {
+        if let Some(t) = self.last_stamp {
+            self.send_map(t, out);
+        }
+    }
+}
+
+/// Odometry poses by stamp, for pairing each scan with the odometry at its time.
+#[derive(Debug, Default)]
+pub struct OdomBuffer {
+    samples: VecDeque<(u64, Pose2)>,
+}
+
+impl OdomBuffer {
+    /// Adds a sample (out-of-order ones are dropped).
+    pub fn push(&mut self, stamp_ns: u64, pose: Pose2) {
+        if self.samples.back().is_some_and(|(t, _)| *t >= stamp_ns) {
+            return;
+        }
+        self.samples.push_back((stamp_ns, pose));
+        while self.samples.len() > 4096 {
+            self.samples.pop_front();
+        }
+    }
+
+    /// The pose at `t` if the buffer covers it (linear interpolation; yaw along the short way).
+    pub fn at(&self, t: u64) -> Option<Pose2> {
+        let last = self.samples.back()?;
+        if last.0 < t {
+            return None;
+        }
+        let i = self.samples.partition_point(|(s, _)| *s < t);
+        let (t1, p1) = self.samples[i];
+        if t1 == t || i == 0 {
+            return Some(p1);
+        }
+        let (t0, p0) = self.samples[i - 1];
+        let f = (t - t0) as f64 / (t1 - t0) as f64;
+        Some(Pose2::new(
+            p0.x + f * (p1.x - p0.x),
+            p0.y + f * (p1.y - p0.y),
+            wrap(p0.theta + f * wrap(p1.theta - p0.theta)),
+        ))
+    }
+
+    /// The newest pose.
+    pub fn latest(&self) -> Option<Pose2> {
+        self.samples.back().map(|s| s.1)
+    }
+
+    /// Drops samples older than `t` except the one just before it.
+    pub fn trim(&mut self, t: u64) {
+        while self.samples.len() > 2 && self.samples[1].0 < t {
+            self.samples.pop_front();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+    use beamflow_slam::MapperConfig;
+
+    const MS: Duration = Duration::from_millis(1);
+    const S: u64 = 1_000_000_000;
+
+    fn core(has_odom: bool) -> Harness<MapperCore> {
+        let mapper = Mapper::new(MapperConfig::default(), Pose2::default());
+        Harness::new(MapperCore::new(
+            mapper,
+            has_odom,
+            500 * MS,
+            Duration::from_secs(1),
+        ))
+    }
+
+    /// A scan in a round room of radius 2 m around the origin, seen from `x` along the x axis.
+    fn scan(t_ns: u64, x: f64) -> MapperIn {
+        let n = 360;
+        let inc = std::f64::consts::TAU / n as f64;
+        let ranges = (0..n)
+            .map(|i| {
+                // Distance from (x, 0) along angle a to the circle of radius 2.
+                let a = i as f64 * inc;
+                let b = x * a.cos();
+                (-b + (b * b - (x * x - 4.0)).sqrt()) as f32
+            })
+            .collect();
+        MapperIn::Scan(LaserScan {
+            header: Header::new(t_ns, "laser"),
+            angle_min: 0.0,
+            angle_increment: inc,
+            time_increment: 0.0,
+            scan_time: 0.2,
+            range_min: 0.12,
+            range_max: 3.5,
+            ranges,
+            intensities: Vec::new(),
+        })
+    }
+
+    fn odom(t_ns: u64, x: f64) -> MapperIn {
+        MapperIn::Odom(Odometry {
+            header: Header::new(t_ns, "odom"),
+            x,
+            ..Default::default()
+        })
+    }
+
+    fn poses(out: &[MapperOut]) -> Vec<(u64, f64)> {
+        out.iter()
+            .filter_map(|o| match o {
+                MapperOut::Pose(p) => Some((p.header.stamp_ns / 1_000_000, p.x)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn maps(out: &[MapperOut]) -> usize {
+        out.iter()
+            .filter(|o| matches!(o, MapperOut::Map(_)))
+            .count()
+    }
+
+    #[test]
+    fn a_scan_waits_for_the_odometry_that_covers_it_and_gets_it_interpolated() {
+        let mut h = core(true);
+        assert!(h.input(odom(0, 0.0)).is_empty());
+        let first = h.input(scan(0, 0.0));
+        assert_eq!(poses(&first), [(0, 0.0)]);
+        assert_eq!(maps(&first), 1, "the first scan sends the map");
+        assert!(
+            h.input(scan(S / 10, 0.05)).is_empty(),
+            "odometry at 0.1 s not in yet"
+        );
+        let out = h.input(odom(S / 5, 0.1));
+        // Odometry from 0 to 0.1 m over 0.2 s: 0.05 m at the scan's 0.1 s.
+        assert_eq!(poses(&out).len(), 1);
+        assert!((poses(&out)[0].1 - 0.05).abs() < 0.01, "{:?}", poses(&out));
+        assert_eq!(h.core.counts.scans_without_odometry, 0);
+    }
+
+    #[test]
+    fn a_scan_whose_odometry_never_comes_is_mapped_after_the_wait_and_counted() {
+        let mut h = core(true);
+        h.input(odom(0, 0.0));
+        h.input(scan(S, 0.0));
+        assert!(h.advance(499 * MS).is_empty());
+        let out = h.advance(MS);
+        assert_eq!(poses(&out).len(), 1);
+        assert_eq!(h.core.counts.scans_without_odometry, 1);
+        assert_eq!(h.core.next_timer(), None);
+    }
+
+    #[test]
+    fn scans_out_of_order_or_repeated_are_dropped_and_counted() {
+        let mut h = core(false);
+        assert_eq!(poses(&h.input(scan(2 * S, 0.0))).len(), 1);
+        assert!(
+            poses(&h.input(scan(2 * S, 0.0))).is_empty(),
+            "the same scan again"
+        );
+        assert!(poses(&h.input(scan(S, 0.0))).is_empty(), "an older one");
+        assert_eq!(poses(&h.input(scan(3 * S, 0.0))).len(), 1);
+        assert_eq!(h.core.counts.scans_out_of_order, 2);
+    }
+
+    #[test]
+    fn the_map_goes_out_every_period_while_it_changes_and_every_ten_when_it_does_not() {
+        let mut h = core(true);
+        let mut sent = Vec::new();
+        // Standing still for 12 s at 5 Hz: the first scan, then one at 10 s (unchanged).
+        for k in 0..60u64 {
+            let t = k * S / 5;
+            h.input(odom(t, 0.0));
+            if maps(&h.input(scan(t, 0.0))) > 0 {
+                sent.push(t / 1_000_000);
+            }
+        }
+        assert_eq!(sent, [0, 10_000]);
+        // Driving 0.1 m/s: scans integrate as the base moves, and the map follows every 1 s.
+        sent.clear();
+        for k in 60..110u64 {
+            let (t, x) = (k * S / 5, (k - 59) as f64 * 0.02);
+            h.input(odom(t, x));
+            if maps(&h.input(scan(t, x))) > 0 {
+                sent.push(t / 1_000_000);
+            }
+        }
+        let gaps: Vec<u64> = sent.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(sent.len() >= 5, "maps while moving: {sent:?}");
+        assert!(
+            gaps.iter().all(|&g| g >= 1_000),
+            "never faster than the period: {sent:?}"
+        );
+        // Stopping sends the last map, stamped at the last scan.
+        let last = h.stop();
+        assert_eq!(maps(&last), 1);
+        assert_eq!(h.core.last_stamp(), Some(109 * S / 5));
+    }
+}
