@@ -4,7 +4,9 @@
 //! `time_increment = scan_time / beams` and `scan_time = 1 / rate_hz` as `sensor_msgs/LaserScan`
 //! defines them; beams counter-clockwise from the front, frame `laser`.
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use std::time::Duration;
+
+use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
 use beamflow_messages::{Header, LaserScan, Message, Pose2D};
 use beamflow_robots::base::Pose2;
 use beamflow_robots::lidar::Lds01;
@@ -97,35 +99,115 @@ pub fn scan_message(
     }
 }
 
+/// The lidar's core ([`beamflow_kit::Step`]): a scan each time the pose's stamp reaches the
+/// next revolution. Revolutions keep their schedule: after a gap in the poses the next one is
+/// the first of the schedule after the pose that ended the gap, not one period after it.
+pub struct Revolutions {
+    lidar: Lds01,
+    world: World,
+    rng: rand_chacha::ChaCha8Rng,
+    period_ns: u64,
+    next: Option<u64>,
+    /// Scans sent.
+    pub scans: u64,
+}
+
+impl Revolutions {
+    /// `lidar` in `world`, its noise seeded with `seed`.
+    pub fn new(lidar: Lds01, world: World, seed: u64) -> Self {
+        let period_ns = ((1e9 / lidar.rate_hz).round() as u64).max(1);
+        Self {
+            lidar,
+            world,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            period_ns,
+            next: None,
+            scans: 0,
+        }
+    }
+}
+
+impl Step for Revolutions {
+    type In = Pose2D;
+    type Out = LaserScan;
+
+    fn on_input(&mut self, _now: Duration, pose: Pose2D, out: &mut Outbox<LaserScan>) {
+        let t = pose.header.stamp_ns;
+        if self.next.is_some_and(|n| t < n) {
+            return;
+        }
+        let p = Pose2::new(pose.x, pose.y, pose.theta);
+        out.emit(scan_message(&self.lidar, &self.world, &p, t, &mut self.rng));
+        self.scans += 1;
+        let n = self.next.unwrap_or(t);
+        self.next = Some(n + self.period_ns * (1 + (t - n) / self.period_ns));
+    }
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let world_path = node.env().resolve_path(&p.world);
     let world = World::load(&world_path).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
-    let mut pose_in = node.input::<Pose2D>("pose").await?;
     let mut scan_out = node.output::<LaserScan>("scan").await?;
-    let period_ns = (1e9 / p.lidar.rate_hz).round() as u64;
-    let mut next: Option<u64> = None;
-    let stop = node.shutdown().clone();
-    loop {
-        let pose = tokio::select! {
-            _ = stop.wait() => break,
-            m = pose_in.recv() => match m { Some(m) => m, None => break },
-        };
-        let t = pose.header.stamp_ns;
-        if next.is_some_and(|n| t < n) {
-            continue;
-        }
-        let mut scan = scan_message(
-            &p.lidar,
-            &world,
-            &Pose2::new(pose.x, pose.y, pose.theta),
-            t,
-            &mut rng,
-        );
-        scan_out.publish(&mut scan).await?;
-        // The next revolution starts one period after this one.
-        next = Some(next.map_or(t, |n| n) + period_ns * (1 + (t - next.unwrap_or(t)) / period_ns));
-    }
+    let mut driver = node.driver(Revolutions::new(p.lidar, world, p.seed), move |mut s| {
+        scan_out.publish_now(&mut s)
+    });
+    driver.input("pose", |m: Pose2D| m).await?;
+    driver.run().await?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+
+    const MS: u64 = 1_000_000;
+
+    fn pose(t_ns: u64) -> Pose2D {
+        Pose2D {
+            header: Header::new(t_ns, "map"),
+            ..Default::default()
+        }
+    }
+
+    fn lidar() -> Harness<Revolutions> {
+        Harness::new(Revolutions::new(Lds01::default(), World::default(), 7))
+    }
+
+    #[test]
+    fn a_scan_per_revolution_stamped_at_the_pose_that_starts_it() {
+        let mut h = lidar();
+        // Poses every 20 ms (the Burger's tick) for 1 s: the LDS-01 at 5 Hz scans 5 times.
+        let stamps: Vec<u64> = (0..50)
+            .flat_map(|k| h.input(pose(k * 20 * MS)))
+            .map(|s| s.header.stamp_ns / MS)
+            .collect();
+        assert_eq!(stamps, [0, 200, 400, 600, 800]);
+        let s = h.input(pose(1000 * MS));
+        assert_eq!(s.len(), 1);
+        assert_eq!(s[0].ranges.len(), Lds01::default().beams);
+        assert!((s[0].scan_time - 0.2).abs() < 1e-12);
+        assert!((s[0].time_increment * s[0].ranges.len() as f64 - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn after_a_gap_the_revolutions_keep_their_schedule() {
+        let mut h = lidar();
+        h.input(pose(0));
+        // Poses stop, and resume at 730 ms: a scan there, the next one at 800 ms.
+        assert_eq!(h.input(pose(730 * MS)).len(), 1);
+        assert!(h.input(pose(780 * MS)).is_empty());
+        assert_eq!(h.input(pose(800 * MS)).len(), 1);
+        // A pose from the past (before the next revolution) gives nothing.
+        assert!(h.input(pose(790 * MS)).is_empty());
+        assert_eq!(h.core.scans, 3);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_noise() {
+        let mut a = lidar();
+        let mut b = lidar();
+        assert_eq!(a.input(pose(0)), b.input(pose(0)));
+    }
 }

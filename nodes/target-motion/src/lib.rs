@@ -8,11 +8,12 @@
 //! for a measurement) and published when it becomes available, `latency_s` later.
 //!
 //! With its `clock` input wired (the arm plant's state) it follows simulation time; unwired, it
-//! runs on its own timer. The logic is [`TargetMotion::step`]: pure, time in, samples out.
+//! runs on its own timer. The logic is [`TargetMotion::step`]: pure, time in, samples out; the
+//! node's core [`MotionCore`] calls it at each clock state or on its own schedule.
 
-use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
 use beamflow_messages::{Header, JointState, Message, Target};
 use beamflow_robots::motion::{Breathing, Circle, CycleVariation, Trace, gaussian};
 use nalgebra::Vector3;
@@ -510,32 +511,76 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-fn publish_now(
-    due: Due,
-    truth: &mut beamflow_kit::Output<Target>,
-    observed: &mut beamflow_kit::Output<Target>,
-) -> anyhow::Result<()> {
-    if let Some(mut t) = due.truth {
-        truth.publish_now(&mut t)?;
-    }
-    for mut o in due.observed {
-        observed.publish_now(&mut o)?;
-    }
-    Ok(())
+/// An output of the generator.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MotionOut {
+    /// A truth sample.
+    Truth(Target),
+    /// An observation, stamped at acquisition.
+    Observed(Target),
 }
 
-async fn publish(
-    due: Due,
-    truth: &mut beamflow_kit::Output<Target>,
-    observed: &mut beamflow_kit::Output<Target>,
-) -> anyhow::Result<()> {
-    if let Some(mut t) = due.truth {
-        truth.publish(&mut t).await?;
+/// The node's core ([`beamflow_kit::Step`]): [`TargetMotion::step`] at each clock state, or
+/// on its own schedule of `period` kit-clock time when no clock is wired.
+pub struct MotionCore {
+    /// The generator.
+    pub generator: TargetMotion,
+    /// Own schedule: the period, and the kit-clock time of sample 0.
+    paced: Option<(Duration, Duration)>,
+    k: u64,
+}
+
+impl MotionCore {
+    /// Following a clock input (`paced` false) or on its own timer.
+    pub fn new(generator: TargetMotion, paced: bool) -> Self {
+        let period = Duration::from_nanos(generator.period_ns());
+        Self {
+            generator,
+            paced: paced.then_some((period, Duration::ZERO)),
+            k: 0,
+        }
     }
-    for mut o in due.observed {
-        observed.publish(&mut o).await?;
+
+    fn emit(&mut self, now_ns: u64, out: &mut Outbox<MotionOut>) {
+        let due = self.generator.step(now_ns);
+        if let Some(t) = due.truth {
+            out.emit(MotionOut::Truth(t));
+        }
+        for o in due.observed {
+            out.emit(MotionOut::Observed(o));
+        }
     }
-    Ok(())
+}
+
+impl Step for MotionCore {
+    type In = JointState;
+    type Out = MotionOut;
+
+    fn start(&mut self, now: Duration, _out: &mut Outbox<MotionOut>) {
+        if let Some((period, _)) = self.paced {
+            self.paced = Some((period, now));
+        }
+    }
+
+    fn on_input(&mut self, _now: Duration, clock: JointState, out: &mut Outbox<MotionOut>) {
+        if self.paced.is_none() {
+            self.emit(clock.header.stamp_ns, out);
+        }
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        self.paced
+            .map(|(period, t0)| t0 + period * u32::try_from(self.k).unwrap_or(u32::MAX))
+    }
+
+    /// Own schedule: sample k at k periods, late ones in a burst (as tokio's `Burst`).
+    fn on_timer(&mut self, now: Duration, out: &mut Outbox<MotionOut>) {
+        while self.next_timer().is_some_and(|t| t <= now) {
+            let t_ns = self.k * self.generator.period_ns();
+            self.emit(t_ns, out);
+            self.k += 1;
+        }
+    }
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
@@ -549,48 +594,19 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             .map_err(|e| format!("{name}: {e}"))
     })
     .map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
-    let mut generator = TargetMotion::new(&params, motion);
+    let generator = TargetMotion::new(&params, motion);
     let mut truth = node.output::<Target>("truth").await?;
     let mut observed = node.output::<Target>("observed").await?;
-    let stop = node.shutdown().clone();
-    if node.env().inputs.contains_key("clock") {
-        // Follow the plant: each state is answered on Zenoh's receive thread
-        // (`Node::input_callback`), so the 1 kHz clock costs one wake-up per tick.
-        let failed = Arc::new(Mutex::new(None::<String>));
-        let f = failed.clone();
-        let _clock = node
-            .input_callback::<JointState, _>("clock", move |state| {
-                let due = generator.step(state.header.stamp_ns);
-                if let Err(e) = publish_now(due, &mut truth, &mut observed)
-                    && let Ok(mut f) = f.lock()
-                {
-                    f.get_or_insert(e.to_string());
-                }
-            })
-            .await?;
-        loop {
-            tokio::select! {
-                _ = stop.wait() => return Ok(()),
-                _ = tokio::time::sleep(std::time::Duration::from_millis(100)) => {}
-            }
-            if let Some(e) = failed.lock().ok().and_then(|mut f| f.take()) {
-                anyhow::bail!(e);
-            }
-        }
-    }
-    let period = std::time::Duration::from_nanos(generator.period_ns());
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
-    let mut k: u64 = 0;
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = stop.wait() => return Ok(()),
-        }
-        let now = k * generator.period_ns();
-        publish(generator.step(now), &mut truth, &mut observed).await?;
-        k += 1;
-    }
+    // With the plant's state wired as the clock it follows simulated time (each state answered
+    // on Zenoh's receive thread: the 1 kHz clock costs one wake-up per tick).
+    let paced = !node.env().inputs.contains_key("clock");
+    let mut driver = node.driver(MotionCore::new(generator, paced), move |o| match o {
+        MotionOut::Truth(mut t) => truth.publish_now(&mut t),
+        MotionOut::Observed(mut t) => observed.publish_now(&mut t),
+    });
+    driver.input_opt("clock", |s: JointState| s).await?;
+    driver.run().await?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -692,5 +708,43 @@ mod tests {
             (noise.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / noise.len() as f64).sqrt();
         assert!(mean.abs() < 1.5e-5, "noise mean {mean}");
         assert!((sd - 1e-4).abs() < 1e-5, "noise sd {sd}");
+    }
+
+    #[test]
+    fn on_its_own_timer_samples_keep_the_schedule_and_a_late_timer_catches_up() {
+        let p = params(serde_json::json!({"rate_hz": 100.0, "motion": {"mode": "static", "position_m": [1, 2, 3]}})).expect("p");
+        let mut h = beamflow_kit::Harness::new(MotionCore::new(generator(&p), true));
+        h.start();
+        let ms = Duration::from_millis(1);
+        let truths = |out: Vec<MotionOut>| -> Vec<u64> {
+            out.into_iter()
+                .filter_map(|o| match o {
+                    MotionOut::Truth(t) => Some(t.header.stamp_ns / 1_000_000),
+                    MotionOut::Observed(_) => None,
+                })
+                .collect()
+        };
+        assert_eq!(truths(h.advance(25 * ms)), [0, 10, 20]);
+        // A clock sample is ignored on its own timer.
+        assert!(h.input(JointState::default()).is_empty());
+        assert_eq!(truths(h.advance(10 * ms)), [30]);
+    }
+
+    #[test]
+    fn following_a_clock_each_state_drives_one_step() {
+        let p = params(serde_json::json!({"rate_hz": 100.0, "motion": {"mode": "static", "position_m": [1, 2, 3]}})).expect("p");
+        let mut h = beamflow_kit::Harness::new(MotionCore::new(generator(&p), false));
+        h.start();
+        assert!(
+            h.advance(Duration::from_secs(1)).is_empty(),
+            "no timer of its own"
+        );
+        let state = |t: u64| JointState {
+            header: Header::new(t, "world"),
+            ..Default::default()
+        };
+        assert_eq!(h.input(state(0)).len(), 1);
+        assert!(h.input(state(5_000_000)).is_empty());
+        assert_eq!(h.input(state(10_000_000)).len(), 1);
     }
 }

@@ -1,0 +1,433 @@
+//! The tracker: prediction, resolved-rate IK, singularity scaling, stale hold, and its own
+//! scores (the crate doc has the method).
+
+use std::collections::BTreeMap;
+
+use beamflow_messages::{Header, JointSetpoint, JointState, Target, TrackingCode, TrackingStatus};
+use beamflow_robots::arm::{
+    ArmModel, IkParams, JVec, Jac, Pose, RateIk, forward, jacobian, log_so3,
+};
+use beamflow_robots::predict::PrincipalAxisPredictor;
+use nalgebra::{Vector3, Vector6};
+
+use crate::Params;
+
+/// Accumulated scores for the summary.
+#[derive(Debug, Default)]
+struct Scores {
+    error_to_truth: Vec<f64>,
+    error: Vec<f64>,
+    prediction_error: Vec<f64>,
+    arm_error: Vec<f64>,
+    command_error: Vec<f64>,
+    status_s: BTreeMap<&'static str, f64>,
+    limit_violations: u64,
+    states: u64,
+    max_speed_ratio: f64,
+    max_torque_ratio: f64,
+    /// Beam point when the input went stale, and the largest drift from it while stale, m.
+    stale_anchor: Option<Vector3<f64>>,
+    max_stale_drift: f64,
+}
+
+/// The pure tracker.
+pub struct Tracker {
+    model: ArmModel,
+    p: Params,
+    ik: Option<RateIk>,
+    predictor: PrincipalAxisPredictor,
+    q_cmd: JVec,
+    start: Option<Pose>,
+    last_obs_arrival_ns: Option<u64>,
+    last_stamp_ns: Option<u64>,
+    /// The answer to the state at `last_stamp_ns`.
+    last_answer: Option<(JointSetpoint, TrackingStatus)>,
+    truth: Option<Target>,
+    scores: Scores,
+}
+
+fn code_name(c: TrackingCode) -> &'static str {
+    match c {
+        TrackingCode::Tracking => "tracking",
+        TrackingCode::Decelerating => "decelerating",
+        TrackingCode::Halted => "halted",
+        TrackingCode::JointBound => "joint_bound",
+        TrackingCode::Stale => "stale",
+        TrackingCode::Unknown => "unknown",
+    }
+}
+
+/// Condition number of a Jacobian: largest over smallest of its 6 singular values.
+pub fn condition_of(jac: &Jac) -> f64 {
+    let sv = jac.svd(false, false).singular_values;
+    let (max, min) = sv
+        .iter()
+        .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
+    if min <= 0.0 { f64::INFINITY } else { max / min }
+}
+
+/// Condition number of J at `q`.
+pub fn condition_number(model: &ArmModel, q: &JVec) -> f64 {
+    condition_of(&jacobian(model, q).0)
+}
+
+impl Tracker {
+    /// A tracker for `model`.
+    pub fn new(model: ArmModel, p: Params) -> Self {
+        Self {
+            predictor: PrincipalAxisPredictor::new(p.predictor_window_s, p.predictor_axis_window_s)
+                .with_still(p.predictor_still_m),
+            model,
+            p,
+            ik: None,
+            q_cmd: JVec::zeros(),
+            start: None,
+            last_obs_arrival_ns: None,
+            last_stamp_ns: None,
+            last_answer: None,
+            truth: None,
+            scores: Scores::default(),
+        }
+    }
+
+    /// A new observation of the target (stamped at acquisition), arriving at `now_ns`.
+    pub fn observe(&mut self, target: &Target, now_ns: u64) {
+        self.predictor
+            .observe(target.header.stamp_s(), Vector3::from(target.position));
+        self.last_obs_arrival_ns = Some(now_ns);
+    }
+
+    /// The newest true target (evaluation only).
+    pub fn truth(&mut self, target: Target) {
+        self.truth = Some(target);
+    }
+
+    fn beam_point(&self, tool: &Pose) -> Vector3<f64> {
+        tool.translation + tool.rotation.column(2).into_owned() * self.p.sad_m
+    }
+
+    /// One cycle on the arm state `state`: the setpoint to publish and the status.
+    ///
+    /// A state with the stamp of the last one (the plant offers state 0 until it is answered)
+    /// gets the same answer again and changes nothing: the run does not depend on how many
+    /// offers start-up took.
+    pub fn step(&mut self, state: &JointState) -> Option<(JointSetpoint, TrackingStatus)> {
+        if self.last_stamp_ns == Some(state.header.stamp_ns)
+            && let Some(answer) = &self.last_answer
+        {
+            return Some(answer.clone());
+        }
+        let answer = self.step_new(state);
+        self.last_answer.clone_from(&answer);
+        answer
+    }
+
+    fn step_new(&mut self, state: &JointState) -> Option<(JointSetpoint, TrackingStatus)> {
+        let n = self.model.dof();
+        let q = self.model.jvec(&state.position)?;
+        let t_ns = state.header.stamp_ns;
+        let dt = self
+            .last_stamp_ns
+            .map(|l| t_ns.saturating_sub(l) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        self.last_stamp_ns = Some(t_ns);
+        let t = t_ns as f64 * 1e-9;
+        let start = *self
+            .start
+            .get_or_insert_with(|| forward(&self.model, &q).world_from_tool);
+        if self.ik.is_none() {
+            self.q_cmd = q;
+            let mut ikp = IkParams::new(q);
+            ikp.posture_gain = self.p.posture_gain;
+            ikp.limit_margin_rad = self.p.limit_margin_deg.to_radians();
+            ikp.speed_fraction = self.p.speed_fraction;
+            self.ik = Some(RateIk::new(ikp));
+        }
+
+        // Where the target is now (predicted), or stale.
+        let fresh = self
+            .last_obs_arrival_ns
+            .is_some_and(|a| t_ns.saturating_sub(a) as f64 * 1e-9 <= self.p.stale_timeout_s);
+        let predicted = if !fresh {
+            None
+        } else if self.p.prediction {
+            self.predictor.predict(t + self.p.lookahead_s)
+        } else {
+            self.predictor.last().map(|p| (p, Vector3::zeros()))
+        };
+
+        let mut code = TrackingCode::Tracking;
+        let mut qdot = JVec::zeros();
+        let mut command_error = None;
+        // One Jacobian (and its FK) at the command per cycle, for the condition number and the IK.
+        let (jac, frames) = jacobian(&self.model, &self.q_cmd);
+        let cond = condition_of(&jac);
+        match predicted {
+            None => code = TrackingCode::Stale,
+            Some((p_target, v_target)) => {
+                let beam = start.rotation.column(2).into_owned();
+                let p_desired = p_target - beam * self.p.sad_m;
+                let tool = frames.world_from_tool;
+                let e_p = p_desired - tool.translation;
+                command_error = Some(e_p.norm());
+                let e_o = log_so3(&(start.rotation * tool.rotation.transpose()));
+                let v = v_target + e_p * self.p.position_gain;
+                let w = e_o * self.p.orientation_gain;
+                let twist = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
+                let ik = self.ik.as_ref()?;
+                let step = ik.step(&self.model, &self.q_cmd, &jac, &twist, dt.max(1e-4));
+                qdot = step.qdot;
+                if step.position_limited {
+                    code = TrackingCode::JointBound;
+                }
+                // MoveIt Servo's singularity handling: slow down between the two thresholds,
+                // stop at the second, unless the command moves away from the singularity.
+                if cond > self.p.decelerate_condition {
+                    let ahead = condition_number(&self.model, &(self.q_cmd + qdot * 0.01));
+                    if ahead >= cond {
+                        let s = ((self.p.halt_condition - cond)
+                            / (self.p.halt_condition - self.p.decelerate_condition))
+                            .clamp(0.0, 1.0);
+                        qdot *= s;
+                        code = if s == 0.0 {
+                            TrackingCode::Halted
+                        } else {
+                            TrackingCode::Decelerating
+                        };
+                    }
+                }
+            }
+        }
+        self.q_cmd += qdot * dt;
+
+        // Health of the real arm (the measured state), against the prediction and the truth.
+        let tool = forward(&self.model, &q).world_from_tool;
+        let beam_point = self.beam_point(&tool);
+        let error = predicted
+            .map(|(p, _)| (beam_point - p).norm())
+            .unwrap_or(f64::NAN);
+        let error_to_truth = self.truth.as_ref().map(|tr| {
+            let dt_truth = t - tr.header.stamp_s();
+            let p = Vector3::from(tr.position) + Vector3::from(tr.velocity) * dt_truth;
+            (beam_point - p).norm()
+        });
+        if code == TrackingCode::Stale {
+            let anchor = *self.scores.stale_anchor.get_or_insert(beam_point);
+            self.scores.max_stale_drift = self
+                .scores
+                .max_stale_drift
+                .max((beam_point - anchor).norm());
+        } else {
+            self.scores.stale_anchor = None;
+        }
+        let cmd_beam = self.beam_point(&forward(&self.model, &self.q_cmd).world_from_tool);
+        let prediction_error = predicted.zip(self.truth.as_ref()).map(|((p, _), tr)| {
+            let p_true =
+                Vector3::from(tr.position) + Vector3::from(tr.velocity) * (t - tr.header.stamp_s());
+            (p - p_true).norm()
+        });
+        if t >= self.p.score_after_s {
+            let s = &mut self.scores;
+            s.arm_error.push((beam_point - cmd_beam).norm());
+            s.prediction_error.extend(prediction_error);
+            s.command_error.extend(command_error);
+        }
+        self.score(state, t, code, dt, error, error_to_truth);
+        let status = TrackingStatus {
+            header: Header::new(t_ns, "world"),
+            error_m: if error.is_finite() { error } else { 0.0 },
+            error_to_truth_m: error_to_truth,
+            status: code,
+            condition_number: cond,
+            beam_on: code == TrackingCode::Tracking
+                && error.is_finite()
+                && error < self.p.beam_gate_m,
+        };
+        let setpoint = JointSetpoint {
+            header: Header::new(t_ns, "world"),
+            position: self.q_cmd.as_slice()[..n].to_vec(),
+            velocity: qdot.as_slice()[..n].to_vec(),
+        };
+        Some((setpoint, status))
+    }
+
+    fn score(
+        &mut self,
+        state: &JointState,
+        t: f64,
+        code: TrackingCode,
+        dt: f64,
+        error: f64,
+        to_truth: Option<f64>,
+    ) {
+        let s = &mut self.scores;
+        s.states += 1;
+        let mut violated = false;
+        for (i, j) in self.model.joints.iter().enumerate() {
+            let l = &j.limits;
+            let (q, qd, tau) = (
+                state.position[i],
+                state.velocity.get(i).copied().unwrap_or(0.0),
+                state.effort.get(i).copied().unwrap_or(0.0),
+            );
+            violated |= q < l.lower_rad - 1e-9
+                || q > l.upper_rad + 1e-9
+                || qd.abs() > l.velocity_rad_s
+                || tau.abs() > l.effort_nm + 1e-9;
+            s.max_speed_ratio = s.max_speed_ratio.max(qd.abs() / l.velocity_rad_s);
+            s.max_torque_ratio = s.max_torque_ratio.max(tau.abs() / l.effort_nm);
+        }
+        s.limit_violations += u64::from(violated);
+        *s.status_s.entry(code_name(code)).or_insert(0.0) += dt;
+        if t >= self.p.score_after_s {
+            if error.is_finite() {
+                s.error.push(error);
+            }
+            if let Some(e) = to_truth {
+                s.error_to_truth.push(e);
+            }
+        }
+    }
+
+    /// The run summary.
+    pub fn summary(&self) -> serde_json::Value {
+        fn stats(v: &[f64]) -> serde_json::Value {
+            if v.is_empty() {
+                return serde_json::json!(null);
+            }
+            let mut s = v.to_vec();
+            s.sort_by(f64::total_cmp);
+            let rms = (s.iter().map(|e| e * e).sum::<f64>() / s.len() as f64).sqrt();
+            let p95 = s[((s.len() - 1) as f64 * 0.95).round() as usize];
+            serde_json::json!({"rms": rms * 1e3, "p95": p95 * 1e3, "max": s[s.len() - 1] * 1e3})
+        }
+        let s = &self.scores;
+        serde_json::json!({
+            "samples": s.error_to_truth.len(),
+            "states": s.states,
+            "error_to_truth_mm": stats(&s.error_to_truth),
+            "error_to_prediction_mm": stats(&s.error),
+            "breakdown_mm": {
+                "prediction_vs_truth": stats(&s.prediction_error),
+                "arm_vs_command": stats(&s.arm_error),
+                "command_vs_desired": stats(&s.command_error),
+            },
+            "status_s": s.status_s,
+            "limit_violations": s.limit_violations,
+            "max_drift_while_stale_mm": s.max_stale_drift * 1e3,
+            "max_speed_fraction_of_limit": s.max_speed_ratio,
+            "max_torque_fraction_of_limit": s.max_torque_ratio,
+            "prediction": self.p.prediction,
+            "score_after_s": self.p.score_after_s,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_robots::arm::load_model;
+
+    fn model() -> ArmModel {
+        load_model(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../models/lbr-iiwa-report.yaml"),
+        )
+        .expect("model")
+    }
+
+    fn tracker() -> Tracker {
+        let p = Params::parse(&serde_json::json!({"model": "x", "sad_m": 0.0})).expect("params");
+        Tracker::new(model(), p)
+    }
+
+    fn state(m: &ArmModel, t_ns: u64, q_deg: &[f64]) -> JointState {
+        let q: Vec<f64> = q_deg.iter().map(|d| d.to_radians()).collect();
+        JointState {
+            header: Header::new(t_ns, "world"),
+            velocity: vec![0.0; m.dof()],
+            effort: vec![0.0; m.dof()],
+            position: q,
+        }
+    }
+
+    fn target(t_ns: u64, p: Vector3<f64>) -> Target {
+        Target {
+            header: Header::new(t_ns, "world"),
+            position: p.into(),
+            velocity: [0.0; 3],
+        }
+    }
+
+    /// The plant offers state 0 until it is answered: each offer gets the same answer, and the
+    /// tracker's counts and clock do not move, so start-up leaves no trace in the run.
+    #[test]
+    fn a_repeated_state_gets_the_same_answer_and_changes_nothing() {
+        let m = model();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let (mut once, mut thrice) = (tracker(), tracker());
+        let first = once.step(&state(&m, 0, &q0)).expect("step");
+        for _ in 0..3 {
+            let again = thrice.step(&state(&m, 0, &q0)).expect("step");
+            assert_eq!(again.0.position, first.0.position);
+            assert_eq!(again.1.status, first.1.status);
+        }
+        for t in [&mut once, &mut thrice] {
+            t.step(&state(&m, 1_000_000, &q0)).expect("step");
+        }
+        assert_eq!(once.summary(), thrice.summary());
+    }
+
+    #[test]
+    fn without_a_fresh_target_the_setpoint_holds_still() {
+        let m = model();
+        let mut tr = tracker();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let (sp, st) = tr.step(&state(&m, 0, &q0)).expect("step");
+        assert_eq!(st.status, TrackingCode::Stale, "no target yet");
+        assert!(sp.velocity.iter().all(|v| *v == 0.0));
+        let tool = forward(&m, &m.jvec(&q0.map(f64::to_radians)).expect("q"))
+            .world_from_tool
+            .translation;
+        // A target 5 mm away: tracking moves the command toward it.
+        tr.observe(&target(0, tool + Vector3::new(0.0, 0.005, 0.0)), 1_000_000);
+        let (sp1, st1) = tr.step(&state(&m, 1_000_000, &q0)).expect("step");
+        assert_eq!(st1.status, TrackingCode::Tracking);
+        assert!(sp1.velocity.iter().any(|v| v.abs() > 1e-6));
+        // 200 ms without an observation: stale, and the command stops where it is.
+        let (sp2, st2) = tr.step(&state(&m, 201_000_000, &q0)).expect("step");
+        assert_eq!(st2.status, TrackingCode::Stale);
+        assert!(sp2.velocity.iter().all(|v| *v == 0.0));
+        let (sp3, _) = tr.step(&state(&m, 202_000_000, &q0)).expect("step");
+        assert_eq!(sp3.position, sp2.position, "holds still");
+    }
+
+    #[test]
+    fn near_a_singularity_it_halts_toward_it_and_may_move_away() {
+        let m = model();
+        // Elbow 2° from straight: condition number well above the halt threshold.
+        let q = [0.0, 30.0, -2.0, 0.0, 75.0, 0.0];
+        let qv = m.jvec(&q.map(f64::to_radians)).expect("q");
+        assert!(condition_number(&m, &qv) > 100.0);
+        let tool = forward(&m, &qv).world_from_tool.translation;
+        let shoulder = Vector3::new(0.0, 0.0, 0.36);
+        let outward = (tool - shoulder).normalize();
+        for (dir, expect_halt) in [(outward, true), (-outward, false)] {
+            let mut tr = tracker();
+            tr.observe(&target(0, tool + dir * 0.05), 0);
+            tr.step(&state(&m, 0, &q)).expect("step");
+            let (sp, st) = tr.step(&state(&m, 1_000_000, &q)).expect("step");
+            if expect_halt {
+                assert_eq!(
+                    st.status,
+                    TrackingCode::Halted,
+                    "stretching further: halted"
+                );
+                assert!(sp.velocity.iter().all(|v| *v == 0.0));
+            } else {
+                assert_ne!(st.status, TrackingCode::Halted, "bending back: allowed");
+                assert!(sp.velocity.iter().any(|v| v.abs() > 1e-6));
+            }
+        }
+    }
+}
