@@ -83,3 +83,46 @@ fn no_node_crate_depends_on_another_and_libraries_sit_below_nodes() {
         }
     }
 }
+
+/// Long files mix seams (issue 12): no source file of the workspace holds more than
+/// `MAX_LINES` lines before its unit tests (the first `#[cfg(test)]` at the start of a line).
+/// Integration tests, benchmarks and build output are not counted.
+#[test]
+fn no_source_file_is_over_500_lines_outside_its_tests() {
+    const MAX_LINES: usize = 500;
+    fn walk(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if p.is_dir() {
+                let skipped = ["target", "tests", "benches", "out", ".git", "node_modules"];
+                if !skipped.contains(&name.as_str()) && !name.starts_with('.') {
+                    walk(&p, out);
+                }
+            } else if name.ends_with(".rs") {
+                out.push(p);
+            }
+        }
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for top in ["src", "nodes", "messages", "robots", "slam"] {
+        walk(&root.join(top), &mut files);
+    }
+    assert!(files.len() >= 40, "found only {} source files", files.len());
+    let mut long = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).expect("read a source file");
+        let lines = text
+            .lines()
+            .take_while(|l| !l.starts_with("#[cfg(test)]"))
+            .count();
+        if lines > MAX_LINES {
+            long.push(format!("{} ({lines} lines)", f.display()));
+        }
+    }
+    assert!(long.is_empty(), "files over {MAX_LINES} lines: {long:?}");
+}

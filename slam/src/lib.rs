@@ -1,11 +1,11 @@
 //! `beamflow-slam`: 2-D SLAM below the nodes, with no I/O of its own.
 //!
-//! - [`grid`]: a growing log-odds occupancy grid, the inverse sensor model with exact ray
-//!   traversal, and scan-to-map matching (point-to-line and Hector's), the mapper that pairs
-//!   them ([`Mapper`]);
+//! - [`grid`]: a growing log-odds occupancy grid and the inverse sensor model with exact ray
+//!   traversal ([`LogOddsGrid`]);
+//! - [`mapper`]: the mapper ([`Mapper`]) that predicts each scan from odometry, matches it to
+//!   the map (point-to-line or Hector's Gauss–Newton, in `mapper/matchers.rs`) and integrates it;
 //! - [`eval`]: scoring a map against the true world, and wall thickness on real data (its
-//!   visibility still uses the grid's own ray traversal, [`LogOddsGrid`]; an independent one
-//!   is still to be written);
+//!   visibility uses its own traversal, [`eval::cells_crossed`], not the grid's);
 //! - [`carmen`]: CARMEN log files (the Radish data sets);
 //! - [`wire`]: the grid and scans as messages and map_server maps.
 //!
@@ -17,7 +17,9 @@
 pub mod carmen;
 pub mod eval;
 pub mod grid;
+pub mod mapper;
 pub mod wire;
 
 pub use grid::*;
+pub use mapper::*;
 pub use wire::{grid_message, map_grid, scan_in};
