@@ -10,6 +10,7 @@ mod dataflow;
 mod graph;
 mod kinds;
 mod launcher;
+mod plan_cli;
 mod plot;
 mod rerun_mode;
 mod terminal;
@@ -88,6 +89,9 @@ enum Cmd {
     },
     /// List the built-in node kinds with their ports and schemas.
     Kinds,
+    /// Treatment plan nodes: candidates on the SAD sphere around a target, kept if the arm
+    /// reaches them within its limits and clear of the room; writes them with the rejections.
+    Plan(plan_cli::PlanArgs),
     /// The arm model by hand: fk, jacobian, gravity, ik, and the report's circle.
     Arm {
         #[command(subcommand)]
@@ -239,6 +243,10 @@ fn run() -> anyhow::Result<u8> {
             }
             Err(e) => Err(e),
         },
+        Cmd::Plan(args) => {
+            plan_cli::run(args)?;
+            Ok(0)
+        }
         Cmd::Kinds => {
             for k in kinds::all() {
                 println!("{}: {}", k.kind, k.summary);

@@ -46,6 +46,7 @@ fn no_node_crate_depends_on_another_and_libraries_sit_below_nodes() {
         "beamflow-messages",
         "beamflow-robots",
         "beamflow-slam",
+        "beamflow-treatment",
         "beamflow-kit",
     ];
     assert!(
@@ -67,7 +68,12 @@ fn no_node_crate_depends_on_another_and_libraries_sit_below_nodes() {
     }
     assert!(wrong.is_empty(), "layering broken: {wrong:?}");
     // The wire and the models know nothing of Zenoh or Rerun.
-    for pure in ["beamflow-messages", "beamflow-robots", "beamflow-slam"] {
+    for pure in [
+        "beamflow-messages",
+        "beamflow-robots",
+        "beamflow-slam",
+        "beamflow-treatment",
+    ] {
         let p = packages
             .iter()
             .find(|p| p["name"] == pure)
@@ -109,7 +115,7 @@ fn no_source_file_is_over_500_lines_outside_its_tests() {
     }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for top in ["src", "nodes", "messages", "robots", "slam"] {
+    for top in ["src", "nodes", "messages", "robots", "slam", "treatment"] {
         walk(&root.join(top), &mut files);
     }
     assert!(files.len() >= 40, "found only {} source files", files.len());

@@ -1,0 +1,20 @@
+//! `beamflow-treatment`: the treatment side of the CyberKnife system (issue 13), below the
+//! nodes and with no I/O of its own.
+//!
+//! - [`geometry`]: spheres, capsules and oriented boxes and their signed distances;
+//! - [`room`]: a treatment room file (floor, walls, pedestal, couch, imaging system, patient),
+//!   the arm's links as capsules, and the minimum-distance query with its closest pair;
+//! - [`plan`]: candidate nodes on the SAD sphere around the target, each checked for reach,
+//!   joint limits and clearance, grouped into paths.
+//!
+//! It depends only on `beamflow-robots` among our crates.
+
+#![warn(missing_docs)]
+
+pub mod geometry;
+pub mod plan;
+pub mod room;
+
+pub use geometry::{Shape, ShapeSpec, distance};
+pub use plan::{NodeSet, PlanNode, PlanSettings, Rejection, check_node, generate};
+pub use room::{Closest, Group, Room, RoomError, Scene};
