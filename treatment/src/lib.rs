@@ -4,6 +4,8 @@
 //! - [`geometry`]: spheres, capsules and oriented boxes and their signed distances;
 //! - [`room`]: a treatment room file (floor, walls, pedestal, couch, imaging system, patient),
 //!   the arm's links as capsules, and the minimum-distance query with its closest pair;
+//! - [`couch`]: the RoboCouch (lift, SCARA shoulder and elbow, a 3-axis intersecting wrist),
+//!   its closed-form kinematics and the correction of a patient shift;
 //! - [`plan`]: candidate nodes on the SAD sphere around the target, each checked for reach,
 //!   joint limits and clearance, grouped into paths.
 //!
@@ -11,6 +13,7 @@
 
 #![warn(missing_docs)]
 
+pub mod couch;
 pub mod geometry;
 pub mod plan;
 pub mod room;
