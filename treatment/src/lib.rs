@@ -7,7 +7,9 @@
 //! - [`couch`]: the RoboCouch (lift, SCARA shoulder and elbow, a 3-axis intersecting wrist),
 //!   its closed-form kinematics and the correction of a patient shift;
 //! - [`plan`]: candidate nodes on the SAD sphere around the target, each checked for reach,
-//!   joint limits and clearance, grouped into paths.
+//!   joint limits and clearance, grouped into paths;
+//! - [`transit`]: time-optimal synchronised joint moves between nodes within speed and
+//!   acceleration limits, collision-checked along their length.
 //!
 //! It depends only on `beamflow-robots` among our crates.
 
@@ -17,6 +19,7 @@ pub mod couch;
 pub mod geometry;
 pub mod plan;
 pub mod room;
+pub mod transit;
 
 pub use geometry::{Shape, ShapeSpec, distance};
 pub use plan::{NodeSet, PlanNode, PlanSettings, Rejection, check_node, generate};
