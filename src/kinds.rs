@@ -15,6 +15,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_teleop::SPEC,
     &beamflow_node_carmen_replay::SPEC,
     &beamflow_node_evaluator::SPEC,
+    &beamflow_node_proximity_monitor::SPEC,
 ];
 
 /// Every built-in kind.

@@ -103,6 +103,19 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
                 last_error: None,
             }],
         }),
+        enc(&Proximity {
+            header: header("world"),
+            distance_m: 0.112,
+            body_a: "linac".into(),
+            body_b: "patient-trunk".into(),
+            self_m: 0.3,
+            couch_m: 0.2,
+            patient_m: 0.112,
+            imaging_m: 0.5,
+            room_m: 0.4,
+            interlock: false,
+            reason: String::new(),
+        }),
     ]
 }
 
@@ -132,6 +145,7 @@ fn every_type_round_trips() {
             "LaserScan" => rt::<LaserScan>(bytes),
             "OccupancyGrid" => rt::<OccupancyGrid>(bytes),
             "NodeStats" => rt::<NodeStats>(bytes),
+            "Proximity" => rt::<Proximity>(bytes),
             other => panic!("no round trip for {other}"),
         }
     }

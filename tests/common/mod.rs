@@ -258,7 +258,7 @@ pub fn default_dataflow_in(s: &Scratch) -> String {
 pub fn shipped_dataflow_in(s: &Scratch, name: &str) -> String {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut text = std::fs::read_to_string(root.join("dataflows").join(name)).expect(name);
-    for data in ["models", "worlds", "data"] {
+    for data in ["models", "worlds", "data", "rooms"] {
         text = text.replace(
             &format!("../{data}/"),
             &format!("{}/{data}/", root.display()),

@@ -316,3 +316,85 @@ pub fn default_target(scene: &Scene, q: &JVec, sad_m: f64) -> P3 {
     let tool = beamflow_robots::arm::tool_pose(&scene.model, q);
     tool.translation + tool.rotation.column(2) * sad_m
 }
+
+/// The arm's clearance per group at one state, and the closest pair overall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Distances<'a> {
+    /// The closest pair overall.
+    pub closest: Closest<'a>,
+    /// Arm to its own non-adjacent links, m (+inf if none are checked).
+    pub self_m: f64,
+    /// Arm to the couch, m.
+    pub couch_m: f64,
+    /// Arm to the patient, m.
+    pub patient_m: f64,
+    /// Arm to the imaging system, m.
+    pub imaging_m: f64,
+    /// Arm to the room, m.
+    pub room_m: f64,
+}
+
+impl Scene {
+    /// The minimum distance per group at `q` (each box measured only when its lower bound is
+    /// below its group's best so far), and the closest pair overall.
+    pub fn distances(&self, q: &JVec) -> Distances<'_> {
+        let (arm, n) = self.arm_shapes(q);
+        let mut per = [f64::INFINITY; 4];
+        let mut names: [(&str, &str); 4] = [("", ""); 4];
+        let slot = |g: Group| match g {
+            Group::Room => 0,
+            Group::Couch => 1,
+            Group::Patient => 2,
+            Group::Imaging => 3,
+        };
+        let mut self_m = f64::INFINITY;
+        let mut self_pair = ("", "");
+        for (i, body) in arm.iter().enumerate().take(n) {
+            for (k, o) in self.room.obstacles.iter().enumerate() {
+                if !self.checked[i][k] {
+                    continue;
+                }
+                let g = slot(o.group);
+                if distance_lower_bound(body, &o.shape) >= per[g] {
+                    continue;
+                }
+                let d = distance(body, &o.shape);
+                if d < per[g] {
+                    per[g] = d;
+                    names[g] = (&self.bodies[i], &o.name);
+                }
+            }
+            for (j, other) in arm.iter().enumerate().take(n).skip(i + 1) {
+                if self.self_pair(i, j) {
+                    let d = distance(body, other);
+                    if d < self_m {
+                        self_m = d;
+                        self_pair = (&self.bodies[i], &self.bodies[j]);
+                    }
+                }
+            }
+        }
+        let mut closest = Closest {
+            a: self_pair.0,
+            b: self_pair.1,
+            distance_m: self_m,
+        };
+        for g in 0..4 {
+            if per[g] < closest.distance_m {
+                closest = Closest {
+                    a: names[g].0,
+                    b: names[g].1,
+                    distance_m: per[g],
+                };
+            }
+        }
+        Distances {
+            closest,
+            self_m,
+            couch_m: per[1],
+            patient_m: per[2],
+            imaging_m: per[3],
+            room_m: per[0],
+        }
+    }
+}

@@ -184,3 +184,25 @@ fn the_pruned_query_finds_the_same_pair_as_every_pair_measured() {
         );
     }
 }
+
+#[test]
+fn distances_per_group_agree_with_the_closest_pair() {
+    let (scene, home) = scene();
+    for k in 0..100 {
+        let mut q = home;
+        for (i, j) in scene.model.joints.iter().enumerate() {
+            let f = ((k * 5 + i * 3) as f64 * 0.618_034).fract();
+            q[i] = j.limits.lower_rad + f * (j.limits.upper_rad - j.limits.lower_rad);
+        }
+        let d = scene.distances(&q);
+        let c = scene.closest(&q, &[]);
+        assert!(
+            (d.closest.distance_m - c.distance_m).abs() < 1e-12,
+            "{k}: {d:?} vs {c:?}"
+        );
+        let min = [d.self_m, d.couch_m, d.patient_m, d.imaging_m, d.room_m]
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(min, d.closest.distance_m);
+    }
+}

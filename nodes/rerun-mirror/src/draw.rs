@@ -188,6 +188,59 @@ impl Mirror {
         Ok(true)
     }
 
+    /// A proximity monitor's clearance: overall and per group (mm), the interlock (0/1), and a
+    /// text line each time the interlock changes, naming the closest pair and the reason.
+    pub(crate) fn proximity(
+        &mut self,
+        key: &str,
+        entity: &str,
+        m: &beamflow_messages::Proximity,
+    ) -> anyhow::Result<bool> {
+        let code = if m.interlock {
+            format!(
+                "interlock: {} ({} – {}, {:.1} mm)",
+                m.reason,
+                m.body_a,
+                m.body_b,
+                m.distance_m * 1e3
+            )
+        } else {
+            "interlock off".to_owned()
+        };
+        let was = self
+            .last_status
+            .get(key)
+            .map(|c| c.starts_with("interlock:"));
+        let changed = was != Some(m.interlock);
+        if changed {
+            self.set_time(m.header.stamp_ns);
+            let level = if m.interlock { "WARN" } else { "INFO" };
+            self.text(&format!("{entity}/log"), code.clone(), level)?;
+            self.last_status.insert(key.to_owned(), code);
+        }
+        if !self.due(key, m.header.stamp_ns) {
+            return Ok(changed);
+        }
+        self.set_time(m.header.stamp_ns);
+        for (name, v) in [
+            ("distance_mm", m.distance_m),
+            ("self_mm", m.self_m),
+            ("couch_mm", m.couch_m),
+            ("patient_mm", m.patient_m),
+            ("imaging_mm", m.imaging_m),
+            ("room_mm", m.room_m),
+        ] {
+            if v.is_finite() {
+                self.scalar(&format!("{entity}/{name}"), v * 1e3)?;
+            }
+        }
+        self.scalar(
+            &format!("{entity}/interlock"),
+            f64::from(u8::from(m.interlock)),
+        )?;
+        Ok(true)
+    }
+
     /// The walls and pillars of a world, once, static.
     pub fn world(&self, world: &World) -> anyhow::Result<()> {
         let mut strips: Vec<Vec<[f32; 2]>> = world

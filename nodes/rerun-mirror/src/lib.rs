@@ -9,6 +9,8 @@
 //!   `sad_m` past the tool;
 //! - `JointSetpoint`, `JointEffort`: per-joint series; `Target`: a point and its trail;
 //!   `TrackingStatus`: error series, condition number, and a text line on each status change;
+//! - `Proximity`: the clearance overall and per group in mm, the interlock, and a text line
+//!   (with the closest pair) each time the interlock rises or falls;
 //! - `NodeStats`: per-port received / published / rejected series;
 //! - anything else (another schema, or a sample that does not decode): a text line with the
 //!   key, the schema and the size, so nothing published is invisible.
@@ -27,7 +29,7 @@ use std::time::Duration;
 
 use beamflow_messages::{
     JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats, OccupancyGrid, Odometry,
-    Pose2D, Target, TrackingStatus, Twist, decode,
+    Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::ArmModel;
 use beamflow_robots::base::Pose2;
@@ -236,6 +238,12 @@ impl Mirror {
             },
             s if s == TrackingStatus::SCHEMA => match decode::<TrackingStatus>(encoding, payload) {
                 Ok(m) => self.status(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Proximity::SCHEMA => match decode::<Proximity>(encoding, payload) {
+                Ok(m) => self.proximity(key, &entity, &m)?,
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }

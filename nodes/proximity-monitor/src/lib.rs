@@ -1,0 +1,367 @@
+//! `proximity-monitor`: the arm's clearance from everything in the treatment room, at the
+//! plant's rate ("the system continuously monitors the position of each robot … and calculates
+//! distances between these moving objects versus other moving components and static obstacles
+//! in the room", the report, section 5).
+//!
+//! Each arm `state` is answered with a `Proximity` stamped with the state's time: the closest
+//! pair over the arm's links and linac against the room file's obstacles and against the arm's
+//! own non-adjacent links (`beamflow_treatment::Scene`), the minimum per group, and the
+//! interlock. The interlock is raised below `interlock_m`, and also — fail safe — before the
+//! first state, when a state does not fit the arm model or holds a non-finite joint, and when
+//! no state has come for `stale_ms` of the kit's clock (then the last good state's stamp is
+//! republished with the interlock). It is released only once the clearance is back above
+//! `release_m` (hysteresis, so a distance hovering at the threshold does not chatter).
+
+use std::time::Duration;
+
+use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
+use beamflow_messages::{Header, JointState, Message, Proximity};
+use beamflow_robots::arm::{ArmModel, JVec, load_model};
+use beamflow_treatment::{Room, Scene};
+use serde::{Deserialize, Serialize};
+
+/// Parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Arm description (relative to the dataflow folder).
+    pub model: String,
+    /// Room file (relative to the dataflow folder).
+    pub room: String,
+    /// Interlock below this clearance, m.
+    #[serde(default = "default_interlock_m")]
+    pub interlock_m: f64,
+    /// Release the interlock only above this clearance, m (≥ `interlock_m`).
+    #[serde(default = "default_release_m")]
+    pub release_m: f64,
+    /// Interlock when no state has come for this long (kit clock), ms.
+    #[serde(default = "default_stale_ms")]
+    pub stale_ms: u64,
+    /// Run summary (JSON), if anywhere.
+    #[serde(default)]
+    pub summary_path: Option<String>,
+}
+
+fn default_interlock_m() -> f64 {
+    0.03
+}
+fn default_release_m() -> f64 {
+    0.04
+}
+fn default_stale_ms() -> u64 {
+    200
+}
+
+impl Params {
+    /// Parses and range-checks.
+    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
+        let p: Params = parse_params(value)?;
+        if !(p.interlock_m.is_finite() && p.interlock_m >= 0.0) {
+            return Err(ParamError::at("interlock_m", "must be finite and ≥ 0"));
+        }
+        if !(p.release_m.is_finite() && p.release_m >= p.interlock_m) {
+            return Err(ParamError::at(
+                "release_m",
+                "must be finite and ≥ interlock_m",
+            ));
+        }
+        if !(1..=60_000).contains(&p.stale_ms) {
+            return Err(ParamError::at("stale_ms", "must be in 1..=60000"));
+        }
+        Ok(p)
+    }
+}
+
+/// The kind.
+pub static SPEC: KindSpec = KindSpec {
+    kind: "proximity-monitor",
+    summary: "the arm's clearance from the room, couch, patient, imaging and itself; interlock when too close or stale",
+    inputs: &[PortSpec {
+        name: "state",
+        schema: JointState::SCHEMA,
+        required: true,
+        doc: "the arm's joint state (each is answered)",
+    }],
+    outputs: &[PortSpec {
+        name: "proximity",
+        schema: Proximity::SCHEMA,
+        required: false,
+        doc: "closest pair, minimum per group, interlock",
+    }],
+    clock: None,
+    recorder: false,
+    terminal: false,
+    check_params,
+    run,
+};
+
+beamflow_kit::kind_entry_points!(Params, run_node);
+
+/// What the monitor counted over its run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct MonitorSummary {
+    /// States answered.
+    pub states: u64,
+    /// States that did not fit the arm model (wrong joint count, non-finite).
+    pub invalid_states: u64,
+    /// Times the state went stale.
+    pub stale_events: u64,
+    /// Times the interlock was raised (each rise once).
+    pub interlocks: u64,
+    /// Smallest clearance seen, m, its pair and the stamp of its state.
+    pub min_distance_m: f64,
+    /// The pair at the smallest clearance.
+    pub min_pair: (String, String),
+    /// Stamp of that state, ns.
+    pub min_stamp_ns: u64,
+    /// Whether the interlock was raised when the run ended.
+    pub interlock_at_end: bool,
+}
+
+/// The monitor's core ([`beamflow_kit::Step`]).
+pub struct Monitor {
+    scene: Scene,
+    p: Params,
+    interlock: bool,
+    reason: String,
+    last_state_at: Option<Duration>,
+    last: Proximity,
+    stale: bool,
+    /// What it counted.
+    pub summary: MonitorSummary,
+}
+
+impl Monitor {
+    /// A monitor of `model` in `room`.
+    pub fn new(model: ArmModel, room: Room, p: Params) -> Self {
+        Self {
+            scene: Scene::new(room, model),
+            p,
+            interlock: true,
+            reason: "no state yet".into(),
+            last_state_at: None,
+            last: Proximity {
+                header: Header::new(0, "world"),
+                distance_m: f64::INFINITY,
+                self_m: f64::INFINITY,
+                couch_m: f64::INFINITY,
+                patient_m: f64::INFINITY,
+                imaging_m: f64::INFINITY,
+                room_m: f64::INFINITY,
+                ..Default::default()
+            },
+            stale: false,
+            summary: MonitorSummary {
+                min_distance_m: f64::INFINITY,
+                ..Default::default()
+            },
+        }
+    }
+
+    fn raise(&mut self, why: &str) {
+        if !self.interlock {
+            self.summary.interlocks += 1;
+            tracing::warn!("proximity-monitor: interlock: {why}");
+        }
+        self.interlock = true;
+        self.reason = why.to_owned();
+    }
+
+    fn joints(&self, s: &JointState) -> Option<JVec> {
+        let dof = self.scene.model.joints.len();
+        if s.position.len() != dof || s.position.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        self.scene.model.jvec(&s.position)
+    }
+}
+
+impl Step for Monitor {
+    type In = JointState;
+    type Out = Proximity;
+
+    fn on_input(&mut self, now: Duration, s: JointState, out: &mut Outbox<Proximity>) {
+        self.last_state_at = Some(now);
+        self.stale = false;
+        let stamp = s.header.stamp_ns;
+        let Some(q) = self.joints(&s) else {
+            self.summary.invalid_states += 1;
+            self.raise("invalid state");
+            let mut m = self.last.clone();
+            m.header = Header::new(stamp, "world");
+            m.interlock = true;
+            m.reason = self.reason.clone();
+            out.emit(m);
+            return;
+        };
+        self.summary.states += 1;
+        let d = self.scene.distances(&q);
+        let dist = d.closest.distance_m;
+        let (a, b) = (d.closest.a.to_owned(), d.closest.b.to_owned());
+        let groups = [d.self_m, d.couch_m, d.patient_m, d.imaging_m, d.room_m];
+        if dist < self.summary.min_distance_m {
+            self.summary.min_distance_m = dist;
+            self.summary.min_pair = (a.clone(), b.clone());
+            self.summary.min_stamp_ns = stamp;
+        }
+        if dist < self.p.interlock_m {
+            self.raise("too close");
+        } else if self.interlock && dist > self.p.release_m {
+            self.interlock = false;
+            self.reason.clear();
+        } else if self.interlock && self.reason != "too close" {
+            // A state fits again, but the clearance sits between the thresholds: keep the
+            // interlock, for the clearance now.
+            self.reason = "too close".into();
+        }
+        let m = Proximity {
+            header: Header::new(stamp, "world"),
+            distance_m: dist,
+            body_a: a,
+            body_b: b,
+            self_m: groups[0],
+            couch_m: groups[1],
+            patient_m: groups[2],
+            imaging_m: groups[3],
+            room_m: groups[4],
+            interlock: self.interlock,
+            reason: self.reason.clone(),
+        };
+        self.last = m.clone();
+        out.emit(m);
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        match (self.last_state_at, self.stale) {
+            (Some(t), false) => Some(t + Duration::from_millis(self.p.stale_ms)),
+            _ => None,
+        }
+    }
+
+    fn on_timer(&mut self, now: Duration, out: &mut Outbox<Proximity>) {
+        let Some(t) = self.last_state_at else { return };
+        if self.stale || now < t + Duration::from_millis(self.p.stale_ms) {
+            return;
+        }
+        self.stale = true;
+        self.summary.stale_events += 1;
+        self.raise("stale state");
+        let mut m = self.last.clone();
+        m.interlock = true;
+        m.reason = self.reason.clone();
+        out.emit(m);
+    }
+
+    fn stop(&mut self, _now: Duration, _out: &mut Outbox<Proximity>) {
+        self.summary.interlock_at_end = self.interlock;
+    }
+}
+
+async fn run_node(node: Node) -> anyhow::Result<()> {
+    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model =
+        load_model(&node.env().resolve_path(&p.model)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let room = Room::load(&node.env().resolve_path(&p.room))?;
+    let summary_path = p.summary_path.clone();
+    let mut out = node.output::<Proximity>("proximity").await?;
+    let mut driver = node.driver(Monitor::new(model, room, p), move |mut m| {
+        out.publish_now(&mut m)
+    });
+    driver.input("state", |s: JointState| s).await?;
+    let mut core = driver.run().await?;
+    core.summary.interlock_at_end = core.interlock;
+    let summary = serde_json::to_string(&core.summary).unwrap_or_default();
+    println!("proximity-monitor summary: {summary}");
+    if let Some(path) = summary_path {
+        node.write_summary(&path, &core.summary)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+    use std::path::Path;
+
+    fn monitor() -> (Harness<Monitor>, Vec<f64>) {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let model = load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
+        let room = Room::load(&root.join("rooms/cyberknife.yaml")).expect("room");
+        let home = model.home_rad.clone().expect("home");
+        let p = Params::parse(&serde_json::json!({"model": "m", "room": "r"})).expect("params");
+        (Harness::new(Monitor::new(model, room, p)), home)
+    }
+
+    fn state(stamp_ms: u64, q: &[f64]) -> JointState {
+        JointState {
+            header: Header::new(stamp_ms * 1_000_000, "world"),
+            position: q.to_vec(),
+            velocity: vec![0.0; q.len()],
+            effort: vec![0.0; q.len()],
+        }
+    }
+
+    #[test]
+    fn each_state_is_answered_with_its_stamp_and_a_clear_arm_has_no_interlock() {
+        let (mut h, home) = monitor();
+        let out = h.input(state(1, &home));
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].header.stamp_ns, 1_000_000);
+        assert!(out[0].distance_m > 0.05, "{:?}", out[0]);
+        assert!(!out[0].interlock, "{:?}", out[0]);
+        let min = [
+            out[0].self_m,
+            out[0].couch_m,
+            out[0].patient_m,
+            out[0].imaging_m,
+            out[0].room_m,
+        ]
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+        assert_eq!(min, out[0].distance_m);
+    }
+
+    #[test]
+    fn too_close_raises_the_interlock_and_it_releases_only_past_the_hysteresis() {
+        let (mut h, home) = monitor();
+        assert!(!h.input(state(1, &home))[0].interlock);
+        // Shoulder down toward the couch and the floor: an overlap.
+        let mut down = home.clone();
+        down[1] = 110f64.to_radians();
+        let m = h.input(state(2, &down)).remove(0);
+        assert!(m.interlock && m.reason == "too close", "{m:?}");
+        assert!(m.distance_m < 0.0);
+        // Back home: released, and the rise was counted once.
+        assert!(!h.input(state(3, &home))[0].interlock);
+        assert_eq!(h.core.summary.interlocks, 1);
+        assert!(h.core.summary.min_distance_m < 0.0);
+        assert_eq!(h.core.summary.min_stamp_ns, 2_000_000);
+    }
+
+    #[test]
+    fn a_wrong_or_non_finite_state_and_a_silent_stream_raise_the_interlock() {
+        let (mut h, home) = monitor();
+        h.input(state(1, &home));
+        let m = h.input(state(2, &home[..3])).remove(0);
+        assert!(m.interlock && m.reason == "invalid state", "{m:?}");
+        let mut nan = home.clone();
+        nan[2] = f64::NAN;
+        assert!(h.input(state(3, &nan))[0].interlock);
+        assert_eq!(h.core.summary.invalid_states, 2);
+        assert!(!h.input(state(4, &home))[0].interlock);
+        // Then silence: after stale_ms (200 ms of the kit's clock) the interlock, once.
+        assert!(h.advance(Duration::from_millis(150)).is_empty());
+        let out = h.advance(Duration::from_millis(100));
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert!(out[0].interlock && out[0].reason == "stale state");
+        assert_eq!(
+            out[0].header.stamp_ns, 4_000_000,
+            "the last good state's stamp"
+        );
+        assert!(h.advance(Duration::from_secs(5)).is_empty());
+        assert_eq!(h.core.summary.stale_events, 1);
+        // A state again: released.
+        assert!(!h.input(state(5, &home))[0].interlock);
+    }
+}

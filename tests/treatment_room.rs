@@ -1,0 +1,87 @@
+//! End to end: the proximity monitor in the treatment room (`dataflows/treatment-room.yaml`),
+//! as real processes over a real Zenoh scope. On a healthy breathing run it answers every arm
+//! state, keeps its interlock off and reports the arm's clearance; when the plant is killed the
+//! state goes stale and the monitor raises its interlock.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+fn flow(s: &Scratch) -> std::path::PathBuf {
+    s.write("flow.yaml", &shipped_dataflow_in(s, "treatment-room.yaml"))
+}
+
+fn json(s: &Scratch, name: &str) -> serde_json::Value {
+    let path = s.path(name);
+    serde_json::from_str(
+        &std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .expect("json")
+}
+
+#[test]
+fn the_monitor_answers_every_state_and_keeps_the_interlock_off_on_a_clear_run() {
+    let s = Scratch::new();
+    let mut run = Running::start(&flow(&s), &["--for", "3s", "--timeout", "300s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(300)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let monitor = json(&s, "proximity-summary.json");
+    let plant = json(&s, "plant-summary.json");
+    let ticks = plant["ticks"].as_u64().expect("ticks");
+    // Every state the plant published (state 0 and one per tick) was answered.
+    assert_eq!(monitor["states"].as_u64(), Some(ticks + 1), "{monitor}");
+    assert_eq!(monitor["invalid_states"], 0);
+    assert_eq!(monitor["stale_events"], 0, "{monitor}");
+    assert_eq!(monitor["interlocks"], 0, "{monitor}");
+    assert_eq!(monitor["interlock_at_end"], false);
+    let min = monitor["min_distance_m"].as_f64().expect("min");
+    // The arm tracks near its home pose: clear of everything by tens of centimetres.
+    assert!(min > 0.1 && min < 1.0, "closest approach {min} m");
+    let pair = &monitor["min_pair"];
+    let a = pair[0].as_str().expect("body");
+    assert!(a.starts_with("link") || a == "linac", "{pair}");
+    assert!(
+        run.stdout().lines().any(|l| l.contains("proximity-monitor")
+            && l.contains(&format!("proximity → {} published", ticks + 1))),
+        "{}",
+        run.stdout()
+    );
+}
+
+#[test]
+fn when_the_plant_dies_the_state_goes_stale_and_the_interlock_rises() {
+    let s = Scratch::new();
+    let mut run = Running::start(&flow(&s), &["--for", "60s", "--timeout", "12s"]);
+    let mut plant = None;
+    let mut started = 0;
+    while started < 6 {
+        let line = run.wait_line(Duration::from_secs(30), |l| {
+            l.starts_with("beamflow: started node")
+        });
+        started += 1;
+        if line.contains("(arm-plant)") {
+            plant = line.rsplit(' ').next().and_then(|p| p.parse::<i32>().ok());
+        }
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    let pid = plant.expect("the plant's pid");
+    // SAFETY: kill has no memory-safety preconditions.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    // The loop's clock is gone: the run ends at its --timeout, reporting the dead plant.
+    assert_eq!(run.wait(Duration::from_secs(120)), Some(1));
+    let monitor = json(&s, "proximity-summary.json");
+    println!("plant killed: {monitor}");
+    assert!(
+        monitor["states"].as_u64().expect("states") > 100,
+        "{monitor}"
+    );
+    assert_eq!(monitor["stale_events"], 1, "{monitor}");
+    assert_eq!(monitor["interlocks"], 1, "{monitor}");
+    assert_eq!(monitor["interlock_at_end"], true, "{monitor}");
+}
