@@ -4,19 +4,15 @@
 use std::hint::black_box;
 use std::path::Path;
 
-use beamflow_robots::arm::{JVec, load_model};
+use beamflow_robots::arm::JVec;
+use beamflow_treatment::Scene;
 use beamflow_treatment::plan::{PlanSettings, generate};
-use beamflow_treatment::{Room, Scene};
+use beamflow_treatment::room::shipped_scene;
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn scene() -> (Scene, JVec) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let model = load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
-    let room = Room::load(&root.join("rooms/cyberknife.yaml")).expect("room");
-    let home = model
-        .jvec(model.home_rad.as_deref().expect("home"))
-        .expect("q");
-    (Scene::new(room, model), home)
+    shipped_scene(&root).expect("the shipped model and room")
 }
 
 fn distance_query(c: &mut Criterion) {

@@ -310,6 +310,25 @@ impl Scene {
     }
 }
 
+/// The shipped scene: `models/lbr-iiwa-report.yaml` in `rooms/cyberknife.yaml` under the
+/// repository `root`, and the arm's home pose (what the tests, the bench and `beamflow plan`
+/// start from).
+pub fn shipped_scene(root: &Path) -> Result<(Scene, JVec), RoomError> {
+    let file = root.join("models/lbr-iiwa-report.yaml");
+    let err = |message: String| RoomError {
+        file: file.display().to_string(),
+        message,
+    };
+    let model = beamflow_robots::arm::load_model(&file).map_err(|e| err(e.to_string()))?;
+    let room = Room::load(&root.join("rooms/cyberknife.yaml"))?;
+    let home = model
+        .home_rad
+        .as_deref()
+        .and_then(|h| model.jvec(h))
+        .ok_or_else(|| err("no home pose".into()))?;
+    Ok((Scene::new(room, model), home))
+}
+
 /// The beam point of the arm at `q`: `sad_m` along the tool's z from the source (where the
 /// tracking dataflows put the target at their start pose).
 pub fn default_target(scene: &Scene, q: &JVec, sad_m: f64) -> P3 {

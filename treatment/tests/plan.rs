@@ -4,20 +4,15 @@
 
 use std::path::Path;
 
-use beamflow_robots::arm::{JVec, load_model, tool_pose};
+use beamflow_robots::arm::{JVec, tool_pose};
 use beamflow_treatment::geometry::{P3, Shape};
 use beamflow_treatment::plan::{PlanSettings, check_node, generate};
-use beamflow_treatment::room::{Group, Obstacle, default_target};
+use beamflow_treatment::room::{Group, Obstacle, default_target, shipped_scene};
 use beamflow_treatment::{Rejection, Room, Scene};
 
 fn scene() -> (Scene, JVec) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let model = load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
-    let room = Room::load(&root.join("rooms/cyberknife.yaml")).expect("room");
-    let home = model
-        .jvec(model.home_rad.as_deref().expect("home"))
-        .expect("q");
-    (Scene::new(room, model), home)
+    shipped_scene(&root).expect("the shipped model and room")
 }
 
 #[test]

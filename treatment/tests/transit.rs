@@ -6,20 +6,15 @@
 
 use std::path::Path;
 
-use beamflow_robots::arm::{JVec, load_model};
+use beamflow_robots::arm::JVec;
+use beamflow_treatment::Scene;
 use beamflow_treatment::plan::{PlanSettings, generate};
-use beamflow_treatment::room::default_target;
+use beamflow_treatment::room::{default_target, shipped_scene};
 use beamflow_treatment::transit::{Move, MoveLimits, move_clearance};
-use beamflow_treatment::{Room, Scene};
 
 fn scene() -> (Scene, JVec) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let model = load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
-    let room = Room::load(&root.join("rooms/cyberknife.yaml")).expect("room");
-    let home = model
-        .jvec(model.home_rad.as_deref().expect("home"))
-        .expect("q");
-    (Scene::new(room, model), home)
+    shipped_scene(&root).expect("the shipped model and room")
 }
 
 #[test]

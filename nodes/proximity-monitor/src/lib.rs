@@ -251,10 +251,6 @@ impl Step for Monitor {
         m.reason = self.reason.clone();
         out.emit(m);
     }
-
-    fn stop(&mut self, _now: Duration, _out: &mut Outbox<Proximity>) {
-        self.summary.interlock_at_end = self.interlock;
-    }
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {

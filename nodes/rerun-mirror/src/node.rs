@@ -195,12 +195,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     println!("rerun-mirror: {where_}");
     println!("rerun-mirror summary: {summary}");
     if let Some(path) = &p.summary_path {
-        let path = node.env().resolve_path(path);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        }
-        std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        node.write_summary(path, &summary)?;
     }
     Ok(())
 }
