@@ -16,6 +16,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_carmen_replay::SPEC,
     &beamflow_node_evaluator::SPEC,
     &beamflow_node_proximity_monitor::SPEC,
+    &beamflow_node_treatment::SPEC,
 ];
 
 /// Every built-in kind.

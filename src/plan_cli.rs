@@ -8,7 +8,7 @@ use beamflow_robots::arm::load_model;
 use beamflow_treatment::geometry::P3;
 use beamflow_treatment::plan::{PlanSettings, generate};
 use beamflow_treatment::room::default_target;
-use beamflow_treatment::{Rejection, Room, Scene};
+use beamflow_treatment::{Plan, Prescription, Rejection, Room, Scene};
 use clap::Args;
 
 /// `beamflow plan` arguments.
@@ -40,9 +40,28 @@ pub struct PlanArgs {
     /// Paths to group the nodes into.
     #[arg(long, default_value_t = 3)]
     paths: usize,
-    /// Where to write the node set (YAML).
+    /// Where to write the node set with every rejected candidate (YAML).
     #[arg(long, default_value = "out/plans/nodes.yaml")]
     out: PathBuf,
+    /// Beams of the plan, spread over the nodes path by path.
+    #[arg(long, default_value_t = 20)]
+    beams: usize,
+    /// Monitor units of the whole plan (spread over the beams until issue 14 weighs them by
+    /// dose).
+    #[arg(long, default_value_t = 1200.0)]
+    total_mu: f64,
+    /// Prescribed dose, Gy, over all fractions.
+    #[arg(long, default_value_t = 30.0)]
+    dose_gy: f64,
+    /// Fractions.
+    #[arg(long, default_value_t = 5)]
+    fractions: u32,
+    /// Plan name.
+    #[arg(long, default_value = "cyberknife-example")]
+    name: String,
+    /// Where to write the plan (YAML, as `plans/*.yaml`).
+    #[arg(long, default_value = "out/plans/plan.yaml")]
+    plan_out: PathBuf,
 }
 
 /// Runs `beamflow plan`.
@@ -102,5 +121,43 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let yaml = serde_yaml_ng::to_string(&set)?;
     std::fs::write(&a.out, yaml).with_context(|| a.out.display().to_string())?;
     println!("plan: wrote {}", a.out.display());
+    anyhow::ensure!(
+        !set.nodes.is_empty() && a.beams > 0 && a.total_mu > 0.0,
+        "no plan: {} nodes, --beams {}, --total-mu {}",
+        set.nodes.len(),
+        a.beams,
+        a.total_mu
+    );
+    let plan = Plan::from_nodes(
+        &a.name,
+        &set,
+        a.beams,
+        a.total_mu,
+        Prescription {
+            dose_gy: a.dose_gy,
+            fractions: a.fractions,
+        },
+    );
+    plan.check()?;
+    if let Some(dir) = a.plan_out.parent() {
+        std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+    }
+    let header = format!(
+        "# Written by `beamflow plan` ({} beams, {:.1} MU on {} nodes in {} paths). MU are spread\n\
+         # over the beams by a fixed pattern, not weighed by dose (issue 14).\n",
+        plan.beams.len(),
+        plan.total_mu(),
+        plan.nodes.len(),
+        plan.paths.len()
+    );
+    let yaml = format!("{header}{}", serde_yaml_ng::to_string(&plan)?);
+    std::fs::write(&a.plan_out, yaml).with_context(|| a.plan_out.display().to_string())?;
+    println!(
+        "plan: {} beams, {:.1} MU, on {} nodes: wrote {}",
+        plan.beams.len(),
+        plan.total_mu(),
+        plan.nodes.len(),
+        a.plan_out.display()
+    );
     Ok(())
 }

@@ -143,6 +143,10 @@ pub enum TrackingCode {
     JointBound,
     /// Target or state is stale: holding still.
     Stale,
+    /// Moving to a treatment node (beam off).
+    Moving,
+    /// Holding for the proximity monitor's interlock, or on the treatment's request.
+    Holding,
     /// A code this reader does not know (written by a newer version).
     #[serde(other)]
     Unknown,
@@ -164,6 +168,9 @@ pub struct TrackingStatus {
     pub condition_number: f64,
     /// Whether the beam may be on.
     pub beam_on: bool,
+    /// The treatment's request (`Aim::aim_seq`) the tracker is executing, when it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aim_seq: Option<u64>,
 }
 message!(TrackingStatus, "beamflow/TrackingStatus/v1");
 
@@ -481,4 +488,9 @@ pub const ALL_SCHEMAS: &[&str] = &[
     OccupancyGrid::SCHEMA,
     NodeStats::SCHEMA,
     Proximity::SCHEMA,
+    Aim::SCHEMA,
+    Beam::SCHEMA,
 ];
+
+mod treatment;
+pub use treatment::*;

@@ -45,6 +45,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             status: TrackingCode::Decelerating,
             condition_number: 42.0,
             beam_on: true,
+            aim_seq: None,
         }),
         enc(&Twist {
             header: header("base"),
@@ -116,6 +117,28 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             interlock: false,
             reason: String::new(),
         }),
+        enc(&Aim {
+            header: header("world"),
+            aim_seq: 3,
+            mode: AimMode::Node,
+            node: 17,
+            q_to: vec![0.04, 0.32, -1.18, -0.06, 1.04, 2.72],
+            direction: [0.6, 0.0, -0.8],
+            speed_fraction: 0.5,
+            accel_rad_s2: 1.0,
+        }),
+        enc(&Beam {
+            header: header("world"),
+            beam_on: true,
+            beam: 4,
+            node: 17,
+            source_m: [0.647, 0.019, 0.616],
+            direction: [0.6, 0.0, -0.8],
+            collimator_mm: 12.5,
+            mu_delivered: 21.5,
+            mu_planned: 60.0,
+            reason: String::new(),
+        }),
     ]
 }
 
@@ -146,6 +169,8 @@ fn every_type_round_trips() {
             "OccupancyGrid" => rt::<OccupancyGrid>(bytes),
             "NodeStats" => rt::<NodeStats>(bytes),
             "Proximity" => rt::<Proximity>(bytes),
+            "Aim" => rt::<Aim>(bytes),
+            "Beam" => rt::<Beam>(bytes),
             other => panic!("no round trip for {other}"),
         }
     }

@@ -252,13 +252,13 @@ pub fn default_dataflow_in(s: &Scratch) -> String {
 }
 
 /// A shipped file under `dataflows/` as a test runs it: the data folders it names
-/// (`../models/`, `../worlds/`, `../data/`) made absolute, and its outputs (`../out/<dir>/`)
+/// (`../models/`, `../worlds/`, `../data/`, `../rooms/`, `../plans/`) made absolute, and its outputs (`../out/<dir>/`)
 /// put straight into `s`, so parallel tests never share an output and none writes into the
 /// source tree.
 pub fn shipped_dataflow_in(s: &Scratch, name: &str) -> String {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut text = std::fs::read_to_string(root.join("dataflows").join(name)).expect(name);
-    for data in ["models", "worlds", "data", "rooms"] {
+    for data in ["models", "worlds", "data", "rooms", "plans"] {
         text = text.replace(
             &format!("../{data}/"),
             &format!("{}/{data}/", root.display()),

@@ -18,9 +18,11 @@
 pub mod couch;
 pub mod geometry;
 pub mod plan;
+pub mod plan_file;
 pub mod room;
 pub mod transit;
 
 pub use geometry::{Shape, ShapeSpec, distance};
 pub use plan::{NodeSet, PlanNode, PlanSettings, Rejection, check_node, generate};
+pub use plan_file::{CONES_MM, Plan, PlanBeam, PlanError, Prescription};
 pub use room::{Closest, Group, Room, RoomError, Scene};

@@ -76,7 +76,7 @@ pub enum Rejection {
 }
 
 /// A kept node: where the source is and the arm's joint positions there.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct PlanNode {
     /// Index among the candidates.
     pub id: usize,

@@ -6,15 +6,17 @@
 //! (`beamflow-robots`: loading and forward kinematics, checked two ways in `robots/tests`) with
 //! the nodes it scores.
 
+pub mod beam;
 pub mod score;
 
 use std::sync::{Arc, Mutex};
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{JointEffort, JointSetpoint, JointState, Message, Target};
+use beamflow_messages::{Beam, JointEffort, JointSetpoint, JointState, Message, Target};
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
 
+use crate::beam::BeamLog;
 use crate::score::{Config, Evaluator};
 
 /// Parameters.
@@ -29,6 +31,12 @@ pub struct Params {
     /// States before this time (s) are not scored.
     #[serde(default = "default_after")]
     pub score_after_s: f64,
+    /// With the treatment's `beam` wired: the bound on the true error of a beam-on state, mm.
+    #[serde(default = "default_beam_limit")]
+    pub beam_limit_mm: f64,
+    /// With `beam` wired: the dose rate the MU are integrated at, MU/min.
+    #[serde(default = "default_rate")]
+    pub mu_per_min: f64,
     /// Where to write the evaluation (JSON), if anywhere.
     #[serde(default)]
     pub summary_path: Option<String>,
@@ -36,6 +44,12 @@ pub struct Params {
 
 fn default_sad() -> f64 {
     0.8
+}
+fn default_beam_limit() -> f64 {
+    2.0
+}
+fn default_rate() -> f64 {
+    1000.0
 }
 fn default_after() -> f64 {
     2.0
@@ -50,6 +64,12 @@ impl Params {
         }
         if !(p.score_after_s >= 0.0) {
             return Err(ParamError::at("score_after_s", "must be ≥ 0"));
+        }
+        if !(p.beam_limit_mm > 0.0 && p.mu_per_min > 0.0) {
+            return Err(ParamError::at(
+                "beam_limit_mm",
+                "beam_limit_mm and mu_per_min must be > 0",
+            ));
         }
         Ok(p)
     }
@@ -84,6 +104,12 @@ pub static SPEC: KindSpec = KindSpec {
             required: false,
             doc: "commanded positions and speeds, checked against the limits",
         },
+        PortSpec {
+            name: "beam",
+            schema: Beam::SCHEMA,
+            required: false,
+            doc: "the treatment's beam: true error on beam-on states, MU from the on periods",
+        },
     ],
     outputs: &[],
     clock: None,
@@ -117,11 +143,21 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let _setpoint = node
         .input_into_opt::<JointSetpoint, _, _>("setpoint", &core, |e, m| e.on_setpoint(&m))
         .await?;
+    let beams = Arc::new(Mutex::new(BeamLog::default()));
+    let _beam = node
+        .input_into_opt::<Beam, _, _>("beam", &beams, |l, b| {
+            l.on_beam(b.header.stamp_ns, b.beam_on, b.beam)
+        })
+        .await?;
     node.shutdown().wait().await;
-    let evaluation = core
-        .lock()
-        .map_err(|_| anyhow::anyhow!("the evaluator's state was poisoned by a panic"))?
-        .finish();
+    let poisoned = || anyhow::anyhow!("the evaluator's state was poisoned by a panic");
+    let mut evaluator = core.lock().map_err(|_| poisoned())?;
+    let mut evaluation = evaluator.finish();
+    let log = beams.lock().map_err(|_| poisoned())?;
+    if !log.is_empty() {
+        evaluation.beam =
+            Some(log.score(evaluator.errors_by_stamp(), p.beam_limit_mm, p.mu_per_min));
+    }
     println!(
         "evaluator summary: {}",
         serde_json::to_string(&evaluation).unwrap_or_default()

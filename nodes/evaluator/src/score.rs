@@ -13,7 +13,7 @@
 //! setpoint's position and velocity) and on the measured state, each against the model's
 //! limits: a plant that clamps a torque hides it in its state, not in the command.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 use beamflow_messages::{JointEffort, JointSetpoint, JointState, Target};
 use beamflow_robots::arm::{ArmModel, forward};
@@ -130,6 +130,10 @@ pub struct Evaluation {
     pub state_limits: LimitCheck,
     /// Samples that did not fit the model (wrong joint count).
     pub malformed: u64,
+    /// With the treatment's beam stream wired: the true error on beam-on states and the MU
+    /// from the beam-on periods.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub beam: Option<crate::beam::BeamScore>,
 }
 
 /// Scores a tracking run from its streams.
@@ -138,8 +142,10 @@ pub struct Evaluator {
     config: Config,
     truth: VecDeque<Target>,
     /// Measured states waiting for a truth sample at or after their stamp: (t, beam point,
-    /// beam axis).
-    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>)>,
+    /// beam axis, stamp).
+    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>, u64)>,
+    /// The error of each scored state by its stamp, m.
+    by_stamp: BTreeMap<u64, f64>,
     last_seq: Option<u64>,
     errors: Vec<f64>,
     off_axis: Vec<f64>,
@@ -154,6 +160,7 @@ impl Evaluator {
             config,
             truth: VecDeque::new(),
             pending: VecDeque::new(),
+            by_stamp: BTreeMap::new(),
             last_seq: None,
             errors: Vec::new(),
             off_axis: Vec::new(),
@@ -195,7 +202,8 @@ impl Evaluator {
         }
         let tool = forward(&self.model, &q).world_from_tool;
         let axis: Vector3<f64> = tool.rotation.column(2).into_owned();
-        self.pending.push_back((t, tool.translation, axis));
+        self.pending
+            .push_back((t, tool.translation, axis, s.header.stamp_ns));
         self.score_pending(false);
     }
 
@@ -283,7 +291,7 @@ impl Evaluator {
 
     /// Scores the pending states that have a truth sample after them (all of them at the end).
     fn score_pending(&mut self, at_end: bool) {
-        while let Some(&(t, source, axis)) = self.pending.front() {
+        while let Some(&(t, source, axis, stamp)) = self.pending.front() {
             let covered = self.truth.back().is_some_and(|b| b.header.stamp_s() >= t);
             // At the end, a state past the last truth is scored along its velocity.
             let extrapolate = at_end && !self.truth.is_empty();
@@ -295,7 +303,9 @@ impl Evaluator {
                 break;
             };
             let beam_point = source + axis * self.config.sad_m;
-            self.errors.push((beam_point - target).norm());
+            let error = (beam_point - target).norm();
+            self.errors.push(error);
+            self.by_stamp.insert(stamp, error);
             let rel = target - source;
             self.off_axis.push((rel - axis * rel.dot(&axis)).norm());
             self.out.scored += 1;
@@ -306,6 +316,11 @@ impl Evaluator {
         while self.truth.len() > 2 && oldest.is_none_or(|t| self.truth[1].header.stamp_s() <= t) {
             self.truth.pop_front();
         }
+    }
+
+    /// The true error (m) of every scored state, by stamp.
+    pub fn errors_by_stamp(&self) -> &BTreeMap<u64, f64> {
+        &self.by_stamp
     }
 
     /// States waiting for a truth sample after them.

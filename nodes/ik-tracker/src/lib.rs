@@ -24,7 +24,9 @@
 use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
-use beamflow_messages::{JointSetpoint, JointState, Message, Target, TrackingStatus};
+use beamflow_messages::{
+    Aim, JointSetpoint, JointState, Message, Proximity, Target, TrackingStatus,
+};
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
 
@@ -88,6 +90,10 @@ pub struct Params {
     /// The beam is on only while the error to the predicted target is below this, m.
     #[serde(default = "default_gate")]
     pub beam_gate_m: f64,
+    /// With the `proximity` port wired, no word from the monitor for this long (simulation
+    /// time) holds the arm, s.
+    #[serde(default = "default_proximity_stale")]
+    pub proximity_stale_s: f64,
     /// Score the summary from this simulation time on, s.
     #[serde(default)]
     pub score_after_s: f64,
@@ -132,6 +138,9 @@ fn default_margin() -> f64 {
 fn default_posture() -> f64 {
     1.0
 }
+fn default_proximity_stale() -> f64 {
+    0.05
+}
 fn default_gate() -> f64 {
     0.002
 }
@@ -146,12 +155,13 @@ impl Params {
             && p.speed_fraction > 0.0
             && p.speed_fraction <= 1.0
             && p.stale_timeout_s > 0.0
-            && p.lookahead_s >= 0.0)
+            && p.lookahead_s >= 0.0
+            && p.proximity_stale_s > 0.0)
         {
             return Err(ParamError::at(
                 "",
                 "sad_m ≥ 0, predictor_window_s > 0, predictor_still_m ≥ 0, 0 < speed_fraction ≤ 1, stale_timeout_s > 0, \
-                 lookahead_s ≥ 0",
+                 lookahead_s ≥ 0, proximity_stale_s > 0",
             ));
         }
         if !(p.position_gain > 0.0 && p.orientation_gain > 0.0) {
@@ -193,6 +203,18 @@ pub static SPEC: KindSpec = KindSpec {
             required: false,
             doc: "the true target, for evaluation only",
         },
+        PortSpec {
+            name: "aim",
+            schema: Aim::SCHEMA,
+            required: false,
+            doc: "the treatment's request: move to a node and aim from it, or hold",
+        },
+        PortSpec {
+            name: "proximity",
+            schema: Proximity::SCHEMA,
+            required: false,
+            doc: "the proximity monitor: its interlock (or its silence) holds the arm",
+        },
     ],
     outputs: &[
         PortSpec {
@@ -226,6 +248,10 @@ pub enum TrackerIn {
     Target(Target),
     /// The target's true position (simulation only, for the tracker's own scores).
     Truth(Target),
+    /// A request of the treatment sequencer.
+    Aim(Aim),
+    /// The proximity monitor's word.
+    Proximity(Proximity),
 }
 
 /// An output of the tracker.
@@ -270,6 +296,8 @@ impl Step for TrackerCore {
             }
             TrackerIn::Target(t) => self.tracker.observe(&t, self.last_state_ns),
             TrackerIn::Truth(t) => self.tracker.truth(t),
+            TrackerIn::Aim(a) => self.tracker.aim(a),
+            TrackerIn::Proximity(p) => self.tracker.proximity(&p),
         }
     }
 }
@@ -281,13 +309,19 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let summary_path = p.summary_path.clone();
     let mut setpoint_out = node.output::<JointSetpoint>("setpoint").await?;
     let mut status_out = node.output::<TrackingStatus>("status").await?;
-    let core = TrackerCore::new(Tracker::new(model, p));
+    let mut tracker = Tracker::new(model, p);
+    if node.env().inputs.contains_key("proximity") {
+        tracker.expect_proximity();
+    }
+    let core = TrackerCore::new(tracker);
     let mut driver = node.driver(core, move |o| match o {
         TrackerOut::Setpoint(mut m) => setpoint_out.publish_now(&mut m),
         TrackerOut::Status(mut m) => status_out.publish_now(&mut m),
     });
     driver.input("target", TrackerIn::Target).await?;
     driver.input_opt("truth", TrackerIn::Truth).await?;
+    driver.input_opt("aim", TrackerIn::Aim).await?;
+    driver.input_opt("proximity", TrackerIn::Proximity).await?;
     driver.input("state", TrackerIn::State).await?;
     let core = driver.run().await?;
     let summary = core.tracker.summary();

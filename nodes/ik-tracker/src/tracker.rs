@@ -3,11 +3,15 @@
 
 use std::collections::BTreeMap;
 
-use beamflow_messages::{Header, JointSetpoint, JointState, Target, TrackingCode, TrackingStatus};
+use beamflow_messages::{
+    Aim, AimMode, Header, JointSetpoint, JointState, Proximity, Target, TrackingCode,
+    TrackingStatus,
+};
 use beamflow_robots::arm::{
     ArmModel, IkParams, JVec, Jac, Pose, RateIk, forward, jacobian, log_so3,
 };
 use beamflow_robots::predict::PrincipalAxisPredictor;
+use beamflow_treatment::transit::{Move, MoveLimits};
 use nalgebra::{Vector3, Vector6};
 
 use crate::Params;
@@ -44,6 +48,24 @@ pub struct Tracker {
     last_answer: Option<(JointSetpoint, TrackingStatus)>,
     truth: Option<Target>,
     scores: Scores,
+    /// The treatment's newest request, not yet taken up.
+    pending_aim: Option<Aim>,
+    /// The request being executed.
+    aim: Option<ActiveAim>,
+    /// The proximity monitor's newest word: (stamp, interlock), when its port is wired.
+    proximity: Option<(u64, bool)>,
+    /// Whether the proximity port is wired (then its silence holds the arm).
+    proximity_wired: bool,
+}
+
+/// A treatment request being executed.
+#[derive(Debug, Clone)]
+struct ActiveAim {
+    seq: u64,
+    hold: bool,
+    /// The move to the node and when it started, s (shifted while held, so it resumes).
+    transit: Option<(Move, f64)>,
+    q_to: JVec,
 }
 
 fn code_name(c: TrackingCode) -> &'static str {
@@ -53,6 +75,8 @@ fn code_name(c: TrackingCode) -> &'static str {
         TrackingCode::Halted => "halted",
         TrackingCode::JointBound => "joint_bound",
         TrackingCode::Stale => "stale",
+        TrackingCode::Moving => "moving",
+        TrackingCode::Holding => "holding",
         TrackingCode::Unknown => "unknown",
     }
 }
@@ -87,7 +111,101 @@ impl Tracker {
             last_answer: None,
             truth: None,
             scores: Scores::default(),
+            pending_aim: None,
+            aim: None,
+            proximity: None,
+            proximity_wired: false,
         }
+    }
+
+    /// A request of the treatment sequencer: taken up at the next new state.
+    pub fn aim(&mut self, aim: Aim) {
+        let current = self
+            .pending_aim
+            .as_ref()
+            .map(|a| a.aim_seq)
+            .or(self.aim.as_ref().map(|a| a.seq));
+        if current.is_none_or(|c| aim.aim_seq > c) {
+            self.pending_aim = Some(aim);
+        }
+    }
+
+    /// The proximity monitor's word. Once one has come, its interlock holds the arm, and so
+    /// does its silence for `proximity_stale_s`.
+    pub fn proximity(&mut self, p: &Proximity) {
+        self.proximity_wired = true;
+        if self.proximity.is_none_or(|(t, _)| p.header.stamp_ns >= t) {
+            self.proximity = Some((p.header.stamp_ns, p.interlock));
+        }
+    }
+
+    /// Marks the proximity port as wired: until the monitor speaks, the arm holds.
+    pub fn expect_proximity(&mut self) {
+        self.proximity_wired = true;
+    }
+
+    /// Whether the proximity monitor holds the arm at `t_ns`.
+    fn interlocked(&self, t_ns: u64) -> bool {
+        if !self.proximity_wired {
+            return false;
+        }
+        match self.proximity {
+            None => true,
+            Some((stamp, interlock)) => {
+                interlock || t_ns.saturating_sub(stamp) as f64 * 1e-9 > self.p.proximity_stale_s
+            }
+        }
+    }
+
+    /// Takes up a pending request at time `t`, s.
+    fn take_aim(&mut self, t: f64) {
+        let Some(a) = self.pending_aim.take() else {
+            return;
+        };
+        let n = self.model.dof();
+        let hold = a.mode != AimMode::Node;
+        let q_to = if hold {
+            self.q_cmd
+        } else {
+            match self.model.jvec(&a.q_to) {
+                Some(q) => q,
+                None => {
+                    tracing::warn!(
+                        "aim {}: {} joints for a {n}-joint arm: holding",
+                        a.aim_seq,
+                        a.q_to.len()
+                    );
+                    self.aim = Some(ActiveAim {
+                        seq: a.aim_seq,
+                        hold: true,
+                        transit: None,
+                        q_to: self.q_cmd,
+                    });
+                    return;
+                }
+            }
+        };
+        let transit = (!hold).then(|| {
+            let mut limits = MoveLimits {
+                speed_rad_s: JVec::zeros(),
+                accel_rad_s2: JVec::zeros(),
+            };
+            for (i, j) in self.model.joints.iter().enumerate() {
+                limits.speed_rad_s[i] = j.limits.velocity_rad_s * a.speed_fraction;
+                limits.accel_rad_s2[i] = a.accel_rad_s2;
+            }
+            (Move::new(self.q_cmd, q_to, n, &limits), t)
+        });
+        if !hold {
+            // The node's orientation is the one to hold while tracking from it.
+            self.start = Some(forward(&self.model, &q_to).world_from_tool);
+        }
+        self.aim = Some(ActiveAim {
+            seq: a.aim_seq,
+            hold,
+            transit,
+            q_to,
+        });
     }
 
     /// A new observation of the target (stamped at acquisition), arriving at `now_ns`.
@@ -144,6 +262,9 @@ impl Tracker {
             self.ik = Some(RateIk::new(ikp));
         }
 
+        self.take_aim(t);
+        let interlocked = self.interlocked(t_ns);
+
         // Where the target is now (predicted), or stale.
         let fresh = self
             .last_obs_arrival_ns
@@ -162,7 +283,33 @@ impl Tracker {
         // One Jacobian (and its FK) at the command per cycle, for the condition number and the IK.
         let (jac, frames) = jacobian(&self.model, &self.q_cmd);
         let cond = condition_of(&jac);
+        // A treatment request first: hold, or move to the node (paused while interlocked).
+        let mut moving = None;
+        if let Some(a) = &mut self.aim {
+            if interlocked || a.hold {
+                if let Some((_, started)) = &mut a.transit {
+                    *started += dt;
+                }
+            } else if let Some((mv, started)) = a.transit {
+                let elapsed = t - started;
+                if elapsed < mv.duration_s {
+                    moving = Some(mv.sample(elapsed));
+                } else {
+                    // Arrived: track from the node, its posture the rest of the null space.
+                    a.transit = None;
+                    self.q_cmd = a.q_to;
+                    let mut ikp = IkParams::new(a.q_to);
+                    ikp.posture_gain = self.p.posture_gain;
+                    ikp.limit_margin_rad = self.p.limit_margin_deg.to_radians();
+                    ikp.speed_fraction = self.p.speed_fraction;
+                    self.ik = Some(RateIk::new(ikp));
+                }
+            }
+        }
+        let held = interlocked || self.aim.as_ref().is_some_and(|a| a.hold);
         match predicted {
+            _ if held => code = TrackingCode::Holding,
+            _ if moving.is_some() => code = TrackingCode::Moving,
             None => code = TrackingCode::Stale,
             Some((p_target, v_target)) => {
                 let beam = start.rotation.column(2).into_owned();
@@ -198,7 +345,13 @@ impl Tracker {
                 }
             }
         }
-        self.q_cmd += qdot * dt;
+        match moving {
+            Some((q, qd)) => {
+                self.q_cmd = q;
+                qdot = qd;
+            }
+            None => self.q_cmd += qdot * dt,
+        }
 
         // Health of the real arm (the measured state), against the prediction and the truth.
         let tool = forward(&self.model, &q).world_from_tool;
@@ -226,7 +379,8 @@ impl Tracker {
                 Vector3::from(tr.position) + Vector3::from(tr.velocity) * (t - tr.header.stamp_s());
             (p - p_true).norm()
         });
-        if t >= self.p.score_after_s {
+        let aiming = !matches!(code, TrackingCode::Moving | TrackingCode::Holding);
+        if t >= self.p.score_after_s && aiming {
             let s = &mut self.scores;
             s.arm_error.push((beam_point - cmd_beam).norm());
             s.prediction_error.extend(prediction_error);
@@ -242,6 +396,7 @@ impl Tracker {
             beam_on: code == TrackingCode::Tracking
                 && error.is_finite()
                 && error < self.p.beam_gate_m,
+            aim_seq: self.aim.as_ref().map(|a| a.seq),
         };
         let setpoint = JointSetpoint {
             header: Header::new(t_ns, "world"),
@@ -279,7 +434,10 @@ impl Tracker {
         }
         s.limit_violations += u64::from(violated);
         *s.status_s.entry(code_name(code)).or_insert(0.0) += dt;
-        if t >= self.p.score_after_s {
+        // Errors are scored while aiming; moving between nodes and holding are not aiming.
+        if t >= self.p.score_after_s
+            && !matches!(code, TrackingCode::Moving | TrackingCode::Holding)
+        {
             if error.is_finite() {
                 s.error.push(error);
             }
@@ -429,5 +587,76 @@ mod tests {
                 assert!(sp.velocity.iter().any(|v| v.abs() > 1e-6));
             }
         }
+    }
+
+    #[test]
+    fn an_aim_moves_the_command_to_the_node_then_tracks_and_an_interlock_holds_it() {
+        let m = model();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let q1 = [10.0, 35.0, -40.0, 0.0, 70.0, 5.0];
+        let q1r: Vec<f64> = q1.iter().map(|d: &f64| d.to_radians()).collect();
+        let mut tr = tracker();
+        tr.expect_proximity();
+        let clear = |ms: u64, interlock: bool| Proximity {
+            header: Header::new(ms * 1_000_000, "world"),
+            distance_m: 0.2,
+            interlock,
+            ..Default::default()
+        };
+        tr.proximity(&clear(0, false));
+        let tool = forward(&m, &m.jvec(&q1r).expect("q")).world_from_tool;
+        tr.aim(Aim {
+            header: Header::new(0, "world"),
+            aim_seq: 1,
+            mode: AimMode::Node,
+            node: 7,
+            q_to: q1r.clone(),
+            direction: tool.rotation.column(2).into_owned().into(),
+            speed_fraction: 0.5,
+            accel_rad_s2: 1.0,
+        });
+        let (_, st) = tr.step(&state(&m, 0, &q0)).expect("step");
+        assert_eq!((st.status, st.aim_seq), (TrackingCode::Moving, Some(1)));
+        // Interlocked mid-move: the command stops where it is.
+        let mut t = 0;
+        let mut before = Vec::new();
+        for _ in 0..300 {
+            t += 1;
+            tr.proximity(&clear(t, false));
+            before = tr
+                .step(&state(&m, t * 1_000_000, &q0))
+                .expect("step")
+                .0
+                .position;
+        }
+        tr.proximity(&clear(t + 1, true));
+        for _ in 0..50 {
+            t += 1;
+            let (sp, st) = tr.step(&state(&m, t * 1_000_000, &q0)).expect("step");
+            assert_eq!(st.status, TrackingCode::Holding);
+            assert!(sp.velocity.iter().all(|v| *v == 0.0));
+            for (a, b) in sp.position.iter().zip(&before) {
+                assert!((a - b).abs() < 2e-3, "holds: {a} vs {b}");
+            }
+        }
+        // Released: the move resumes and ends on the node's joints, then tracks from there.
+        let on_tool = tool.translation; // sad_m 0: the tool point is the beam point
+        let mut last = None;
+        for _ in 0..5_000 {
+            t += 1;
+            tr.proximity(&clear(t, false));
+            tr.observe(&target(t * 1_000_000, on_tool), t * 1_000_000);
+            last = tr.step(&state(&m, t * 1_000_000, &q0));
+        }
+        let (sp, st) = last.expect("step");
+        assert_eq!(st.status, TrackingCode::Tracking, "arrived and tracking");
+        for (a, b) in sp.position.iter().zip(&q1r) {
+            assert!((a - b).abs() < 1e-3, "at the node: {a} vs {b}");
+        }
+        // Silence from the monitor holds the arm too.
+        let (_, st) = tr
+            .step(&state(&m, (t + 60) * 1_000_000, &q0))
+            .expect("step");
+        assert_eq!(st.status, TrackingCode::Holding, "monitor silent for 60 ms");
     }
 }

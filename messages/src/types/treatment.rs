@@ -1,0 +1,116 @@
+//! The treatment messages (issue 13): what the sequencer asks of the tracker (`Aim`), and the
+//! beam's state as it is delivered (`Beam`).
+
+use serde::{Deserialize, Serialize};
+
+use super::Header;
+use crate::codec::{Invalid, Message, finite, finite_all};
+
+/// What the tracker is asked to do.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AimMode {
+    /// Hold the command where it is (no beam).
+    #[default]
+    Hold,
+    /// Move to the node's joints (`q_to`) time-optimally within `speed_fraction` of each
+    /// joint's speed limit and `accel_rad_s2`, then track the target along the node's beam.
+    Node,
+    /// A mode this reader does not know (written by a newer version): hold.
+    #[serde(other)]
+    Unknown,
+}
+
+/// The treatment sequencer's request to the tracker: go to a node and aim from it, or hold.
+/// The tracker answers with `aim_seq` in its status once it is executing this request.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Aim {
+    /// Header; frame `world` (the arm's base).
+    pub header: Header,
+    /// Request number, from 1, new for each request.
+    pub aim_seq: u64,
+    /// What to do.
+    pub mode: AimMode,
+    /// The plan's node id.
+    pub node: u64,
+    /// The node's joints, rad (the beam source on the node, aimed at the planned target).
+    pub q_to: Vec<f64>,
+    /// The beam direction at the node, unit, from the source toward the target.
+    pub direction: [f64; 3],
+    /// Transit speed as a fraction of each joint's speed limit, (0, 1].
+    pub speed_fraction: f64,
+    /// Transit acceleration of every joint, rad/s².
+    pub accel_rad_s2: f64,
+}
+message!(Aim, "beamflow/Aim/v1");
+
+impl Aim {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("q_to", &self.q_to)?;
+        finite_all("direction", &self.direction)?;
+        finite("speed_fraction", self.speed_fraction)?;
+        finite("accel_rad_s2", self.accel_rad_s2)?;
+        if self.mode == AimMode::Node {
+            if self.q_to.is_empty() {
+                return Err(Invalid::new("q_to", "empty for a node"));
+            }
+            if !(self.speed_fraction > 0.0 && self.speed_fraction <= 1.0) {
+                return Err(Invalid::new("speed_fraction", "outside (0, 1]"));
+            }
+            if self.accel_rad_s2 <= 0.0 {
+                return Err(Invalid::new("accel_rad_s2", "not > 0"));
+            }
+            let n = self.direction.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if (n - 1.0).abs() > 1e-6 {
+                return Err(Invalid::new("direction", "not a unit vector"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The beam as the treatment delivers it, every arm state: on or off (and why off), where it
+/// comes from, where it points, and the monitor units so far.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Beam {
+    /// Header: the stamp of the arm state it answers; frame `world`.
+    pub header: Header,
+    /// Radiation on.
+    pub beam_on: bool,
+    /// Index of the beam in the plan, from 0 (the last one once the plan is delivered).
+    pub beam: u64,
+    /// The plan's node id.
+    pub node: u64,
+    /// Beam source (the linac's focal spot) measured now, m.
+    pub source_m: [f64; 3],
+    /// Beam direction measured now, unit (tool z).
+    pub direction: [f64; 3],
+    /// Collimator cone diameter at 800 mm, mm.
+    pub collimator_mm: f64,
+    /// Monitor units delivered for this beam so far.
+    pub mu_delivered: f64,
+    /// Monitor units planned for this beam.
+    pub mu_planned: f64,
+    /// Why the beam is off (`moving`, `error 1.3 mm > gate 1.0 mm`, `interlock: too close`,
+    /// `tracking stale`, `done`); empty while on.
+    pub reason: String,
+}
+message!(Beam, "beamflow/Beam/v1");
+
+impl Beam {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("source_m", &self.source_m)?;
+        finite_all("direction", &self.direction)?;
+        for (f, v) in [
+            ("collimator_mm", self.collimator_mm),
+            ("mu_delivered", self.mu_delivered),
+            ("mu_planned", self.mu_planned),
+        ] {
+            finite(f, v)?;
+            if v < 0.0 {
+                return Err(Invalid::new(f, "negative"));
+            }
+        }
+        Ok(())
+    }
+}

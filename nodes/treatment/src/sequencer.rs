@@ -1,0 +1,666 @@
+//! The sequencer: the node's [`Step`] core (the crate doc has the method).
+
+use std::time::Duration;
+
+use beamflow_kit::{Outbox, Step};
+use beamflow_messages::{
+    Aim, AimMode, Beam, Header, JointState, Proximity, TrackingCode, TrackingStatus,
+};
+use beamflow_robots::arm::{ArmModel, JVec, forward};
+use beamflow_treatment::Plan;
+use beamflow_treatment::Scene;
+use beamflow_treatment::transit::{Move, MoveLimits, move_clearance};
+
+use crate::Params;
+use crate::record::{BeamRecord, Pause, Record, TransitRecord};
+
+/// The naive move's constant speed, °/s (as in `treatment/tests/transit.rs`).
+const NAIVE_SPEED_DEG_S: f64 = 10.0;
+
+/// An input of the sequencer.
+#[derive(Debug, Clone)]
+pub enum SeqIn {
+    /// The arm's measured state (the clock).
+    State(JointState),
+    /// The tracker's status.
+    Tracking(TrackingStatus),
+    /// The proximity monitor's word.
+    Proximity(Proximity),
+}
+
+/// An output of the sequencer.
+#[derive(Debug, Clone)]
+pub enum SeqOut {
+    /// A request to the tracker.
+    Aim(Aim),
+    /// The beam's state, each arm state.
+    Beam(Beam),
+    /// The plan is delivered (the reason to tell the launcher).
+    Done(String),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// No state yet.
+    Start,
+    /// A node request is out: waiting for the tracker to arrive.
+    Moving,
+    /// At the node: the beam is gated.
+    AtNode,
+    /// Every beam delivered.
+    Done,
+}
+
+/// The sequencer.
+pub struct Sequencer {
+    model: ArmModel,
+    plan: Plan,
+    scene: Option<Scene>,
+    p: Params,
+    phase: Phase,
+    beam: usize,
+    aim_seq: u64,
+    aim: Option<Aim>,
+    aim_sent_s: f64,
+    aim_first_s: f64,
+    last_t_ns: Option<u64>,
+    first_t_ns: Option<u64>,
+    beam_on: bool,
+    gate_since_ns: Option<u64>,
+    tracking: Option<TrackingStatus>,
+    proximity: Option<Proximity>,
+    proximity_wired: bool,
+    last_q: Option<JVec>,
+    /// The record so far.
+    pub record: Record,
+}
+
+impl Sequencer {
+    /// A sequencer of `plan` for `model`; `scene` (the room) checks the moves' clearance.
+    pub fn new(model: ArmModel, plan: Plan, scene: Option<Scene>, p: Params) -> Self {
+        let beams = plan
+            .beams
+            .iter()
+            .enumerate()
+            .map(|(i, b)| BeamRecord {
+                beam: i,
+                node: b.node,
+                collimator_mm: b.collimator_mm,
+                mu_planned: b.mu,
+                mu_delivered: 0.0,
+                beam_on_s: 0.0,
+                first_on_s: None,
+                done_s: None,
+                pauses: Vec::new(),
+            })
+            .collect();
+        let record = Record {
+            plan: plan.name.clone(),
+            beams,
+            transits: Vec::new(),
+            delivered: false,
+            total_s: 0.0,
+            beam_on_s: 0.0,
+            duty_cycle: 0.0,
+            min_distance_m: None,
+            min_pair: None,
+            gate_mm: p.gate_mm,
+            mu_per_min: p.mu_per_min,
+            pauses_by_reason: Default::default(),
+        };
+        Self {
+            model,
+            plan,
+            scene,
+            p,
+            phase: Phase::Start,
+            beam: 0,
+            aim_seq: 0,
+            aim: None,
+            aim_sent_s: 0.0,
+            aim_first_s: 0.0,
+            last_t_ns: None,
+            first_t_ns: None,
+            beam_on: false,
+            gate_since_ns: None,
+            tracking: None,
+            proximity: None,
+            proximity_wired: false,
+            last_q: None,
+            record,
+        }
+    }
+
+    /// Marks the proximity port as wired: then the beam needs the monitor's fresh word.
+    pub fn expect_proximity(&mut self) {
+        self.proximity_wired = true;
+    }
+
+    fn limits(&self) -> MoveLimits {
+        let mut l = MoveLimits {
+            speed_rad_s: JVec::zeros(),
+            accel_rad_s2: JVec::zeros(),
+        };
+        for (i, j) in self.model.joints.iter().enumerate() {
+            l.speed_rad_s[i] = j.limits.velocity_rad_s * self.p.speed_fraction;
+            l.accel_rad_s2[i] = self.p.accel_rad_s2;
+        }
+        l
+    }
+
+    /// Sends the tracker to the node of the current beam, from `from` (joints).
+    fn go_to_beam_node(&mut self, from: JVec, from_node: Option<usize>, out: &mut Outbox<SeqOut>) {
+        let b = &self.plan.beams[self.beam];
+        let Some(node) = self.plan.node(b.node).cloned() else {
+            out.fail(format!("beam {}: no node {}", self.beam, b.node));
+            return;
+        };
+        let Some(q_to) = self.model.jvec(&node.q_rad) else {
+            out.fail(format!(
+                "node {}: {} joints for this arm",
+                node.id,
+                node.q_rad.len()
+            ));
+            return;
+        };
+        let dof = self.model.dof();
+        let mv = Move::new(from, q_to, dof, &self.limits());
+        let (clearance, pair) = match &self.scene {
+            Some(scene) => {
+                let (c, a, b) = move_clearance(scene, &mv, 0.01);
+                (Some(c), Some((a, b)))
+            }
+            None => (None, None),
+        };
+        if let Some(c) = clearance
+            && c < self.p.transit_clearance_m
+        {
+            tracing::warn!(
+                "treatment: the move to node {} passes {:.1} mm from {:?} (< {:.1} mm)",
+                node.id,
+                c * 1e3,
+                pair,
+                self.p.transit_clearance_m * 1e3
+            );
+        }
+        self.record.transits.push(TransitRecord {
+            from_node,
+            to_node: node.id,
+            planned_s: mv.duration_s,
+            naive_s: mv.naive_duration_s(dof, NAIVE_SPEED_DEG_S.to_radians()),
+            took_s: None,
+            clearance_m: clearance,
+            pair,
+        });
+        self.aim_seq += 1;
+        let aim = Aim {
+            header: Header::new(0, "world"),
+            aim_seq: self.aim_seq,
+            mode: AimMode::Node,
+            node: node.id as u64,
+            q_to: node.q_rad.clone(),
+            direction: node.direction,
+            speed_fraction: self.p.speed_fraction,
+            accel_rad_s2: self.p.accel_rad_s2,
+        };
+        self.aim = Some(aim);
+        self.aim_sent_s = f64::NEG_INFINITY;
+        self.phase = Phase::Moving;
+        self.gate_since_ns = None;
+    }
+
+    fn hold(&mut self) {
+        self.aim_seq += 1;
+        self.aim = Some(Aim {
+            header: Header::new(0, "world"),
+            aim_seq: self.aim_seq,
+            mode: AimMode::Hold,
+            ..Default::default()
+        });
+        self.aim_sent_s = f64::NEG_INFINITY;
+    }
+
+    /// Why the beam may not be on at `t_ns`, if it may not: (the kind of reason, in full).
+    fn gate(&self, t_ns: u64) -> Option<(String, String)> {
+        let why = |kind: &str, full: String| Some((kind.to_owned(), full));
+        match self.phase {
+            Phase::Start | Phase::Moving => return why("moving", "moving".into()),
+            Phase::Done => return why("done", "done".into()),
+            Phase::AtNode => {}
+        }
+        if self.proximity_wired {
+            let stale_ns = self.p.proximity_stale_ms * 1_000_000;
+            match &self.proximity {
+                None => return why("proximity stale", "proximity: none yet".into()),
+                Some(p) if p.interlock => {
+                    return why("interlock", format!("interlock: {}", p.reason));
+                }
+                Some(p) if t_ns.saturating_sub(p.header.stamp_ns) > stale_ns => {
+                    return why("proximity stale", "proximity stale".into());
+                }
+                Some(_) => {}
+            }
+        }
+        let Some(s) = &self.tracking else {
+            return why("tracking stale", "tracking: none yet".into());
+        };
+        if t_ns.saturating_sub(s.header.stamp_ns) > self.p.status_stale_ms * 1_000_000 {
+            return why("tracking stale", "tracking stale".into());
+        }
+        if s.status != TrackingCode::Tracking {
+            let code = format!("{:?}", s.status).to_lowercase();
+            return why("tracking not healthy", format!("tracking: {code}"));
+        }
+        if s.error_m * 1e3 >= self.p.gate_mm {
+            return why(
+                "error over gate",
+                format!(
+                    "error {:.2} mm > gate {:.2} mm",
+                    s.error_m * 1e3,
+                    self.p.gate_mm
+                ),
+            );
+        }
+        None
+    }
+
+    fn on_state(&mut self, s: JointState, out: &mut Outbox<SeqOut>) {
+        let t_ns = s.header.stamp_ns;
+        if self.last_t_ns.is_some_and(|l| t_ns <= l) {
+            return; // an offer again, or late
+        }
+        let Some(q) = self.model.jvec(&s.position) else {
+            tracing::warn!(
+                "treatment: a state with {} joints: ignored",
+                s.position.len()
+            );
+            return;
+        };
+        let t = t_ns as f64 * 1e-9;
+        let dt = self
+            .last_t_ns
+            .map(|l| (t_ns - l) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        self.first_t_ns.get_or_insert(t_ns);
+        self.last_t_ns = Some(t_ns);
+        self.last_q = Some(q);
+
+        // The beam was on over the last period: count its MU.
+        let rate = self.p.mu_per_min / 60.0;
+        if self.beam_on && self.phase == Phase::AtNode {
+            let r = &mut self.record.beams[self.beam];
+            r.mu_delivered += rate * dt;
+            r.beam_on_s += dt;
+            self.record.beam_on_s += dt;
+            if r.mu_delivered >= r.mu_planned {
+                r.done_s = Some(t);
+                self.beam_on = false;
+                self.gate_since_ns = None;
+                let node = r.node;
+                self.beam += 1;
+                if self.beam == self.plan.beams.len() {
+                    self.phase = Phase::Done;
+                    self.beam -= 1;
+                    self.record.delivered = true;
+                    self.record.total_s = (t_ns - self.first_t_ns.unwrap_or(0)) as f64 * 1e-9;
+                    self.hold();
+                    out.emit(SeqOut::Done(format!(
+                        "plan `{}` delivered: {} beams, {:.1} MU in {:.1} s ({:.1} s beam on)",
+                        self.plan.name,
+                        self.plan.beams.len(),
+                        self.plan.total_mu(),
+                        self.record.total_s,
+                        self.record.beam_on_s
+                    )));
+                } else if self.plan.beams[self.beam].node != node {
+                    let from = self
+                        .plan
+                        .node(node)
+                        .and_then(|n| self.model.jvec(&n.q_rad))
+                        .unwrap_or(q);
+                    self.go_to_beam_node(from, Some(node), out);
+                }
+            }
+        }
+
+        match self.phase {
+            Phase::Start => self.go_to_beam_node(q, None, out),
+            Phase::Moving => {
+                let arrived = self.tracking.as_ref().is_some_and(|st| {
+                    st.aim_seq == Some(self.aim_seq)
+                        && !matches!(st.status, TrackingCode::Moving | TrackingCode::Holding)
+                });
+                if arrived {
+                    self.phase = Phase::AtNode;
+                    if let Some(tr) = self.record.transits.last_mut() {
+                        tr.took_s = Some(t - self.aim_first_s);
+                    }
+                }
+            }
+            Phase::AtNode | Phase::Done => {}
+        }
+
+        // Gate: the beam comes on once the gate has held for `settle_ms`, and goes off at once.
+        let why = self.gate(t_ns);
+        let was_on = self.beam_on;
+        match &why {
+            None => {
+                let since = *self.gate_since_ns.get_or_insert(t_ns);
+                self.beam_on = t_ns - since >= self.p.settle_ms * 1_000_000;
+            }
+            Some(_) => {
+                self.gate_since_ns = None;
+                self.beam_on = false;
+            }
+        }
+        if self.phase == Phase::AtNode {
+            let r = &mut self.record.beams[self.beam];
+            if self.beam_on && r.first_on_s.is_none() {
+                r.first_on_s = Some(t);
+            }
+            if was_on
+                && !self.beam_on
+                && let Some((kind, full)) = &why
+            {
+                *self
+                    .record
+                    .pauses_by_reason
+                    .entry(kind.clone())
+                    .or_default() += 1;
+                r.pauses.push(Pause {
+                    at_s: t,
+                    for_s: 0.0,
+                    reason: full.clone(),
+                });
+            }
+            if !was_on
+                && self.beam_on
+                && let Some(p) = r.pauses.last_mut()
+                && p.for_s == 0.0
+            {
+                p.for_s = t - p.at_s;
+            }
+        }
+
+        // The request, again every `resend_ms` (a lost put is not a lost treatment).
+        if let Some(a) = &mut self.aim
+            && t - self.aim_sent_s >= self.p.resend_ms as f64 * 1e-3
+        {
+            if self.aim_sent_s == f64::NEG_INFINITY {
+                self.aim_first_s = t;
+            }
+            self.aim_sent_s = t;
+            a.header = Header::new(t_ns, "world");
+            out.emit(SeqOut::Aim(a.clone()));
+        }
+
+        let tool = forward(&self.model, &q).world_from_tool;
+        let b = &self.plan.beams[self.beam];
+        let r = &self.record.beams[self.beam];
+        out.emit(SeqOut::Beam(Beam {
+            header: Header::new(t_ns, "world"),
+            beam_on: self.beam_on,
+            beam: self.beam as u64,
+            node: b.node as u64,
+            source_m: tool.translation.into(),
+            direction: tool.rotation.column(2).into_owned().into(),
+            collimator_mm: b.collimator_mm,
+            mu_delivered: r.mu_delivered,
+            mu_planned: r.mu_planned,
+            reason: why.map(|(_, full)| full).unwrap_or_default(),
+        }));
+    }
+
+    /// Closes the record at the end of the run.
+    pub fn finish(&mut self) {
+        let t_ns = self.last_t_ns.unwrap_or(0);
+        let t = t_ns as f64 * 1e-9;
+        if !self.record.delivered {
+            self.record.total_s = (t_ns - self.first_t_ns.unwrap_or(t_ns)) as f64 * 1e-9;
+        }
+        for b in &mut self.record.beams {
+            if let Some(p) = b.pauses.last_mut()
+                && p.for_s == 0.0
+            {
+                p.for_s = t - p.at_s;
+            }
+        }
+        self.record.duty_cycle = if self.record.total_s > 0.0 {
+            self.record.beam_on_s / self.record.total_s
+        } else {
+            0.0
+        };
+    }
+}
+
+impl Step for Sequencer {
+    type In = SeqIn;
+    type Out = SeqOut;
+
+    fn on_input(&mut self, _now: Duration, input: SeqIn, out: &mut Outbox<SeqOut>) {
+        match input {
+            SeqIn::State(s) => self.on_state(s, out),
+            SeqIn::Tracking(st) => {
+                if self
+                    .tracking
+                    .as_ref()
+                    .is_none_or(|o| st.header.stamp_ns >= o.header.stamp_ns)
+                {
+                    self.tracking = Some(st);
+                }
+            }
+            SeqIn::Proximity(p) => {
+                self.proximity_wired = true;
+                if self.record.min_distance_m.is_none_or(|m| p.distance_m < m)
+                    && !p.reason.starts_with("no state")
+                {
+                    self.record.min_distance_m = Some(p.distance_m);
+                    self.record.min_pair = Some((p.body_a.clone(), p.body_b.clone()));
+                }
+                if self
+                    .proximity
+                    .as_ref()
+                    .is_none_or(|o| p.header.stamp_ns >= o.header.stamp_ns)
+                {
+                    self.proximity = Some(p);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+    use beamflow_robots::arm::load_model;
+    use beamflow_treatment::{PlanBeam, PlanNode, Prescription};
+
+    fn model() -> ArmModel {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model")
+    }
+
+    fn node(id: usize, q: &[f64]) -> PlanNode {
+        PlanNode {
+            id,
+            source_m: [0.0; 3],
+            direction: [0.0, 0.0, -1.0],
+            q_rad: q.to_vec(),
+            clearance_m: 0.2,
+            closest: ("link3".into(), "linac".into()),
+        }
+    }
+
+    /// Two beams of 1 MU on node 1, then one on node 2; 1 MU is 60 states at 1 kHz.
+    fn sequencer() -> Harness<Sequencer> {
+        let m = model();
+        let home = m.home_rad.clone().expect("home");
+        let mut other = home.clone();
+        other[0] += 0.2;
+        let beam = |node, mu| PlanBeam {
+            node,
+            collimator_mm: 10.0,
+            mu,
+        };
+        let plan = Plan {
+            name: "unit".into(),
+            target_m: [1.0, 0.0, 0.0],
+            sad_m: 0.8,
+            clearance_m: 0.05,
+            prescription: Prescription {
+                dose_gy: 1.0,
+                fractions: 1,
+            },
+            nodes: vec![node(1, &home), node(2, &other)],
+            paths: vec![vec![1, 2]],
+            beams: vec![beam(1, 1.0), beam(1, 1.0), beam(2, 1.0)],
+        };
+        plan.check().expect("plan");
+        let p = Params::parse(&serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5}))
+            .expect("params");
+        Harness::new(Sequencer::new(m, plan, None, p))
+    }
+
+    fn state(h: &Harness<Sequencer>, ms: u64) -> SeqIn {
+        let q = h.core.model.home_rad.clone().expect("home");
+        SeqIn::State(JointState {
+            header: Header::new(ms * 1_000_000, "world"),
+            velocity: vec![0.0; q.len()],
+            effort: vec![0.0; q.len()],
+            position: q,
+        })
+    }
+
+    fn status(ms: u64, aim: u64, code: TrackingCode, error_mm: f64) -> SeqIn {
+        SeqIn::Tracking(TrackingStatus {
+            header: Header::new(ms * 1_000_000, "world"),
+            error_m: error_mm * 1e-3,
+            status: code,
+            aim_seq: Some(aim),
+            ..Default::default()
+        })
+    }
+
+    fn beam(out: &[SeqOut]) -> &Beam {
+        out.iter()
+            .find_map(|o| match o {
+                SeqOut::Beam(b) => Some(b),
+                _ => None,
+            })
+            .expect("a beam sample on every state")
+    }
+
+    fn aims(out: &[SeqOut]) -> Vec<&Aim> {
+        out.iter()
+            .filter_map(|o| match o {
+                SeqOut::Aim(a) => Some(a),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Feeds states from `from` to `to` ms with a healthy tracking status (error `mm`) of aim
+    /// `aim` before each; returns the beam samples.
+    fn run(h: &mut Harness<Sequencer>, from: u64, to: u64, aim: u64, mm: f64) -> Vec<Beam> {
+        let mut beams = Vec::new();
+        for ms in from..to {
+            h.input(status(ms, aim, TrackingCode::Tracking, mm));
+            let s = state(h, ms);
+            beams.push(beam(&h.input(s)).clone());
+        }
+        beams
+    }
+
+    #[test]
+    fn it_moves_to_each_node_gates_the_beam_and_counts_mu_to_the_plan() {
+        let mut h = sequencer();
+        let s = state(&h, 0);
+        let out = h.input(s);
+        let a = aims(&out);
+        assert_eq!(a.len(), 1);
+        assert_eq!((a[0].aim_seq, a[0].mode, a[0].node), (1, AimMode::Node, 1));
+        assert_eq!(beam(&out).reason, "moving");
+        // A status of the old request (none) is not an arrival; moving is not either.
+        h.input(status(1, 1, TrackingCode::Moving, 0.1));
+        let s = state(&h, 1);
+        assert!(!beam(&h.input(s)).beam_on);
+        // Arrived and healthy: on after the 5 ms settle, and 1 MU takes 60 periods.
+        let beams = run(&mut h, 2, 200, 1, 0.3);
+        let first_on = beams.iter().position(|b| b.beam_on).expect("on") as u64 + 2;
+        assert_eq!(first_on, 2 + 5, "on once the gate has held 5 ms");
+        let r = &h.core.record;
+        assert_eq!(r.beams[0].done_s, Some((first_on + 60) as f64 * 1e-3));
+        assert!(
+            (r.beams[0].mu_delivered - 1.0).abs() < 1e-9,
+            "{}",
+            r.beams[0].mu_delivered
+        );
+        // The second beam on the same node follows with no move; the third needs one.
+        assert!(r.beams[1].done_s.is_some());
+        assert_eq!(r.transits.len(), 2, "home → 1 and 1 → 2");
+        assert_eq!(r.transits[1].from_node, Some(1));
+        assert!(r.transits[1].planned_s > 0.0);
+        assert_eq!(h.core.aim_seq, 2);
+        // The tracker arrives at node 2: the last beam, then done and a hold.
+        let beams = run(&mut h, 200, 400, 2, 0.3);
+        assert!(beams.iter().any(|b| b.beam == 2 && b.beam_on));
+        assert!(h.core.record.delivered);
+        assert_eq!(beams.last().map(|b| b.reason.as_str()), Some("done"));
+        assert_eq!(h.core.aim.as_ref().map(|a| a.mode), Some(AimMode::Hold));
+    }
+
+    #[test]
+    fn an_error_over_the_gate_an_interlock_or_a_stale_status_turns_the_beam_off_and_is_recorded() {
+        let mut h = sequencer();
+        let s = state(&h, 0);
+        h.input(s);
+        run(&mut h, 1, 20, 1, 0.3);
+        assert!(h.core.beam_on);
+        // 1.5 mm to the predicted target: off at once, with the reason.
+        let b = run(&mut h, 20, 21, 1, 1.5).remove(0);
+        assert!(!b.beam_on);
+        assert_eq!(b.reason, "error 1.50 mm > gate 1.00 mm");
+        run(&mut h, 21, 30, 1, 0.3);
+        assert!(h.core.beam_on, "back on once under the gate again");
+        // The proximity monitor raises its interlock.
+        h.input(SeqIn::Proximity(Proximity {
+            header: Header::new(30_000_000, "world"),
+            distance_m: 0.02,
+            interlock: true,
+            reason: "too close".into(),
+            ..Default::default()
+        }));
+        let b = run(&mut h, 30, 31, 1, 0.3).remove(0);
+        assert_eq!(
+            (b.beam_on, b.reason.as_str()),
+            (false, "interlock: too close")
+        );
+        // Monitor clear again, but it then falls silent: stale after 50 ms.
+        h.input(SeqIn::Proximity(Proximity {
+            header: Header::new(31_000_000, "world"),
+            distance_m: 0.2,
+            ..Default::default()
+        }));
+        let beams = run(&mut h, 31, 90, 1, 0.3);
+        assert!(beams.iter().any(|b| b.beam_on));
+        assert_eq!(
+            beams.last().map(|b| b.reason.as_str()),
+            Some("proximity stale")
+        );
+        // No tracking status for 20 ms: stale.
+        let mut h = sequencer();
+        let s = state(&h, 0);
+        h.input(s);
+        run(&mut h, 1, 20, 1, 0.3);
+        let mut last = None;
+        for ms in 20..45 {
+            let s = state(&h, ms);
+            last = Some(beam(&h.input(s)).clone());
+        }
+        assert_eq!(last.map(|b| b.reason), Some("tracking stale".to_owned()));
+        let r = &h.core.record;
+        assert_eq!(r.pauses_by_reason.get("tracking stale"), Some(&1), "{r:?}");
+        assert_eq!(r.beams[0].pauses.len(), 1);
+    }
+}

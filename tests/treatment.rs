@@ -1,0 +1,158 @@
+//! End to end: a whole treatment (`dataflows/treatment.yaml`) as real processes over a real
+//! Zenoh scope — a plan of 20 beams on 12 nodes delivered to a breathing target, the arm moved
+//! node to node, the beam gated — scored from outside the sequencer: the evaluator's true
+//! beam-to-target error on every beam-on state and its own MU integration of the beam stream.
+//!
+//! In CI the plan is the shipped one's nodes and beams with 300 MU in all (`beamflow plan
+//! --total-mu 300`: every move, a quarter of the beam-on time); `BEAMFLOW_TEST_FULL_TREATMENT=1`
+//! delivers the shipped 1200 MU plan.
+
+mod common;
+
+use std::collections::BTreeSet;
+use std::time::Duration;
+
+use common::*;
+
+fn json(s: &Scratch, name: &str) -> serde_json::Value {
+    let path = s.path(name);
+    serde_json::from_str(
+        &std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .expect("json")
+}
+
+fn full() -> bool {
+    std::env::var("BEAMFLOW_TEST_FULL_TREATMENT").is_ok_and(|v| v == "1")
+}
+
+/// The treatment dataflow for `s`, with the plan of this suite.
+fn flow(s: &Scratch) -> std::path::PathBuf {
+    let mut text = shipped_dataflow_in(s, "treatment.yaml");
+    if !full() {
+        let plan = s.path("plan.yaml");
+        let nodes = s.path("nodes.yaml");
+        let out = beamflow_cmd(&[
+            "plan",
+            "--total-mu",
+            "300",
+            "--plan-out",
+            plan.to_str().expect("utf-8"),
+            "--out",
+            nodes.to_str().expect("utf-8"),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let root = env!("CARGO_MANIFEST_DIR");
+        text = text.replace(
+            &format!("{root}/plans/cyberknife-example.yaml"),
+            plan.to_str().expect("utf-8"),
+        );
+    }
+    s.write("flow.yaml", &text)
+}
+
+#[test]
+fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_target() {
+    let s = Scratch::new();
+    let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(900)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert!(
+        run.stdout()
+            .contains("node `treatment` is done: plan `cyberknife-example` delivered"),
+        "the treatment ends the run: {}",
+        run.stdout()
+    );
+    let record = json(&s, "record.json");
+    let eval = json(&s, "evaluation.json");
+    let monitor = json(&s, "proximity-summary.json");
+    let beams = record["beams"].as_array().expect("beams");
+    assert_eq!(record["delivered"], true, "{record}");
+    assert!(beams.len() >= 20, "{} beams", beams.len());
+    let nodes: BTreeSet<u64> = beams
+        .iter()
+        .map(|b| b["node"].as_u64().expect("node"))
+        .collect();
+    assert!(nodes.len() >= 10, "beams on {} nodes", nodes.len());
+
+    // MU: the sequencer's count, and the evaluator's own integration of the beam stream.
+    let ev_beam = &eval["beam"];
+    for (i, b) in beams.iter().enumerate() {
+        let planned = b["mu_planned"].as_f64().expect("planned");
+        let delivered = b["mu_delivered"].as_f64().expect("delivered");
+        let outside = ev_beam["mu_by_beam"][i.to_string()]
+            .as_f64()
+            .expect("evaluator MU");
+        for (who, mu) in [("record", delivered), ("evaluator", outside)] {
+            assert!(
+                (mu - planned).abs() <= 0.01 * planned,
+                "beam {i}: {who} says {mu} MU of {planned}"
+            );
+        }
+    }
+
+    // No beam-on state more than 2 mm from the true target, from the measured joints and the
+    // truth (the evaluator), with every beam-on state scored.
+    assert!(
+        ev_beam["beam_on_samples"].as_u64().expect("on") > 10_000,
+        "{ev_beam}"
+    );
+    assert_eq!(ev_beam["beam_on_unscored"], 0, "{ev_beam}");
+    assert_eq!(ev_beam["beam_on_over_limit"], 0, "{ev_beam}");
+    let worst = ev_beam["beam_on_error_mm"]["max"].as_f64().expect("max");
+    assert!(worst < 2.0, "worst beam-on error {worst} mm");
+    let on_s = record["beam_on_s"].as_f64().expect("beam on");
+    let ev_on_s = ev_beam["beam_on_s"].as_f64().expect("beam on");
+    assert!(
+        (on_s - ev_on_s).abs() < 0.01 * on_s,
+        "beam on {on_s} s vs {ev_on_s} s"
+    );
+
+    // No collision: the monitor's closest approach is above its interlock threshold, and it
+    // never raised the interlock; the moves' own clearances are positive.
+    let min = monitor["min_distance_m"].as_f64().expect("min");
+    assert!(min > 0.03, "closest approach {min} m");
+    assert_eq!(monitor["interlocks"], 0, "{monitor}");
+    for t in record["transits"].as_array().expect("transits") {
+        assert!(t["clearance_m"].as_f64().expect("clearance") > 0.03, "{t}");
+        let (planned, took) = (
+            t["planned_s"].as_f64().expect("p"),
+            t["took_s"].as_f64().expect("t"),
+        );
+        assert!(
+            (took - planned).abs() < 0.1,
+            "a move took {took} s, planned {planned} s"
+        );
+    }
+    // Limits on what was commanded.
+    for k in [
+        "commanded_effort",
+        "setpoint_position",
+        "setpoint_velocity",
+        "state_limits",
+    ] {
+        assert_eq!(eval[k]["violations"], 0, "{k}: {}", eval[k]);
+    }
+    let total = record["total_s"].as_f64().expect("total");
+    let duty = record["duty_cycle"].as_f64().expect("duty");
+    assert!(duty > 0.0 && duty < 1.0 && (duty - on_s / total).abs() < 1e-9);
+    println!(
+        "treatment: {} beams on {} nodes, {:.1} s total, {on_s:.1} s beam on (duty {duty:.2}); worst beam-on error {worst:.2} mm, RMS {:.2} mm; closest approach {:.0} mm; pauses {}",
+        beams.len(),
+        nodes.len(),
+        total,
+        ev_beam["beam_on_error_mm"]["rms"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        min * 1e3,
+        record["pauses_by_reason"]
+    );
+}
