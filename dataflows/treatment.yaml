@@ -88,6 +88,7 @@ nodes:
   - id: monitor
     node: proximity-monitor
     cpu_affinity: [1]
+    restart: on-failure                        # while it is away the beam is off and the arm holds
     params:
       model: *model
       room: ../rooms/cyberknife.yaml

@@ -156,3 +156,81 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
         record["pauses_by_reason"]
     );
 }
+
+/// The proximity monitor is killed mid-treatment: its silence turns the beam off and holds the
+/// arm within 50 ms of simulated time; the launcher restarts it, and the plan is completed
+/// with the pause recorded and no beam-on state off target.
+#[test]
+fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_resumes() {
+    let s = Scratch::new();
+    let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
+    let mut monitor = None;
+    let mut started = 0;
+    while started < 7 {
+        let line = run.wait_line(Duration::from_secs(60), |l| {
+            l.starts_with("beamflow: started node")
+        });
+        started += 1;
+        if line.contains("(proximity-monitor)") {
+            monitor = line.rsplit(' ').next().and_then(|p| p.parse::<i32>().ok());
+        }
+    }
+    // A few seconds of wall time: the first beams are being delivered.
+    std::thread::sleep(Duration::from_secs(6));
+    let pid = monitor.expect("the monitor's pid");
+    // SAFETY: kill has no memory-safety preconditions.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    assert_eq!(
+        run.wait(Duration::from_secs(900)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let record = json(&s, "record.json");
+    let eval = json(&s, "evaluation.json");
+    let tracker = json(&s, "tracking-summary.json");
+    println!(
+        "monitor killed: pauses {}, tracker status {}",
+        record["pauses_by_reason"], tracker["status_s"]
+    );
+    assert_eq!(
+        record["delivered"], true,
+        "the plan resumes and completes: {record}"
+    );
+    let stale = record["pauses_by_reason"]["proximity stale"]
+        .as_u64()
+        .unwrap_or(0);
+    let moving = tracker["status_s"]["holding"].as_f64().unwrap_or(0.0);
+    // Killed during a beam or a move: either the beam paused for it, or the arm held in a move.
+    assert!(
+        stale >= 1 || moving > 0.1,
+        "the monitor's silence was not felt: {record}"
+    );
+    assert!(
+        moving > 0.05,
+        "the arm held while the monitor was away: {tracker}"
+    );
+    assert!(
+        run.stdout().lines().any(|l| l.contains("monitor")
+            && l.contains("proximity-monitor")
+            && l.contains(" 1  ")),
+        "restarted once: {}",
+        run.stdout()
+    );
+    assert_eq!(eval["beam"]["beam_on_over_limit"], 0, "{}", eval["beam"]);
+    for k in ["commanded_effort", "setpoint_velocity"] {
+        assert_eq!(eval[k]["violations"], 0, "{k}: {}", eval[k]);
+    }
+    for (i, b) in record["beams"]
+        .as_array()
+        .expect("beams")
+        .iter()
+        .enumerate()
+    {
+        let (p, d) = (
+            b["mu_planned"].as_f64().expect("p"),
+            b["mu_delivered"].as_f64().expect("d"),
+        );
+        assert!((d - p).abs() <= 0.01 * p, "beam {i}: {d} of {p} MU");
+    }
+}
