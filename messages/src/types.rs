@@ -489,7 +489,7 @@ pub const ALL_SCHEMAS: &[&str] = &[
     NodeStats::SCHEMA,
     Proximity::SCHEMA,
     Aim::SCHEMA,
-    Beam::SCHEMA,
+    BeamState::SCHEMA,
 ];
 
 mod treatment;

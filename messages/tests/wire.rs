@@ -127,7 +127,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             speed_fraction: 0.5,
             accel_rad_s2: 1.0,
         }),
-        enc(&Beam {
+        enc(&BeamState {
             header: header("world"),
             beam_on: true,
             beam: 4,
@@ -170,7 +170,7 @@ fn every_type_round_trips() {
             "NodeStats" => rt::<NodeStats>(bytes),
             "Proximity" => rt::<Proximity>(bytes),
             "Aim" => rt::<Aim>(bytes),
-            "Beam" => rt::<Beam>(bytes),
+            "BeamState" => rt::<BeamState>(bytes),
             other => panic!("no round trip for {other}"),
         }
     }

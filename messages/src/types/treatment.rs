@@ -1,5 +1,5 @@
 //! The treatment messages (issue 13): what the sequencer asks of the tracker (`Aim`), and the
-//! beam's state as it is delivered (`Beam`).
+//! beam's state as it is delivered (`BeamState`).
 
 use serde::{Deserialize, Serialize};
 
@@ -72,7 +72,7 @@ impl Aim {
 /// The beam as the treatment delivers it, every arm state: on or off (and why off), where it
 /// comes from, where it points, and the monitor units so far.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Beam {
+pub struct BeamState {
     /// Header: the stamp of the arm state it answers; frame `world`.
     pub header: Header,
     /// Radiation on.
@@ -95,9 +95,9 @@ pub struct Beam {
     /// `tracking stale`, `done`); empty while on.
     pub reason: String,
 }
-message!(Beam, "beamflow/Beam/v1");
+message!(BeamState, "beamflow/BeamState/v1");
 
-impl Beam {
+impl BeamState {
     fn check_values(&self) -> Result<(), Invalid> {
         finite_all("source_m", &self.source_m)?;
         finite_all("direction", &self.direction)?;

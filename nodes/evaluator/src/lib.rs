@@ -12,7 +12,7 @@ pub mod score;
 use std::sync::{Arc, Mutex};
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Beam, JointEffort, JointSetpoint, JointState, Message, Target};
+use beamflow_messages::{BeamState, JointEffort, JointSetpoint, JointState, Message, Target};
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
 
@@ -106,7 +106,7 @@ pub static SPEC: KindSpec = KindSpec {
         },
         PortSpec {
             name: "beam",
-            schema: Beam::SCHEMA,
+            schema: BeamState::SCHEMA,
             required: false,
             doc: "the treatment's beam: true error on beam-on states, MU from the on periods",
         },
@@ -145,7 +145,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .await?;
     let beams = Arc::new(Mutex::new(BeamLog::default()));
     let _beam = node
-        .input_into_opt::<Beam, _, _>("beam", &beams, |l, b| {
+        .input_into_opt::<BeamState, _, _>("beam", &beams, |l, b| {
             l.on_beam(b.header.stamp_ns, b.beam_on, b.beam)
         })
         .await?;

@@ -24,11 +24,11 @@
 //! - **Done.** After the last beam it asks the tracker to hold and tells the launcher it is done
 //!   (`<ns>/@beamflow/<id>/done`), which ends the run.
 //!
-//! It publishes `beam` (`beamflow/Beam/v1`) on every state and writes `record_path` (the
+//! It publishes `beam` (`beamflow/BeamState/v1`) on every state and writes `record_path` (the
 //! treatment record) when it stops.
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Aim, Beam, JointState, Message, Proximity, TrackingStatus};
+use beamflow_messages::{Aim, BeamState, JointState, Message, Proximity, TrackingStatus};
 use beamflow_robots::arm::load_model;
 use beamflow_treatment::{Plan, Room, Scene};
 use serde::Deserialize;
@@ -172,7 +172,7 @@ pub static SPEC: KindSpec = KindSpec {
         },
         PortSpec {
             name: "beam",
-            schema: Beam::SCHEMA,
+            schema: BeamState::SCHEMA,
             required: false,
             doc: "the beam each state: on/off and why, source, direction, cone, MU",
         },
@@ -201,7 +201,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         seq.expect_proximity();
     }
     let mut aim_out = node.output::<Aim>("aim").await?;
-    let mut beam_out = node.output::<Beam>("beam").await?;
+    let mut beam_out = node.output::<BeamState>("beam").await?;
     let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
     let announcer = node.clone();
     tokio::spawn(async move {

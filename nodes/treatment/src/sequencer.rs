@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use beamflow_kit::{Outbox, Step};
 use beamflow_messages::{
-    Aim, AimMode, Beam, Header, JointState, Proximity, TrackingCode, TrackingStatus,
+    Aim, AimMode, BeamState, Header, JointState, Proximity, TrackingCode, TrackingStatus,
 };
 use beamflow_robots::arm::{ArmModel, JVec, forward};
 use beamflow_treatment::Plan;
@@ -34,7 +34,7 @@ pub enum SeqOut {
     /// A request to the tracker.
     Aim(Aim),
     /// The beam's state, each arm state.
-    Beam(Beam),
+    Beam(BeamState),
     /// The plan is delivered (the reason to tell the launcher).
     Done(String),
 }
@@ -397,7 +397,7 @@ impl Sequencer {
         let tool = forward(&self.model, &q).world_from_tool;
         let b = &self.plan.beams[self.beam];
         let r = &self.record.beams[self.beam];
-        out.emit(SeqOut::Beam(Beam {
+        out.emit(SeqOut::Beam(BeamState {
             header: Header::new(t_ns, "world"),
             beam_on: self.beam_on,
             beam: self.beam as u64,
@@ -542,7 +542,7 @@ mod tests {
         })
     }
 
-    fn beam(out: &[SeqOut]) -> &Beam {
+    fn beam(out: &[SeqOut]) -> &BeamState {
         out.iter()
             .find_map(|o| match o {
                 SeqOut::Beam(b) => Some(b),
@@ -562,7 +562,7 @@ mod tests {
 
     /// Feeds states from `from` to `to` ms with a healthy tracking status (error `mm`) of aim
     /// `aim` before each; returns the beam samples.
-    fn run(h: &mut Harness<Sequencer>, from: u64, to: u64, aim: u64, mm: f64) -> Vec<Beam> {
+    fn run(h: &mut Harness<Sequencer>, from: u64, to: u64, aim: u64, mm: f64) -> Vec<BeamState> {
         let mut beams = Vec::new();
         for ms in from..to {
             h.input(status(ms, aim, TrackingCode::Tracking, mm));
