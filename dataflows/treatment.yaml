@@ -115,3 +115,15 @@ nodes:
       state: plant/state
       tracking: tracker/status
       proximity: monitor/proximity
+  # Every stream into out/treatment/treatment.rrd (`rerun out/treatment/treatment.rrd`), with the
+  # room and the plan drawn; `beamflow run … --rerun web` serves it live instead.
+  - id: rerun
+    node: rerun-mirror
+    params:
+      sink: { save: ../out/treatment/treatment.rrd }
+      model: *model
+      room: ../rooms/cyberknife.yaml
+      plan: ../plans/cyberknife-example.yaml
+      gate_mm: 1.0
+      draw_hz: 20
+      summary_path: ../out/treatment/mirror-summary.json

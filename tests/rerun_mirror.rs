@@ -172,10 +172,10 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         "/plant/state/arm/beam",
         "/plant/state/arm/beam_path",
         "/plant/state/arm/tool_path",
-        "/plant/state/joints/theta1/position",
-        "/plant/state/joints/theta7/torque",
-        "/tracker/setpoint/joints/theta2/velocity",
-        "/pid/effort/joints/theta4/effort",
+        "/plant/state/position/theta1",
+        "/plant/state/torque/theta7",
+        "/tracker/setpoint/velocity/theta2",
+        "/pid/effort/effort/theta4",
         "/target/truth/point",
         "/target/observed/trail",
         "/tracker/status/error_mm",
@@ -204,7 +204,7 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         count("demo/plant/state", "drawn")
     );
     assert_eq!(
-        rows["/plant/state/joints/theta1/position"],
+        rows["/plant/state/position/theta1"],
         count("demo/plant/state", "drawn")
     );
     assert_eq!(
@@ -259,13 +259,13 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
         .expect("last state")
         .clone()
         .expect("a state");
-    let logged = last_logged(&names.join(","), "/plant/state/joints/");
+    let logged = last_logged(&names.join(","), "/plant/state/position/");
     // The joints in the model's order (the report's arm has no theta3: θ1 θ2 θ4 … θ7).
     let model =
         beamflow_robots::arm::load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
     assert_eq!(model.joints.len(), last.position.len());
     for (i, (q, joint)) in last.position.iter().zip(&model.joints).enumerate() {
-        let e = &logged[&format!("/plant/state/joints/{}/position", joint.name)];
+        let e = &logged[&format!("/plant/state/position/{}", joint.name)];
         assert_eq!(
             e["sim_time_ns"].as_u64(),
             Some(last.header.stamp_ns),

@@ -141,6 +141,39 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
     ] {
         assert_eq!(eval[k]["violations"], 0, "{k}: {}", eval[k]);
     }
+    // The recording: the beam's MU and the gate read back from the .rrd with Rerun's SDK.
+    let mut parts: Vec<String> = std::fs::read_dir(s.path("x").parent().expect("dir"))
+        .expect("scratch")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.to_string_lossy().contains("treatment.") && p.extension().is_some_and(|x| x == "rrd")
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    parts.sort();
+    assert!(!parts.is_empty(), "no recording");
+    let logged: serde_json::Value = serde_json::from_slice(&python_tool(
+        "rrd_last.py",
+        &[
+            parts.join(",").as_ref(),
+            "/treatment/beam/".as_ref(),
+            "/tracker/status/gate_mm".as_ref(),
+        ],
+    ))
+    .expect("json");
+    let last = beams.last().expect("a beam");
+    let mu = logged["/treatment/beam/mu_delivered"]["value"]
+        .as_f64()
+        .expect("mu in the rrd");
+    assert!(
+        (mu - last["mu_delivered"].as_f64().expect("mu")).abs() < 1e-6,
+        "the recording ends on the last beam's MU: {mu} vs {last}"
+    );
+    assert_eq!(
+        logged["/tracker/status/gate_mm"]["value"].as_f64(),
+        Some(1.0),
+        "{logged}"
+    );
     let total = record["total_s"].as_f64().expect("total");
     let duty = record["duty_cycle"].as_f64().expect("duty");
     assert!(duty > 0.0 && duty < 1.0 && (duty - on_s / total).abs() < 1e-9);

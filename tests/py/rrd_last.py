@@ -2,7 +2,7 @@
 logged on the `sim_time` timeline of each scalar entity under the given prefixes, and its
 number of rows:
 
-    {"/plant/state/joints/theta1/position": {"sim_time_ns": 5000000000, "value": 0.12, "rows": 251}}
+    {"/plant/state/position/theta1": {"sim_time_ns": 5000000000, "value": 0.12, "rows": 251}}
 
 usage: python rrd_last.py FILE.rrd[,PART2.rrd,...] PREFIX [PREFIX ...]
 """

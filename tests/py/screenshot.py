@@ -37,7 +37,7 @@ FLAGS = [
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
-    "--window-size=1280,800",
+    "--window-size=" + os.environ.get("BEAMFLOW_WINDOW", "1280,800"),
     "--remote-debugging-port=0",
     "--remote-allow-origins=*",
     # A headless page counts as hidden: without these its timers and frames are throttled and

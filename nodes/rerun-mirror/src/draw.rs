@@ -1,6 +1,8 @@
 //! How each message type is drawn: series, the arm in 3-D, the map, the scan, the trails.
 
-use beamflow_messages::{JointState, LaserScan, NodeStats, OccupancyGrid, Target, TrackingStatus};
+use beamflow_messages::{
+    JointState, LaserScan, NodeStats, OccupancyGrid, Target, TrackingCode, TrackingStatus,
+};
 use beamflow_robots::arm::forward;
 use beamflow_robots::base::Pose2;
 use beamflow_robots::world::World;
@@ -35,6 +37,7 @@ impl Mirror {
         )? {
             return Ok(false);
         }
+        self.torque_fraction(entity, &m.effort)?;
         let Some(model) = &self.model else {
             return Ok(true);
         };
@@ -85,6 +88,9 @@ impl Mirror {
         // The traced paths: the beam's point at the source-to-target distance, and the tool's
         // origin (the linac's source).
         let bp = t + z * self.sad_m;
+        for (axis, v) in ["x", "y", "z"].iter().zip([bp.x, bp.y, bp.z]) {
+            self.scalar(&format!("{entity}/beam_point_mm/{axis}"), v * 1e3)?;
+        }
         for (path, p, color) in [
             (
                 "beam_path",
@@ -130,14 +136,35 @@ impl Mirror {
         let names = self.joint_names(n);
         for (field, values) in fields {
             for (name, v) in names.iter().zip(values.iter()) {
-                self.scalar(&format!("{entity}/joints/{name}/{field}"), *v)?;
+                self.scalar(&format!("{entity}/{field}/{name}"), *v)?;
             }
         }
         Ok(true)
     }
 
+    /// Torques as a fraction of each joint's limit, `…/torque_fraction/<joint>` (with a model
+    /// of as many joints).
+    pub(crate) fn torque_fraction(&self, entity: &str, effort: &[f64]) -> anyhow::Result<()> {
+        let Some(model) = &self.model else {
+            return Ok(());
+        };
+        if effort.len() != model.dof() {
+            return Ok(());
+        }
+        for (j, tau) in model.joints.iter().zip(effort) {
+            self.scalar(
+                &format!("{entity}/torque_fraction/{}", j.name),
+                tau / j.limits.effort_nm,
+            )?;
+        }
+        Ok(())
+    }
+
     pub(crate) fn target(&mut self, entity: &str, m: &Target) -> anyhow::Result<bool> {
         self.set_time(m.header.stamp_ns);
+        for (axis, v) in ["x", "y", "z"].iter().zip(m.position) {
+            self.scalar(&format!("{entity}/mm/{axis}"), v * 1e3)?;
+        }
         let p = [
             m.position[0] as f32,
             m.position[1] as f32,
@@ -179,9 +206,15 @@ impl Mirror {
             return Ok(changed);
         }
         self.set_time(m.header.stamp_ns);
-        self.scalar(&format!("{entity}/error_mm"), m.error_m * 1e3)?;
-        if let Some(e) = m.error_to_truth_m {
-            self.scalar(&format!("{entity}/error_to_truth_mm"), e * 1e3)?;
+        // The error is plotted while aiming: moving between nodes it is the length of the move.
+        if !matches!(m.status, TrackingCode::Moving | TrackingCode::Holding) {
+            self.scalar(&format!("{entity}/error_mm"), m.error_m * 1e3)?;
+            if let Some(e) = m.error_to_truth_m {
+                self.scalar(&format!("{entity}/error_to_truth_mm"), e * 1e3)?;
+            }
+        }
+        if let Some(g) = self.gate_mm {
+            self.scalar(&format!("{entity}/gate_mm"), g)?;
         }
         self.scalar(&format!("{entity}/condition_number"), m.condition_number)?;
         self.scalar(&format!("{entity}/beam_on"), f64::from(u8::from(m.beam_on)))?;

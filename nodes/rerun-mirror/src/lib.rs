@@ -4,11 +4,19 @@
 //! admin chunk), reads each sample's schema from its encoding and logs it on the `sim_time`
 //! timeline (its header's stamp) and the `wall_time` one:
 //! - `JointState`: per-joint series of position, velocity and torque under
-//!   `/<node>/<port>/joints/<joint>/…`, and, with an arm `model`, the arm in 3-D: the links as
+//!   `/<node>/<port>/<quantity>/<joint>` (one plot per quantity and unit), and, with an arm
+//!   `model`, the torque as a fraction of its limit (`…/torque_fraction/<joint>`), the beam
+//!   point per axis in mm (`…/beam_point_mm/{x,y,z}`), and the arm in 3-D: the links as
 //!   capsules between successive joint origins, the tool frame, and the beam from the linac
 //!   `sad_m` past the tool;
-//! - `JointSetpoint`, `JointEffort`: per-joint series; `Target`: a point and its trail;
-//!   `TrackingStatus`: error series, condition number, and a text line on each status change;
+//! - `JointSetpoint`, `JointEffort`: per-joint series (and the effort's fraction of its limit);
+//!   `Target`: a point, its trail and its position per axis in mm (`…/mm/{x,y,z}`);
+//!   `TrackingStatus`: error series (with the treatment's `gate_mm` as a line), condition
+//!   number, and a text line on each status change;
+//! - `Aim`: a text line for each new request of the treatment (it is re-sent every 100 ms);
+//! - `BeamState`: the beam as a line from its source (red on, grey off), MU series, a text line
+//!   each time it goes on or off; with `room` and `plan`, the room's obstacles and the plan's
+//!   nodes and paths, static;
 //! - `Proximity`: the clearance overall and per group in mm, the interlock, and a text line
 //!   (with the closest pair) each time the interlock rises or falls;
 //! - `NodeStats`: per-port received / published / rejected series;
@@ -28,8 +36,8 @@ use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
 use beamflow_messages::{
-    JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats, OccupancyGrid, Odometry,
-    Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
+    Aim, BeamState, JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats,
+    OccupancyGrid, Odometry, Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::ArmModel;
 use beamflow_robots::base::Pose2;
@@ -39,8 +47,9 @@ mod draw;
 mod node;
 mod params;
 mod sinks;
+mod treatment;
 
-pub use blueprint::default_blueprint;
+pub use blueprint::{Views, default_blueprint};
 pub use node::SPEC;
 pub use params::{Params, Sink, WebSink};
 
@@ -61,6 +70,7 @@ pub struct Mirror {
     namespace: String,
     model: Option<ArmModel>,
     sad_m: f64,
+    gate_mm: Option<f64>,
     draw_period_ns: u64,
     trail_points: usize,
     last_drawn: BTreeMap<String, u64>,
@@ -93,6 +103,7 @@ impl Mirror {
             namespace: namespace.to_owned(),
             model,
             sad_m: p.sad_m,
+            gate_mm: p.gate_mm,
             draw_period_ns: (1e9 / p.draw_hz) as u64,
             trail_points: p.trail_points,
             last_drawn: BTreeMap::new(),
@@ -225,7 +236,14 @@ impl Mirror {
                 }
             },
             s if s == JointEffort::SCHEMA => match decode::<JointEffort>(encoding, payload) {
-                Ok(m) => self.series(key, &entity, m.header.stamp_ns, &[("effort", &m.effort)])?,
+                Ok(m) => {
+                    let drawn =
+                        self.series(key, &entity, m.header.stamp_ns, &[("effort", &m.effort)])?;
+                    if drawn {
+                        self.torque_fraction(&entity, &m.effort)?;
+                    }
+                    drawn
+                }
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }
@@ -244,6 +262,18 @@ impl Mirror {
             },
             s if s == Proximity::SCHEMA => match decode::<Proximity>(encoding, payload) {
                 Ok(m) => self.proximity(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Aim::SCHEMA => match decode::<Aim>(encoding, payload) {
+                Ok(m) => self.aim(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == BeamState::SCHEMA => match decode::<BeamState>(encoding, payload) {
+                Ok(m) => self.beam_state(key, &entity, &m)?,
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }

@@ -8,7 +8,7 @@ use beamflow_robots::arm::load_model;
 use beamflow_robots::world::World;
 
 use crate::sinks::{Parts, file_sink, serve_web};
-use crate::{Mirror, Params, Sink, default_blueprint};
+use crate::{Mirror, Params, Sink, Views, default_blueprint};
 
 /// The kind's declaration.
 pub static SPEC: KindSpec = KindSpec {
@@ -93,16 +93,35 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         }
         None => None,
     };
+    let room = match &p.room {
+        Some(r) => Some(beamflow_treatment::Room::load(&node.env().resolve_path(r))?),
+        None => None,
+    };
+    let plan = match &p.plan {
+        Some(f) => Some(beamflow_treatment::Plan::load(&node.env().resolve_path(f))?),
+        None => None,
+    };
     // What every part of a recording starts with: the layout and the static world.
     let preamble = |mirror: &Mirror| -> anyhow::Result<()> {
         if p.blueprint {
-            default_blueprint().send(
+            let views = Views {
+                arm: p.model.is_some(),
+                treatment: room.is_some() || plan.is_some(),
+                map: world.is_some(),
+            };
+            default_blueprint(views).send(
                 &mirror.rec,
                 rerun::blueprint::BlueprintActivation::default(),
             )?;
         }
         if let Some(world) = &world {
             mirror.world(world)?;
+        }
+        if let Some(room) = &room {
+            mirror.room(room)?;
+        }
+        if let Some(plan) = &plan {
+            mirror.plan(plan)?;
         }
         Ok(())
     };

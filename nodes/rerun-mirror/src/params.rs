@@ -80,6 +80,15 @@ pub struct Params {
     /// A 2-D world file whose walls and pillars are drawn in the map view.
     #[serde(default)]
     pub world: Option<String>,
+    /// A treatment room file (`rooms/`) drawn in 3-D, static.
+    #[serde(default)]
+    pub room: Option<String>,
+    /// A plan file (`plans/`) whose nodes and paths are drawn in 3-D, static.
+    #[serde(default)]
+    pub plan: Option<String>,
+    /// The treatment's gate on the tracker's error, mm: drawn as a line on the error plot.
+    #[serde(default)]
+    pub gate_mm: Option<f64>,
     /// Where the odometry frame starts in the map (x, y, yaw), to draw the odometry trail there.
     #[serde(default)]
     pub odom_start: [f64; 3],
