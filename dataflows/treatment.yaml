@@ -37,6 +37,7 @@ nodes:
     inputs:
       state: plant/state
       setpoint: tracker/setpoint
+      proximity: monitor/proximity             # its interlock holds the arm where it is
   - id: tracker
     node: ik-tracker
     cpu_affinity: [1]

@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use beamflow_kit::{Outbox, Step};
-use beamflow_messages::{JointEffort, JointSetpoint, JointState};
+use beamflow_messages::{JointEffort, JointSetpoint, JointState, Proximity};
 
 use crate::pid::JointPid;
 
@@ -23,6 +23,8 @@ pub enum PidIn {
     State(JointState),
     /// The desired joint positions and velocities.
     Setpoint(JointSetpoint),
+    /// The proximity monitor's word.
+    Proximity(Proximity),
 }
 
 /// The join and the controller.
@@ -40,6 +42,11 @@ pub struct PidJoin {
     step_ns: u64,
     /// States answered after waiting `wait` for their setpoint in vain.
     pub waits_timed_out: u64,
+    /// With the proximity port wired: the monitor's newest (stamp, interlock), and how long
+    /// (simulation time) its silence may last before it holds the arm.
+    proximity: Option<(u64, bool)>,
+    proximity_wired: bool,
+    proximity_stale_ns: u64,
 }
 
 impl PidJoin {
@@ -55,7 +62,25 @@ impl PidJoin {
             last_state_stamp: None,
             step_ns: 1_000_000,
             waits_timed_out: 0,
+            proximity: None,
+            proximity_wired: false,
+            proximity_stale_ns: 50_000_000,
         }
+    }
+
+    /// The proximity port is wired: its interlock, or its silence for `stale_s` of
+    /// simulation time (and before its first word), holds the arm.
+    pub fn expect_proximity(&mut self, stale_s: f64) {
+        self.proximity_wired = true;
+        self.proximity_stale_ns = (stale_s * 1e9) as u64;
+    }
+
+    fn interlocked(&self, t: u64) -> bool {
+        self.proximity_wired
+            && match self.proximity {
+                None => true,
+                Some((stamp, on)) => on || t.saturating_sub(stamp) > self.proximity_stale_ns,
+            }
     }
 
     fn on_state(&mut self, now: Duration, state: JointState, out: &mut Outbox<JointEffort>) {
@@ -103,6 +128,8 @@ impl PidJoin {
     }
 
     fn answer(&mut self, state: &JointState, out: &mut Outbox<JointEffort>) {
+        let interlocked = self.interlocked(state.header.stamp_ns);
+        self.pid.set_interlock(interlocked);
         if let Some((effort, _)) = self.pid.step(state, self.latest.as_ref()) {
             out.emit(effort);
         }
@@ -117,6 +144,12 @@ impl Step for PidJoin {
         match input {
             PidIn::State(s) => self.on_state(now, s, out),
             PidIn::Setpoint(s) => self.on_setpoint(s, out),
+            PidIn::Proximity(p) => {
+                self.proximity_wired = true;
+                if self.proximity.is_none_or(|(t, _)| p.header.stamp_ns >= t) {
+                    self.proximity = Some((p.header.stamp_ns, p.interlock));
+                }
+            }
         }
     }
 
@@ -250,5 +283,37 @@ mod tests {
         });
         assert!(h.input(bad).is_empty());
         assert!(h.advance(Duration::from_secs(1)).is_empty());
+    }
+
+    #[test]
+    fn under_the_interlock_setpoints_are_ignored_and_the_arm_is_held_where_it_was() {
+        let mut h = join(false);
+        h.core.expect_proximity(0.05);
+        let clear = |k: u64, on: bool| {
+            PidIn::Proximity(Proximity {
+                header: Header::new(k * TICK, "world"),
+                distance_m: 0.2,
+                interlock: on,
+                ..Default::default()
+            })
+        };
+        let torque0 = |out: Vec<JointEffort>| out[0].effort[0];
+        // Clear: a setpoint 0.01 rad ahead on joint 0 pulls the arm toward it.
+        h.input(clear(0, false));
+        h.input(setpoint(0, 0.01));
+        let free = torque0(h.input(state(1)));
+        // Interlocked: the same setpoint is ignored; the arm is held at Q (where it is).
+        h.input(clear(1, true));
+        h.input(setpoint(1, 0.01));
+        let held = torque0(h.input(state(2)));
+        assert!(free > held + 1.0, "pulled {free} N·m, held {held} N·m");
+        assert_eq!(h.core.pid.interlock_ticks, 1);
+        // Released: following again; then the monitor falls silent for 60 ms: held again.
+        h.input(clear(2, false));
+        h.input(setpoint(2, 0.01));
+        assert!((torque0(h.input(state(3))) - free).abs() < 0.5 * free.abs());
+        h.input(setpoint(62, 0.01));
+        h.input(state(63));
+        assert_eq!(h.core.pid.interlock_ticks, 2, "silent monitor: held");
     }
 }

@@ -18,7 +18,7 @@
 use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{JointEffort, JointSetpoint, JointState, Message};
+use beamflow_messages::{JointEffort, JointSetpoint, JointState, Message, Proximity};
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
 
@@ -63,6 +63,10 @@ pub struct Params {
     /// Simulation time after which a setpoint is stale, s.
     #[serde(default = "default_timeout")]
     pub setpoint_timeout_s: f64,
+    /// With the `proximity` port wired, no word from the monitor for this long (simulation
+    /// time) holds the arm, s.
+    #[serde(default = "default_proximity_stale")]
+    pub proximity_stale_s: f64,
     /// Lockstep: wait (wall time, ms) for the setpoint answering the previous tick.
     #[serde(default = "default_wait_ms")]
     pub lockstep_wait_ms: f64,
@@ -82,6 +86,9 @@ fn default_i_fraction() -> f64 {
 }
 fn default_true() -> bool {
     true
+}
+fn default_proximity_stale() -> f64 {
+    0.05
 }
 fn default_timeout() -> f64 {
     0.1
@@ -120,10 +127,13 @@ impl Params {
                 ),
             ));
         }
-        if !(0.0..=1.0).contains(&p.integral_limit_fraction) || p.setpoint_timeout_s <= 0.0 {
+        if !(0.0..=1.0).contains(&p.integral_limit_fraction)
+            || p.setpoint_timeout_s <= 0.0
+            || !(p.proximity_stale_s > 0.0)
+        {
             return Err(ParamError::at(
                 "",
-                "integral_limit_fraction in [0, 1], setpoint_timeout_s > 0",
+                "integral_limit_fraction in [0, 1], setpoint_timeout_s > 0, proximity_stale_s > 0",
             ));
         }
         Ok(p)
@@ -146,6 +156,12 @@ pub static SPEC: KindSpec = KindSpec {
             schema: JointSetpoint::SCHEMA,
             required: true,
             doc: "desired joint positions and velocities",
+        },
+        PortSpec {
+            name: "proximity",
+            schema: Proximity::SCHEMA,
+            required: false,
+            doc: "the proximity monitor: its interlock (or its silence) holds the arm where it is",
         },
     ],
     outputs: &[PortSpec {
@@ -170,10 +186,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let pid = JointPid::new(model, &p).map_err(|e| anyhow::anyhow!("node `{}`: {e}", node.id()))?;
     let wait = Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3);
     let mut effort_out = node.output::<JointEffort>("effort").await?;
-    let mut driver = node.driver(PidJoin::new(pid, p.lockstep, wait), move |mut e| {
-        effort_out.publish_now(&mut e)
-    });
+    let mut join = PidJoin::new(pid, p.lockstep, wait);
+    if node.env().inputs.contains_key("proximity") {
+        join.expect_proximity(p.proximity_stale_s);
+    }
+    let mut driver = node.driver(join, move |mut e| effort_out.publish_now(&mut e));
     driver.input("setpoint", PidIn::Setpoint).await?;
+    driver.input_opt("proximity", PidIn::Proximity).await?;
     driver.input("state", PidIn::State).await?;
     let join = driver.run().await?;
     println!(
@@ -183,6 +202,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             "damping_scaled_ticks": join.pid.damping_scaled_ticks,
             "min_damping_scale": join.pid.min_damping_scale,
             "setpoint_waits_timed_out": join.waits_timed_out,
+            "interlock_ticks": join.pid.interlock_ticks,
         })
     );
     Ok(())

@@ -30,6 +30,10 @@ pub struct JointPid {
     integral: JVec,
     last_stamp: Option<u64>,
     hold: Option<JVec>,
+    /// The proximity interlock holds the arm where it was when it rose.
+    interlocked: bool,
+    /// Ticks answered under the interlock.
+    pub interlock_ticks: u64,
     /// Joint-ticks where the speed protection acted.
     pub speed_guard_ticks: u64,
     /// Ticks where the PD gains were scaled down for sampled-loop stability.
@@ -84,6 +88,8 @@ impl JointPid {
             integral: JVec::zeros(),
             last_stamp: None,
             hold: None,
+            interlocked: false,
+            interlock_ticks: 0,
             speed_guard_ticks: 0,
             damping_scaled_ticks: 0,
             min_damping_scale: 1.0,
@@ -161,6 +167,16 @@ impl JointPid {
         e
     }
 
+    /// The proximity monitor's interlock: while it is raised every setpoint is ignored and the
+    /// arm held where it was measured on the first tick of the interlock.
+    pub fn set_interlock(&mut self, on: bool) {
+        if on && !self.interlocked {
+            // The hold position is taken from the next state.
+            self.hold = None;
+        }
+        self.interlocked = on;
+    }
+
     /// The effort for `state`, following `setpoint` if it is fresh. An invalid state (wrong
     /// length) gives `None`: no effort is better than a wild one (the plant reuses its last).
     pub fn step(
@@ -180,8 +196,10 @@ impl JointPid {
             .map(|l| t.saturating_sub(l) as f64 * 1e-9)
             .unwrap_or(0.0);
         self.last_stamp = Some(t);
+        self.interlock_ticks += u64::from(self.interlocked);
         let fresh = setpoint.filter(|s| {
-            s.position.len() == n
+            !self.interlocked
+                && s.position.len() == n
                 && s.velocity.len() == n
                 && t.saturating_sub(s.header.stamp_ns) <= self.timeout_ns
         });
@@ -307,6 +325,7 @@ mod tests {
             gravity_feedforward: true,
             dynamics_feedforward: false,
             setpoint_timeout_s: 0.1,
+            proximity_stale_s: 0.05,
             lockstep_wait_ms: 100.0,
             lockstep: true,
             omega_rad_s: 100.0,
