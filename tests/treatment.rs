@@ -197,20 +197,10 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
 fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_resumes() {
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
-    let mut monitor = None;
-    let mut started = 0;
-    while started < 7 {
-        let line = run.wait_line(Duration::from_secs(60), |l| {
-            l.starts_with("beamflow: started node")
-        });
-        started += 1;
-        if line.contains("(proximity-monitor)") {
-            monitor = line.rsplit(' ').next().and_then(|p| p.parse::<i32>().ok());
-        }
-    }
+    let pids = run.wait_started(8);
     // A few seconds of wall time: the first beams are being delivered.
     std::thread::sleep(Duration::from_secs(6));
-    let pid = monitor.expect("the monitor's pid");
+    let pid = pids["monitor"];
     // SAFETY: kill has no memory-safety preconditions.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     assert_eq!(

@@ -58,19 +58,9 @@ fn the_monitor_answers_every_state_and_keeps_the_interlock_off_on_a_clear_run() 
 fn when_the_plant_dies_the_state_goes_stale_and_the_interlock_rises() {
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--for", "60s", "--timeout", "12s"]);
-    let mut plant = None;
-    let mut started = 0;
-    while started < 6 {
-        let line = run.wait_line(Duration::from_secs(30), |l| {
-            l.starts_with("beamflow: started node")
-        });
-        started += 1;
-        if line.contains("(arm-plant)") {
-            plant = line.rsplit(' ').next().and_then(|p| p.parse::<i32>().ok());
-        }
-    }
+    let pids = run.wait_started(6);
     std::thread::sleep(Duration::from_secs(3));
-    let pid = plant.expect("the plant's pid");
+    let pid = pids["plant"];
     // SAFETY: kill has no memory-safety preconditions.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     // The loop's clock is gone: the run ends at its --timeout, reporting the dead plant.

@@ -135,6 +135,20 @@ impl Running {
         line.rsplit(' ').next().expect("endpoint").to_owned()
     }
 
+    /// Waits until `n` nodes reported their start; their pids by node id.
+    pub fn wait_started(&self, n: usize) -> std::collections::HashMap<String, i32> {
+        let mut pids = std::collections::HashMap::new();
+        while pids.len() < n {
+            let line = self.wait_line(Duration::from_secs(60), |l| {
+                l.starts_with("beamflow: started node")
+            });
+            let id = line.split('`').nth(1).expect("id").to_owned();
+            let pid = line.rsplit(' ').next().and_then(|p| p.parse().ok());
+            pids.insert(id, pid.expect("pid"));
+        }
+        pids
+    }
+
     /// Waits until `n` nodes reported their pid; returns the pids.
     pub fn wait_pids(&self, n: usize) -> Vec<u32> {
         let mut pids = Vec::new();
