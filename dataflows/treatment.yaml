@@ -99,6 +99,15 @@ nodes:
       summary_path: ../out/treatment/proximity-summary.json
     inputs:
       state: plant/state
+      couch: couch/state                       # the couch and the patient move with it
+  - id: couch                                  # the RoboCouch (nodes/couch-plant), at its home pose
+    node: couch-plant
+    cpu_affinity: [1]
+    params:
+      summary_path: ../out/treatment/couch-summary.json
+    inputs:
+      clock: plant/state
+      proximity: monitor/proximity             # the monitor stops the couch too
   - id: treatment
     node: treatment
     cpu_affinity: [1]

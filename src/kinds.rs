@@ -17,6 +17,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_evaluator::SPEC,
     &beamflow_node_proximity_monitor::SPEC,
     &beamflow_node_treatment::SPEC,
+    &beamflow_node_couch_plant::SPEC,
 ];
 
 /// Every built-in kind.

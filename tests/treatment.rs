@@ -127,8 +127,11 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
             t["planned_s"].as_f64().expect("p"),
             t["took_s"].as_f64().expect("t"),
         );
+        // The tracker moves from where tracking left its command (up to the breathing's 10 mm
+        // off the node the plan moves from), so a move may differ a little; and the first is
+        // longer by the hold while the tracker waits for the monitor's first word.
         assert!(
-            (took - planned).abs() < 0.1,
+            took > planned - 0.1 && took < planned + 0.5,
             "a move took {took} s, planned {planned} s"
         );
     }
@@ -197,7 +200,7 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
 fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_resumes() {
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
-    let pids = run.wait_started(8);
+    let pids = run.wait_started(9);
     // A few seconds of wall time: the first beams are being delivered.
     std::thread::sleep(Duration::from_secs(6));
     let pid = pids["monitor"];
@@ -256,4 +259,86 @@ fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_
         );
         assert!((d - p).abs() <= 0.01 * p, "beam {i}: {d} of {p} MU");
     }
+}
+
+/// The couch is commanded toward the arm mid-treatment (a `command:` node puts the couch's
+/// shoulder 0.6 rad round and its lift 0.15 m up): the monitor raises its interlock before
+/// contact, the couch and the arm stop, and the beam stays off.
+#[test]
+fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_contact() {
+    let s = Scratch::new();
+    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let root = env!("CARGO_MANIFEST_DIR");
+    let home = [0.25, -2.0, 1.6, 0.4, 0.0, 0.0];
+    let mut q = home;
+    q[0] += 0.15;
+    q[1] -= 0.6;
+    let q = q.map(|v| v.to_string()).join(",");
+    let text = std::fs::read_to_string(flow(&s)).expect("flow").replace(
+        "      clock: plant/state\n      proximity: monitor/proximity",
+        "      clock: plant/state\n      proximity: monitor/proximity\n      command: fault/command",
+    );
+    let text = format!(
+        "{text}  - id: fault\n    command: [\"{python}\", \"{root}/tests/py/couch_command.py\", \"4\", \"{q}\"]\n    outputs:\n      command: beamflow/JointSetpoint/v1\n"
+    );
+    let file = s.write("couch-fault.yaml", &text);
+    let mut run = Running::start(&file, &["--for", "40s", "--timeout", "600s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(600)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let monitor = json(&s, "proximity-summary.json");
+    let couch = json(&s, "couch-summary.json");
+    let record = json(&s, "record.json");
+    println!(
+        "couch toward the arm: monitor {monitor}\ncouch {couch}\npauses {}",
+        record["pauses_by_reason"]
+    );
+    assert!(
+        couch["commands"].as_u64().expect("commands") >= 1,
+        "{couch}"
+    );
+    assert!(
+        monitor["couch_states"].as_u64().expect("couch states") > 1000,
+        "{monitor}"
+    );
+    // Stopped before contact: the interlock rose (at 30 mm), the closest approach stayed
+    // clear, and it was the couch or the patient that came close.
+    assert!(
+        monitor["interlocks"].as_u64().expect("interlocks") >= 1,
+        "{monitor}"
+    );
+    let min = monitor["min_distance_m"].as_f64().expect("min");
+    assert!(min > 0.0 && min < 0.03, "closest approach {min} m");
+    let pair = monitor["min_pair"][1].as_str().expect("pair");
+    assert!(
+        pair.starts_with("couch") || pair.starts_with("patient"),
+        "{monitor}"
+    );
+    assert_eq!(monitor["interlock_at_end"], true, "{monitor}");
+    // Both stopped: the couch held from the interlock to the end, and the plan is not done.
+    assert!(couch["held_s"].as_f64().expect("held") > 5.0, "{couch}");
+    assert_eq!(record["delivered"], false);
+    // The beam is off from the interlock on: no beam came on or completed after the closest
+    // approach (the interlock rose on the first state under 30 mm, at or before it), and a
+    // beam that was on then paused for the interlock.
+    let t_min = monitor["min_stamp_ns"].as_f64().expect("stamp") * 1e-9;
+    for b in record["beams"].as_array().expect("beams") {
+        for k in ["first_on_s", "done_s"] {
+            assert!(
+                b[k].as_f64().is_none_or(|t| t < t_min),
+                "{k} after the interlock: {b}"
+            );
+        }
+        for p in b["pauses"].as_array().expect("pauses") {
+            if p["at_s"].as_f64().expect("at") >= t_min - 0.05 {
+                let why = p["reason"].as_str().expect("reason");
+                assert!(why.starts_with("interlock"), "{p}");
+            }
+        }
+    }
+    let eval = json(&s, "evaluation.json");
+    assert_eq!(eval["beam"]["beam_on_over_limit"], 0, "{}", eval["beam"]);
 }

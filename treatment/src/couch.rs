@@ -24,6 +24,11 @@ pub type CouchQ = [f64; COUCH_DOF];
 /// Names of the couch joints.
 pub const COUCH_JOINTS: [&str; COUCH_DOF] = ["lift", "shoulder", "elbow", "yaw", "pitch", "roll"];
 
+/// The couch's home joints (lift m, the rest rad): the pose at which `rooms/cyberknife.yaml`
+/// places the couch top and the patient. The couch plant starts there, and the proximity
+/// monitor moves the room's couch and patient by the couch's motion from there.
+pub const HOME: CouchQ = [0.25, -2.0, 1.6, 0.4, 0.0, 0.0];
+
 /// A SCARA couch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CouchModel {

@@ -48,6 +48,32 @@ pub enum Shape {
     },
 }
 
+impl Shape {
+    /// The shape moved rigidly: rotated by `r` about the origin, then translated by `t`.
+    pub fn transformed(&self, r: &Matrix3<f64>, t: &nalgebra::Vector3<f64>) -> Shape {
+        match *self {
+            Shape::Sphere { centre, radius } => Shape::Sphere {
+                centre: r * centre + t,
+                radius,
+            },
+            Shape::Capsule { a, b, radius } => Shape::Capsule {
+                a: r * a + t,
+                b: r * b + t,
+                radius,
+            },
+            Shape::Cuboid {
+                centre,
+                rotation,
+                half,
+            } => Shape::Cuboid {
+                centre: r * centre + t,
+                rotation: r * rotation,
+                half,
+            },
+        }
+    }
+}
+
 /// A shape as a room file writes it: lengths in m, angles in degrees (roll, pitch, yaw about
 /// fixed x, y, z, as URDF's `rpy`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]

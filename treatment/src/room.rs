@@ -189,6 +189,8 @@ pub struct Scene {
     pub bodies: Vec<String>,
     /// Per body, per obstacle: checked (not listed in the obstacle's `touches`).
     checked: Vec<Vec<bool>>,
+    /// The obstacles as the room file places them (the couch at its home pose).
+    home: Vec<Shape>,
 }
 
 impl Scene {
@@ -208,11 +210,24 @@ impl Scene {
                     .collect()
             })
             .collect();
+        let home = room.obstacles.iter().map(|o| o.shape).collect();
         Scene {
             room,
             model,
             bodies,
             checked,
+            home,
+        }
+    }
+
+    /// Moves the couch and the patient on it rigidly by `delta` (world from world: the couch
+    /// top's pose now composed with the inverse of its home pose, as the room file places
+    /// them); the identity puts them back.
+    pub fn move_couch(&mut self, delta: &crate::couch::TopPose) {
+        for (o, home) in self.room.obstacles.iter_mut().zip(&self.home) {
+            if matches!(o.group, Group::Couch | Group::Patient) {
+                o.shape = home.transformed(&delta.rotation, &delta.translation);
+            }
         }
     }
 

@@ -17,6 +17,7 @@ use std::time::Duration;
 use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
 use beamflow_messages::{Header, JointState, Message, Proximity};
 use beamflow_robots::arm::{ArmModel, JVec, load_model};
+use beamflow_treatment::couch::{COUCH_DOF, CouchModel, HOME};
 use beamflow_treatment::{Room, Scene};
 use serde::{Deserialize, Serialize};
 
@@ -76,12 +77,20 @@ impl Params {
 pub static SPEC: KindSpec = KindSpec {
     kind: "proximity-monitor",
     summary: "the arm's clearance from the room, couch, patient, imaging and itself; interlock when too close or stale",
-    inputs: &[PortSpec {
-        name: "state",
-        schema: JointState::SCHEMA,
-        required: true,
-        doc: "the arm's joint state (each is answered)",
-    }],
+    inputs: &[
+        PortSpec {
+            name: "state",
+            schema: JointState::SCHEMA,
+            required: true,
+            doc: "the arm's joint state (each is answered)",
+        },
+        PortSpec {
+            name: "couch",
+            schema: JointState::SCHEMA,
+            required: false,
+            doc: "the couch's joints: the couch and the patient move with it",
+        },
+    ],
     outputs: &[PortSpec {
         name: "proximity",
         schema: Proximity::SCHEMA,
@@ -116,6 +125,10 @@ pub struct MonitorSummary {
     pub min_stamp_ns: u64,
     /// Whether the interlock was raised when the run ended.
     pub interlock_at_end: bool,
+    /// Couch states taken.
+    pub couch_states: u64,
+    /// Couch states that did not fit the couch (six finite joints).
+    pub invalid_couch_states: u64,
 }
 
 /// The monitor's core ([`beamflow_kit::Step`]).
@@ -127,6 +140,7 @@ pub struct Monitor {
     last_state_at: Option<Duration>,
     last: Proximity,
     stale: bool,
+    couch_unknown: bool,
     /// What it counted.
     pub summary: MonitorSummary,
 }
@@ -151,6 +165,7 @@ impl Monitor {
                 ..Default::default()
             },
             stale: false,
+            couch_unknown: false,
             summary: MonitorSummary {
                 min_distance_m: f64::INFINITY,
                 ..Default::default()
@@ -176,15 +191,54 @@ impl Monitor {
     }
 }
 
+/// An input of the monitor.
+#[derive(Debug, Clone)]
+pub enum MonitorIn {
+    /// The arm's state (each is answered).
+    State(JointState),
+    /// The couch's state: the couch and the patient on it move with it.
+    Couch(JointState),
+}
+
+impl Monitor {
+    /// The couch's joints: the room's couch and patient are moved by the couch top's motion
+    /// from `beamflow_treatment::couch::HOME`. A state that does not fit (wrong length,
+    /// non-finite) is counted and raises the interlock: where the couch is, is not known.
+    pub fn couch(&mut self, s: &JointState) {
+        let Ok(q) = <[f64; COUCH_DOF]>::try_from(s.position.as_slice()) else {
+            self.summary.invalid_couch_states += 1;
+            self.couch_unknown = true;
+            return;
+        };
+        if q.iter().any(|v| !v.is_finite()) {
+            self.summary.invalid_couch_states += 1;
+            self.couch_unknown = true;
+            return;
+        }
+        self.couch_unknown = false;
+        self.summary.couch_states += 1;
+        let m = CouchModel::default();
+        let delta = m.forward(&q).compose(&m.forward(&HOME).inverse());
+        self.scene.move_couch(&delta);
+    }
+}
+
 impl Step for Monitor {
-    type In = JointState;
+    type In = MonitorIn;
     type Out = Proximity;
 
-    fn on_input(&mut self, now: Duration, s: JointState, out: &mut Outbox<Proximity>) {
+    fn on_input(&mut self, now: Duration, input: MonitorIn, out: &mut Outbox<Proximity>) {
+        let s = match input {
+            MonitorIn::State(s) => s,
+            MonitorIn::Couch(c) => {
+                self.couch(&c);
+                return;
+            }
+        };
         self.last_state_at = Some(now);
         self.stale = false;
         let stamp = s.header.stamp_ns;
-        let Some(q) = self.joints(&s) else {
+        let Some(q) = self.joints(&s).filter(|_| !self.couch_unknown) else {
             self.summary.invalid_states += 1;
             self.raise("invalid state");
             let mut m = self.last.clone();
@@ -263,7 +317,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut driver = node.driver(Monitor::new(model, room, p), move |mut m| {
         out.publish_now(&mut m)
     });
-    driver.input("state", |s: JointState| s).await?;
+    driver.input_opt("couch", MonitorIn::Couch).await?;
+    driver.input("state", MonitorIn::State).await?;
     let mut core = driver.run().await?;
     core.summary.interlock_at_end = core.interlock;
     let summary = serde_json::to_string(&core.summary).unwrap_or_default();
@@ -289,13 +344,45 @@ mod tests {
         (Harness::new(Monitor::new(model, room, p)), home)
     }
 
-    fn state(stamp_ms: u64, q: &[f64]) -> JointState {
+    fn joints(stamp_ms: u64, q: &[f64]) -> JointState {
         JointState {
             header: Header::new(stamp_ms * 1_000_000, "world"),
             position: q.to_vec(),
             velocity: vec![0.0; q.len()],
             effort: vec![0.0; q.len()],
         }
+    }
+
+    fn state(stamp_ms: u64, q: &[f64]) -> MonitorIn {
+        MonitorIn::State(joints(stamp_ms, q))
+    }
+
+    /// The couch raised toward the arm: the couch and patient distances shrink by about the
+    /// lift; the couch at home again gives the distances back; a couch state that does not fit
+    /// raises the interlock.
+    #[test]
+    fn the_couch_and_the_patient_move_with_the_couch_state() {
+        let (mut h, home) = monitor();
+        let at_home = h.input(state(1, &home)).remove(0);
+        let mut up = HOME;
+        up[0] += 0.05;
+        h.input(MonitorIn::Couch(joints(1, &up)));
+        let raised = h.input(state(2, &home)).remove(0);
+        for (g, before, after) in [
+            ("couch", at_home.couch_m, raised.couch_m),
+            ("patient", at_home.patient_m, raised.patient_m),
+        ] {
+            let d = before - after;
+            assert!(d > 0.02 && d <= 0.05 + 1e-9, "{g}: {before} → {after}");
+        }
+        assert_eq!(raised.room_m, at_home.room_m, "the room does not move");
+        h.input(MonitorIn::Couch(joints(2, &HOME)));
+        let back = h.input(state(3, &home)).remove(0);
+        assert!((back.couch_m - at_home.couch_m).abs() < 1e-12);
+        h.input(MonitorIn::Couch(joints(3, &[0.0; 5])));
+        let unknown = h.input(state(4, &home)).remove(0);
+        assert!(unknown.interlock, "{unknown:?}");
+        assert_eq!(h.core.summary.invalid_couch_states, 1);
     }
 
     #[test]

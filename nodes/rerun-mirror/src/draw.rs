@@ -37,6 +37,10 @@ impl Mirror {
         )? {
             return Ok(false);
         }
+        if m.header.frame == "couch" {
+            // The couch's joints (nodes/couch-plant): series only, not the arm.
+            return Ok(true);
+        }
         self.torque_fraction(entity, &m.effort)?;
         let Some(model) = &self.model else {
             return Ok(true);
