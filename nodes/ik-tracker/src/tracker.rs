@@ -167,11 +167,18 @@ impl Tracker {
         let q_to = if hold {
             self.q_cmd
         } else {
-            match self.model.jvec(&a.q_to) {
+            let margin = self.p.limit_margin_deg.to_radians();
+            let within = |q: &JVec| {
+                self.model.joints.iter().enumerate().all(|(i, j)| {
+                    q[i] >= j.limits.lower_rad + margin - 1e-9
+                        && q[i] <= j.limits.upper_rad - margin + 1e-9
+                })
+            };
+            match self.model.jvec(&a.q_to).filter(within) {
                 Some(q) => q,
                 None => {
                     tracing::warn!(
-                        "aim {}: {} joints for a {n}-joint arm: holding",
+                        "aim {}: {} joints for a {n}-joint arm, or outside the limits less the margin: holding",
                         a.aim_seq,
                         a.q_to.len()
                     );
@@ -658,5 +665,29 @@ mod tests {
             .step(&state(&m, (t + 60) * 1_000_000, &q0))
             .expect("step");
         assert_eq!(st.status, TrackingCode::Holding, "monitor silent for 60 ms");
+    }
+
+    #[test]
+    fn an_aim_at_joints_past_their_limits_is_refused_and_the_arm_holds() {
+        let m = model();
+        let q0 = [0.0, 30.0, -45.0, 0.0, 75.0, 0.0];
+        let mut tr = tracker();
+        let (first, _) = tr.step(&state(&m, 0, &q0)).expect("step");
+        let mut q_to: Vec<f64> = q0.iter().map(|d: &f64| d.to_radians()).collect();
+        q_to[0] = m.joints[0].limits.upper_rad; // at the limit: inside it by less than the margin
+        tr.aim(Aim {
+            aim_seq: 1,
+            mode: AimMode::Node,
+            q_to,
+            direction: [0.0, 0.0, 1.0],
+            speed_fraction: 0.5,
+            accel_rad_s2: 1.0,
+            ..Default::default()
+        });
+        for k in 1..100 {
+            let (sp, st) = tr.step(&state(&m, k * 1_000_000, &q0)).expect("step");
+            assert_eq!(st.status, TrackingCode::Holding);
+            assert_eq!(sp.position, first.position, "holds");
+        }
     }
 }
