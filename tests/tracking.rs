@@ -381,10 +381,14 @@ fn a_200_mm_target_jump_is_caught_within_limits_and_without_overshoot() {
         let s = Scratch::new();
         let (v, errors) = jump_run(&s, name, step);
         assert!(errors.len() >= 7_900, "{name}: {} statuses", errors.len());
-        // Before the jump: a still target, held to the noise level.
+        // Before the jump: a still target, held to the noise level. The window stops 50 ms
+        // short of the jump at 3 s: the tracker scores each state against the newest truth
+        // (100 Hz, extrapolated by its velocity), and a loaded machine can deliver the truth
+        // stamped 3.0 s before the state stamped 2.99x, which then sees the jump (CI saw
+        // 199.99 mm there once).
         let before = errors
             .iter()
-            .filter(|(t, _)| (1.0..3.0).contains(t))
+            .filter(|(t, _)| (1.0..2.95).contains(t))
             .map(|e| e.1)
             .fold(0.0, f64::max);
         // The jump is seen 115 ms late; the arm then runs to it.
