@@ -490,6 +490,7 @@ pub const ALL_SCHEMAS: &[&str] = &[
     Proximity::SCHEMA,
     Aim::SCHEMA,
     BeamState::SCHEMA,
+    Imaging::SCHEMA,
 ];
 
 mod treatment;

@@ -139,6 +139,14 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             mu_planned: 60.0,
             reason: String::new(),
         }),
+        enc(&Imaging {
+            header: header("world"),
+            image: 12,
+            translation_m: [0.005, 0.0, -0.001],
+            rotation_rad: [0.0, 0.01, -0.02],
+            planned_m: [1.0986, 0.0, -0.0437],
+            target_m: [1.1036, 0.008, -0.0447],
+        }),
     ]
 }
 
@@ -171,6 +179,7 @@ fn every_type_round_trips() {
             "Proximity" => rt::<Proximity>(bytes),
             "Aim" => rt::<Aim>(bytes),
             "BeamState" => rt::<BeamState>(bytes),
+            "Imaging" => rt::<Imaging>(bytes),
             other => panic!("no round trip for {other}"),
         }
     }

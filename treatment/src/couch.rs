@@ -92,6 +92,28 @@ impl TopPose {
         self.rotation * p + self.translation
     }
 
+    /// The rigid motion of the room that turns `centre` by roll, pitch, yaw `rpy` (fixed x, y,
+    /// z) about itself and then moves it by `translation`: `x ↦ R (x − c) + c + t`, the form in
+    /// which imaging reports a patient's offset (`beamflow_messages::Imaging`).
+    pub fn about(centre: &P3, translation: [f64; 3], rpy: [f64; 3]) -> TopPose {
+        let r = *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix();
+        TopPose {
+            rotation: r,
+            translation: centre - r * centre + Vector3::from(translation),
+        }
+    }
+
+    /// Roll, pitch, yaw (fixed x, y, z) of the rotation, rad.
+    pub fn rpy(&self) -> [f64; 3] {
+        let (r, p, y) = Rotation3::from_matrix_unchecked(self.rotation).euler_angles();
+        [r, p, y]
+    }
+
+    /// The rotation's angle, rad.
+    pub fn angle(&self) -> f64 {
+        Rotation3::from_matrix_unchecked(self.rotation).angle()
+    }
+
     /// From a translation (m) and roll, pitch, yaw (rad, fixed x, y, z).
     pub fn from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> TopPose {
         TopPose {
@@ -180,6 +202,22 @@ impl CouchModel {
         Ok(q)
     }
 
+    /// The joints that undo a patient's offset seen by imaging: `offset` is the rigid motion of
+    /// the room that took the patient from the planned position to where it is (couch motion
+    /// and shift on the top together, [`TopPose::about`]), with the couch at `q`. The patient
+    /// rides on the top, so moving the top by `offset⁻¹` puts it back: `top' = offset⁻¹ · top(q)`,
+    /// exact whatever the couch's pose, then the closed-form inverse on the elbow's side.
+    pub fn realign(&self, q: &CouchQ, offset: &TopPose) -> Result<CouchQ, CouchError> {
+        let top = offset.inverse().compose(&self.forward(q));
+        self.inverse(&top, if q[2] >= 0.0 { 1.0 } else { -1.0 })
+    }
+
+    /// The couch's rigid motion from `from` to `to` (joints): the motion of everything it
+    /// carries, `top(to) · top(from)⁻¹`.
+    pub fn motion(&self, from: &CouchQ, to: &CouchQ) -> TopPose {
+        self.forward(to).compose(&self.forward(from).inverse())
+    }
+
     /// The couch pose that corrects a patient shift. `planned` is the top's pose at which the
     /// target (at `target_in_top`, the top's frame, as planned) sits on the machine centre;
     /// `shift` is the patient's measured displacement on the top (the actual target frame in
@@ -261,6 +299,26 @@ mod tests {
         // And the shift was real: uncorrected, the target is tens of mm off.
         let uncorrected = planned.compose(&tp).compose(&shift);
         assert!((uncorrected.translation - centre).norm() > 0.05);
+    }
+
+    #[test]
+    fn an_offset_seen_by_imaging_is_undone_from_any_couch_pose() {
+        let m = CouchModel::default();
+        let centre = P3::new(1.0986, 0.0, -0.0437);
+        // The couch already moved from home, then the patient shifted 5 mm on it.
+        let q0 = [0.27, -1.98, 1.59, 0.41, 0.01, -0.01];
+        let couch = m.motion(&HOME, &q0);
+        let shift = TopPose::from_xyz_rpy([0.005, 0.0, 0.0], [0.0; 3]);
+        let patient = couch.compose(&shift);
+        // Imaging reports the offset about the planned target.
+        let t = patient.transform(&centre) - centre;
+        let offset = TopPose::about(&centre, t.into(), patient.rpy());
+        assert!((offset.transform(&centre) - patient.transform(&centre)).norm() < 1e-12);
+        let q1 = m.realign(&q0, &offset).expect("within range");
+        let after = m.motion(&q0, &q1).compose(&patient);
+        let err_mm = (after.transform(&centre) - centre).norm() * 1e3;
+        assert!(err_mm < 1e-6, "{err_mm} mm");
+        assert!(after.angle() < 1e-9, "{}", after.angle());
     }
 
     #[test]

@@ -114,3 +114,49 @@ impl BeamState {
         Ok(())
     }
 }
+
+/// One image pair of the treatment room's imaging system (CyberKnife's two ceiling X-ray
+/// sources and floor detectors): the patient's rigid offset from the planned position, as the
+/// Target Locating System reports its 6-D correction (Kilby et al. 2010), and the target where
+/// the image saw it. The offset is a rigid motion of the room: a point `x` of the patient as
+/// planned is now at `R (x − c) + c + translation_m`, with `R` from `rotation_rad` (roll,
+/// pitch, yaw about fixed x, y, z) and `c` the planned target. It excludes the breathing, which
+/// the target stream carries.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Imaging {
+    /// Header: stamped at acquisition (published when the image is processed); frame `world`.
+    pub header: Header,
+    /// Image number, from 0.
+    pub image: u64,
+    /// Translation of the planned target point, m.
+    pub translation_m: [f64; 3],
+    /// Rotation about the planned target: roll, pitch, yaw (fixed x, y, z), rad.
+    pub rotation_rad: [f64; 3],
+    /// The planned target (the machine centre) the offset is about, m.
+    pub planned_m: [f64; 3],
+    /// The target where the image saw it (with the breathing), m.
+    pub target_m: [f64; 3],
+}
+message!(Imaging, "beamflow/Imaging/v1");
+
+impl Imaging {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("translation_m", &self.translation_m)?;
+        finite_all("rotation_rad", &self.rotation_rad)?;
+        finite_all("planned_m", &self.planned_m)?;
+        finite_all("target_m", &self.target_m)?;
+        if self
+            .rotation_rad
+            .iter()
+            .any(|a| a.abs() > std::f64::consts::PI)
+        {
+            return Err(Invalid::new("rotation_rad", "an angle beyond ±π"));
+        }
+        Ok(())
+    }
+
+    /// The length of the translation, m.
+    pub fn translation_norm(&self) -> f64 {
+        self.translation_m.iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+}
