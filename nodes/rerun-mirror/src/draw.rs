@@ -6,6 +6,7 @@ use beamflow_messages::{
 use beamflow_robots::arm::forward;
 use beamflow_robots::base::Pose2;
 use beamflow_robots::world::World;
+use beamflow_treatment::couch::{CouchModel, CouchQ, HOME};
 
 use crate::Mirror;
 
@@ -38,7 +39,24 @@ impl Mirror {
             return Ok(false);
         }
         if m.header.frame == "couch" {
-            // The couch's joints (nodes/couch-plant): series only, not the arm.
+            // The couch's joints (nodes/couch-plant): series, and the room's couch and patient
+            // moved by the couch's motion from home (the pose the room file draws them at).
+            if let Ok(q) = CouchQ::try_from(m.position.as_slice()) {
+                let w = CouchModel::default().motion(&HOME, &q);
+                let (r, t) = (w.rotation, w.translation);
+                let mat = [
+                    [r[(0, 0)] as f32, r[(1, 0)] as f32, r[(2, 0)] as f32],
+                    [r[(0, 1)] as f32, r[(1, 1)] as f32, r[(2, 1)] as f32],
+                    [r[(0, 2)] as f32, r[(1, 2)] as f32, r[(2, 2)] as f32],
+                ];
+                let tf = rerun::Transform3D::from_translation_mat3x3(
+                    [t.x as f32, t.y as f32, t.z as f32],
+                    mat,
+                );
+                for group in ["room/couch", "room/patient"] {
+                    self.rec.log(group, &tf)?;
+                }
+            }
             return Ok(true);
         }
         self.torque_fraction(entity, &m.effort)?;

@@ -36,7 +36,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
 use beamflow_messages::{
-    Aim, BeamState, JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats,
+    Aim, BeamState, Imaging, JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats,
     OccupancyGrid, Odometry, Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::ArmModel;
@@ -274,6 +274,12 @@ impl Mirror {
             },
             s if s == BeamState::SCHEMA => match decode::<BeamState>(encoding, payload) {
                 Ok(m) => self.beam_state(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == Imaging::SCHEMA => match decode::<Imaging>(encoding, payload) {
+                Ok(m) => self.imaging(&entity, &m)?,
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }

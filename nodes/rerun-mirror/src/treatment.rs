@@ -3,7 +3,7 @@
 //! bright red while on and grey while off, with the MU as series and a log line each time the
 //! beam goes on or off (with why).
 
-use beamflow_messages::{Aim, AimMode, BeamState};
+use beamflow_messages::{Aim, AimMode, BeamState, Imaging};
 use beamflow_treatment::geometry::Shape;
 use beamflow_treatment::{Group, Plan, Room};
 use nalgebra::{Rotation3, UnitQuaternion};
@@ -136,6 +136,25 @@ impl Mirror {
             AimMode::Unknown => format!("aim {}: unknown mode (hold)", m.aim_seq),
         };
         self.text(&format!("{entity}/log"), text, "INFO")?;
+        Ok(true)
+    }
+
+    /// An image pair's offset of the patient: `…/offset_mm/{x,y,z}` and a line in `…/log`.
+    pub(crate) fn imaging(&mut self, entity: &str, m: &Imaging) -> anyhow::Result<bool> {
+        self.set_time(m.header.stamp_ns);
+        for (axis, v) in ["x", "y", "z"].iter().zip(m.translation_m) {
+            self.scalar(&format!("{entity}/offset_mm/{axis}"), v * 1e3)?;
+        }
+        let [x, y, z] = m.translation_m.map(|v| v * 1e3);
+        self.text(
+            &format!("{entity}/log"),
+            format!(
+                "image {}: patient offset ({x:.1}, {y:.1}, {z:.1}) mm, {:.1} mm",
+                m.image,
+                m.translation_norm() * 1e3
+            ),
+            "INFO",
+        )?;
         Ok(true)
     }
 

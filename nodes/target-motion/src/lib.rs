@@ -13,15 +13,18 @@
 
 use std::time::Duration;
 
+use std::collections::VecDeque;
+
 use beamflow_kit::{KindSpec, Node, Outbox, PortSpec, Step};
-use beamflow_messages::{Header, JointState, Message, Target};
+use beamflow_messages::{Header, Imaging, JointState, Message, Target};
 use beamflow_robots::motion::{Breathing, Circle, CycleVariation, Trace, gaussian};
+use beamflow_treatment::couch::{COUCH_DOF, CouchModel, CouchQ, HOME, TopPose};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 
 mod params;
 
-pub use params::{MotionParams, ObservedParams, Params};
+pub use params::{ImagingParams, MotionParams, ObservedParams, Params, ShiftParams};
 
 /// A motion model, ready to sample.
 pub enum Motion {
@@ -101,6 +104,16 @@ impl Motion {
         })
     }
 
+    /// The motion's centre: the circle's, the breathing's exhale rest, the trace's offset.
+    pub fn centre(&self) -> Vector3<f64> {
+        match self {
+            Motion::Circle(c) => c.center_m,
+            Motion::Breathing(b) => b.center_m,
+            Motion::Trace(_, offset) => *offset,
+            Motion::Static(p) => *p,
+        }
+    }
+
     /// Position and velocity at `t_s`.
     pub fn sample(&self, t_s: f64) -> (Vector3<f64>, Vector3<f64>) {
         match self {
@@ -122,7 +135,12 @@ pub struct Due {
     pub truth: Option<Target>,
     /// Observations that became available (stamped at acquisition).
     pub observed: Vec<Target>,
+    /// Image pairs that became available (stamped at acquisition).
+    pub imaging: Vec<Imaging>,
 }
+
+/// How much couch history is kept to place past samples, ns.
+const COUCH_HISTORY_NS: u64 = 2_000_000_000;
 
 /// The pure logic: which samples are due at a given time, and their values.
 pub struct TargetMotion {
@@ -135,13 +153,27 @@ pub struct TargetMotion {
     noise_m: f64,
     rng: rand_chacha::ChaCha8Rng,
     frame: String,
+    /// The patient shift: from when (ns), by how much.
+    shift: Option<(u64, Vector3<f64>)>,
+    couch_model: CouchModel,
+    /// The couch's motion from home by state stamp (the newest last).
+    couch: VecDeque<(u64, TopPose)>,
+    img_period_ns: u64,
+    img_latency_ns: u64,
+    img_noise_m: f64,
+    img_rng: rand_chacha::ChaCha8Rng,
+    planned: Vector3<f64>,
+    next_image: u64,
+    /// Images acquired, waiting for their latency.
+    acquired: VecDeque<Imaging>,
+    /// Couch states refused (wrong joint count).
+    pub couch_rejected: u64,
 }
 
 impl TargetMotion {
     /// A generator for `params` with its motion model.
     pub fn new(params: &Params, motion: Motion) -> Self {
         Self {
-            motion,
             period_ns: ((1e9 / params.rate_hz).round() as u64).max(1),
             next_k: 0,
             obs_period_ns: ((1e9 / params.observed.rate_hz).round() as u64).max(1),
@@ -150,6 +182,87 @@ impl TargetMotion {
             noise_m: params.observed.noise_m,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(params.observed.seed),
             frame: params.frame.clone(),
+            shift: params
+                .shift
+                .as_ref()
+                .map(|s| ((s.at_s * 1e9).round() as u64, Vector3::from(s.offset_m))),
+            couch_model: CouchModel::default(),
+            couch: VecDeque::new(),
+            img_period_ns: ((params.imaging.period_s * 1e9).round() as u64).max(1),
+            img_latency_ns: (params.imaging.latency_s * 1e9).round() as u64,
+            img_noise_m: params.imaging.noise_m,
+            img_rng: rand_chacha::ChaCha8Rng::seed_from_u64(params.imaging.seed),
+            planned: params
+                .imaging
+                .planned_m
+                .map(Vector3::from)
+                .unwrap_or_else(|| motion.centre()),
+            next_image: 0,
+            acquired: VecDeque::new(),
+            couch_rejected: 0,
+            motion,
+        }
+    }
+
+    /// A couch state (joints from the couch plant): the patient and the target ride on the
+    /// couch's motion from its home pose from this stamp on.
+    pub fn on_couch(&mut self, s: &JointState) {
+        let Ok(q) = CouchQ::try_from(s.position.as_slice()) else {
+            self.couch_rejected += 1;
+            tracing::warn!(
+                "target-motion: a couch state of {} joints (expected {COUCH_DOF}): ignored",
+                s.position.len()
+            );
+            return;
+        };
+        let t = s.header.stamp_ns;
+        if self.couch.back().is_some_and(|(b, _)| t <= *b) {
+            return;
+        }
+        self.couch
+            .push_back((t, self.couch_model.motion(&HOME, &q)));
+        while self
+            .couch
+            .get(1)
+            .is_some_and(|(t1, _)| t.saturating_sub(*t1) > COUCH_HISTORY_NS)
+        {
+            self.couch.pop_front();
+        }
+    }
+
+    /// The patient's rigid pose at `t_ns` relative to where it was planned: the couch's motion
+    /// from home (its newest state at or before `t_ns`; at home before the first), after the
+    /// shift on the couch.
+    pub fn patient_at(&self, t_ns: u64) -> TopPose {
+        let couch = self
+            .couch
+            .iter()
+            .rev()
+            .find(|(s, _)| *s <= t_ns)
+            .map(|(_, m)| *m)
+            .unwrap_or(TopPose::from_xyz_rpy([0.0; 3], [0.0; 3]));
+        let shift = match self.shift {
+            Some((at, d)) if t_ns >= at => d,
+            _ => Vector3::zeros(),
+        };
+        couch.compose(&TopPose::from_xyz_rpy(shift.into(), [0.0; 3]))
+    }
+
+    /// The image pair acquired at `t_ns`: the patient's offset about the planned target (with
+    /// noise on the translation), and the target where it is.
+    fn image(&mut self, k: u64, t_ns: u64) -> Imaging {
+        let w = self.patient_at(t_ns);
+        let mut t = w.transform(&self.planned) - self.planned;
+        for v in t.iter_mut() {
+            *v += self.img_noise_m * gaussian(&mut self.img_rng);
+        }
+        Imaging {
+            header: Header::new(t_ns, self.frame.clone()),
+            image: k,
+            translation_m: t.into(),
+            rotation_rad: w.rpy(),
+            planned_m: self.planned.into(),
+            target_m: self.at(t_ns).position,
         }
     }
 
@@ -158,13 +271,16 @@ impl TargetMotion {
         self.period_ns
     }
 
-    /// The true target at `t_ns`.
+    /// The true target at `t_ns`: the motion, carried by the patient's pose (the couch and
+    /// any shift; the couch's own speed, at most 20 mm/s while it corrects, is left out of
+    /// the velocity).
     pub fn at(&self, t_ns: u64) -> Target {
         let (p, v) = self.motion.sample(t_ns as f64 * 1e-9);
+        let w = self.patient_at(t_ns);
         Target {
             header: Header::new(t_ns, self.frame.clone()),
-            position: p.into(),
-            velocity: v.into(),
+            position: w.transform(&p).into(),
+            velocity: (w.rotation * v).into(),
         }
     }
 
@@ -192,6 +308,21 @@ impl TargetMotion {
             due.observed.push(t);
             self.next_obs += 1;
         }
+        // Image pairs: the offset taken at acquisition, published once the latency has passed.
+        while let Some(acq) = self.next_image.checked_mul(self.img_period_ns)
+            && acq <= now_ns
+        {
+            let img = self.image(self.next_image, acq);
+            self.acquired.push_back(img);
+            self.next_image += 1;
+        }
+        while self
+            .acquired
+            .front()
+            .is_some_and(|i| i.header.stamp_ns.saturating_add(self.img_latency_ns) <= now_ns)
+        {
+            due.imaging.extend(self.acquired.pop_front());
+        }
         due
     }
 }
@@ -200,12 +331,20 @@ impl TargetMotion {
 pub static SPEC: KindSpec = KindSpec {
     kind: "target-motion",
     summary: "target (tumour) motion: circle, breathing, trace, static; truth and observed",
-    inputs: &[PortSpec {
-        name: "clock",
-        schema: JointState::SCHEMA,
-        required: false,
-        doc: "simulation clock (the arm plant's state); unwired: own timer",
-    }],
+    inputs: &[
+        PortSpec {
+            name: "clock",
+            schema: JointState::SCHEMA,
+            required: false,
+            doc: "simulation clock (the arm plant's state); unwired: own timer",
+        },
+        PortSpec {
+            name: "couch",
+            schema: JointState::SCHEMA,
+            required: false,
+            doc: "the couch's joints: the patient and the target ride on its motion from home",
+        },
+    ],
     outputs: &[
         PortSpec {
             name: "truth",
@@ -218,6 +357,12 @@ pub static SPEC: KindSpec = KindSpec {
             schema: Target::SCHEMA,
             required: false,
             doc: "as imaged: sampled, delayed by the latency, noisy; stamped at acquisition",
+        },
+        PortSpec {
+            name: "imaging",
+            schema: Imaging::SCHEMA,
+            required: false,
+            doc: "each X-ray image pair: the patient's offset from the planned position",
         },
     ],
     clock: None,
@@ -236,6 +381,17 @@ pub enum MotionOut {
     Truth(Target),
     /// An observation, stamped at acquisition.
     Observed(Target),
+    /// An image pair's offset, stamped at acquisition.
+    Imaging(Imaging),
+}
+
+/// An input of the generator.
+#[derive(Debug, Clone)]
+pub enum MotionIn {
+    /// A clock state.
+    Clock(JointState),
+    /// A couch state.
+    Couch(JointState),
 }
 
 /// The node's core ([`beamflow_kit::Step`]): [`TargetMotion::step`] at each clock state, or
@@ -267,11 +423,14 @@ impl MotionCore {
         for o in due.observed {
             out.emit(MotionOut::Observed(o));
         }
+        for i in due.imaging {
+            out.emit(MotionOut::Imaging(i));
+        }
     }
 }
 
 impl Step for MotionCore {
-    type In = JointState;
+    type In = MotionIn;
     type Out = MotionOut;
 
     fn start(&mut self, now: Duration, _out: &mut Outbox<MotionOut>) {
@@ -280,9 +439,14 @@ impl Step for MotionCore {
         }
     }
 
-    fn on_input(&mut self, _now: Duration, clock: JointState, out: &mut Outbox<MotionOut>) {
-        if self.paced.is_none() {
-            self.emit(clock.header.stamp_ns, out);
+    fn on_input(&mut self, _now: Duration, input: MotionIn, out: &mut Outbox<MotionOut>) {
+        match input {
+            MotionIn::Clock(clock) => {
+                if self.paced.is_none() {
+                    self.emit(clock.header.stamp_ns, out);
+                }
+            }
+            MotionIn::Couch(c) => self.generator.on_couch(&c),
         }
     }
 
@@ -315,14 +479,17 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let generator = TargetMotion::new(&params, motion);
     let mut truth = node.output::<Target>("truth").await?;
     let mut observed = node.output::<Target>("observed").await?;
+    let mut imaging = node.output::<Imaging>("imaging").await?;
     // With the plant's state wired as the clock it follows simulated time (each state answered
     // on Zenoh's receive thread: the 1 kHz clock costs one wake-up per tick).
     let paced = !node.env().inputs.contains_key("clock");
     let mut driver = node.driver(MotionCore::new(generator, paced), move |o| match o {
         MotionOut::Truth(mut t) => truth.publish_now(&mut t),
         MotionOut::Observed(mut t) => observed.publish_now(&mut t),
+        MotionOut::Imaging(mut i) => imaging.publish_now(&mut i),
     });
-    driver.input_opt("clock", |s: JointState| s).await?;
+    driver.input_opt("couch", MotionIn::Couch).await?;
+    driver.input_opt("clock", MotionIn::Clock).await?;
     driver.run().await?;
     Ok(())
 }
@@ -430,6 +597,61 @@ mod tests {
     }
 
     #[test]
+    fn a_patient_shift_moves_the_target_and_the_next_image_reports_it() {
+        let p = params(serde_json::json!({
+            "motion": {"mode": "static", "position_m": [1.0, 0.0, 0.0]},
+            "imaging": {"period_s": 1.0, "latency_s": 0.2, "noise_m": 0.0},
+            "shift": {"at_s": 2.5, "offset_m": [0.005, 0.0, 0.0]}
+        }))
+        .expect("p");
+        let mut m = generator(&p);
+        let mut images = Vec::new();
+        for tick in 0..5_000u64 {
+            images.extend(m.step(tick * 1_000_000).imaging);
+        }
+        // One pair a second, stamped at acquisition; the one at 3 s is the first to see it (µm).
+        let seen: Vec<(u64, f64)> = images
+            .iter()
+            .map(|i| {
+                (
+                    i.header.stamp_ns / 1_000_000,
+                    (i.translation_m[0] * 1e6).round(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            seen,
+            [
+                (0, 0.0),
+                (1000, 0.0),
+                (2000, 0.0),
+                (3000, 5000.0),
+                (4000, 5000.0)
+            ]
+        );
+        assert!((m.at(2_600_000_000).position[0] - 1.005).abs() < 1e-12);
+        // The couch moves the patient back by 5 mm of lift-free planar motion: realigned.
+        let model = CouchModel::default();
+        let offset = TopPose::about(
+            &Vector3::new(1.0, 0.0, 0.0),
+            images[3].translation_m,
+            images[3].rotation_rad,
+        );
+        let q = model.realign(&HOME, &offset).expect("reachable");
+        m.on_couch(&JointState {
+            header: Header::new(4_500_000_000, "couch"),
+            position: q.to_vec(),
+            ..Default::default()
+        });
+        let back = m.at(4_600_000_000).position;
+        assert!((Vector3::from(back) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9);
+        // Before that couch state, the target was still shifted (the history places it).
+        assert!((m.at(4_400_000_000).position[0] - 1.005).abs() < 1e-12);
+        m.on_couch(&JointState::default());
+        assert_eq!(m.couch_rejected, 1);
+    }
+
+    #[test]
     fn on_its_own_timer_samples_keep_the_schedule_and_a_late_timer_catches_up() {
         let p = params(serde_json::json!({"rate_hz": 100.0, "motion": {"mode": "static", "position_m": [1, 2, 3]}})).expect("p");
         let mut h = beamflow_kit::Harness::new(MotionCore::new(generator(&p), true));
@@ -439,13 +661,13 @@ mod tests {
             out.into_iter()
                 .filter_map(|o| match o {
                     MotionOut::Truth(t) => Some(t.header.stamp_ns / 1_000_000),
-                    MotionOut::Observed(_) => None,
+                    MotionOut::Observed(_) | MotionOut::Imaging(_) => None,
                 })
                 .collect()
         };
         assert_eq!(truths(h.advance(25 * ms)), [0, 10, 20]);
         // A clock sample is ignored on its own timer.
-        assert!(h.input(JointState::default()).is_empty());
+        assert!(h.input(MotionIn::Clock(JointState::default())).is_empty());
         assert_eq!(truths(h.advance(10 * ms)), [30]);
     }
 
@@ -458,9 +680,11 @@ mod tests {
             h.advance(Duration::from_secs(1)).is_empty(),
             "no timer of its own"
         );
-        let state = |t: u64| JointState {
-            header: Header::new(t, "world"),
-            ..Default::default()
+        let state = |t: u64| {
+            MotionIn::Clock(JointState {
+                header: Header::new(t, "world"),
+                ..Default::default()
+            })
         };
         assert_eq!(h.input(state(0)).len(), 1);
         assert!(h.input(state(5_000_000)).is_empty());

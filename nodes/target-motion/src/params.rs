@@ -18,9 +18,66 @@ pub struct Params {
     /// The motion.
     #[serde(default)]
     pub motion: MotionParams,
-    /// The imaging system.
+    /// The fast target stream (Synchrony's).
     #[serde(default)]
     pub observed: ObservedParams,
+    /// The room's X-ray imaging (the patient's offset each image pair).
+    #[serde(default)]
+    pub imaging: ImagingParams,
+    /// A patient shift to inject (a fault): the patient moves on the couch.
+    #[serde(default)]
+    pub shift: Option<ShiftParams>,
+}
+
+/// The room's stereo X-ray imaging: an image pair every `period_s`, each giving the patient's
+/// rigid offset from the planned position (`beamflow/Imaging/v1`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImagingParams {
+    /// Time between image pairs, s. On CyberKnife the user sets it during treatment; 1 s is an
+    /// assumption, short enough that a shift shows within a short run.
+    #[serde(default = "default_imaging_period")]
+    pub period_s: f64,
+    /// From acquisition to the offset being available, s (an assumption: Synchrony's 115 ms).
+    #[serde(default = "default_latency_s")]
+    pub latency_s: f64,
+    /// Standard deviation of the translation's noise per axis, m (an assumption: 0.1 mm).
+    #[serde(default = "default_noise_m")]
+    pub noise_m: f64,
+    /// Seed of the noise.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// The planned target (the machine centre) the offset is about, m; default the motion's
+    /// centre.
+    #[serde(default)]
+    pub planned_m: Option<[f64; 3]>,
+}
+
+fn default_imaging_period() -> f64 {
+    1.0
+}
+
+impl Default for ImagingParams {
+    fn default() -> Self {
+        Self {
+            period_s: default_imaging_period(),
+            latency_s: default_latency_s(),
+            noise_m: default_noise_m(),
+            seed: default_seed(),
+            planned_m: None,
+        }
+    }
+}
+
+/// A patient shift: from `at_s` on, the patient (and the target) is `offset_m` away from where
+/// it lay on the couch (in the couch's frame at its home pose, which is the room's).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShiftParams {
+    /// When the patient moves, s of simulation time.
+    pub at_s: f64,
+    /// By how much, m.
+    pub offset_m: [f64; 3],
 }
 
 fn default_rate_hz() -> f64 {
@@ -219,6 +276,33 @@ impl Params {
             return Err(ParamError::at(
                 "observed.noise_m",
                 format!("{} must be ≥ 0", o.noise_m),
+            ));
+        }
+        let i = &p.imaging;
+        if !(i.period_s.is_finite() && i.period_s > 0.0) {
+            return Err(ParamError::at(
+                "imaging.period_s",
+                format!("{} must be > 0", i.period_s),
+            ));
+        }
+        if !(i.latency_s.is_finite() && i.latency_s >= 0.0 && i.latency_s < i.period_s) {
+            return Err(ParamError::at(
+                "imaging.latency_s",
+                format!("{} must be in [0, period_s)", i.latency_s),
+            ));
+        }
+        if !(i.noise_m.is_finite() && i.noise_m >= 0.0 && i.planned_m.is_none_or(|c| finite(&c))) {
+            return Err(ParamError::at(
+                "imaging",
+                "noise_m must be ≥ 0 and planned_m finite",
+            ));
+        }
+        if let Some(sh) = &p.shift
+            && !(sh.at_s.is_finite() && sh.at_s >= 0.0 && finite(&sh.offset_m))
+        {
+            return Err(ParamError::at(
+                "shift",
+                "at_s must be ≥ 0 and offset_m finite",
             ));
         }
         match &p.motion {
