@@ -2,8 +2,9 @@
 # 3 paths, 1200 MU) delivered to a breathing target in the CyberKnife room. The treatment node
 # sends the tracker from node to node (time-optimal joint moves), the tracker aims from each
 # node, and the beam is gated on tracking health, the error to the predicted target (1 mm) and
-# the proximity monitor's interlock; MU accumulate at 1000 MU/min. The run ends when the plan
-# is delivered (about 110 s of simulated time).
+# the proximity monitor's interlock; MU accumulate at 1000 MU/min. An X-ray image pair each
+# second gives the patient's offset: beyond 2 mm the beam goes off and the couch corrects it.
+# The run ends when the plan is delivered (about 110 s of simulated time).
 #
 #   cargo run --release -- run dataflows/treatment.yaml
 #
@@ -67,8 +68,13 @@ nodes:
         period_s: 4.0
         n: 2
       observed: { latency_s: 0.115, rate_hz: 26, noise_m: 0.0001, seed: 1 }
+      # The room's X-ray pair: the patient's offset from the planned position every period_s
+      # (the treatment's setup check). `shift: { at_s: 30, offset_m: [0.005, 0, 0] }` here
+      # injects a 5 mm patient shift (tests/treatment.rs).
+      imaging: { period_s: 1.0, latency_s: 0.115, noise_m: 0.0001, seed: 2, planned_m: [1.0986374, 0.0, -0.0436597] }
     inputs:
       clock: plant/state
+      couch: couch/state                       # the patient and the target ride on the couch
   # Scores the run from the streams, apart from the tracker's own figures (nodes/evaluator):
   # beam-to-target error from the measured joints and the truth, limits on what was commanded.
   - id: evaluator
@@ -108,6 +114,7 @@ nodes:
     inputs:
       clock: plant/state
       proximity: monitor/proximity             # the monitor stops the couch too
+      command: treatment/couch_command         # setup corrections
   - id: treatment
     node: treatment
     cpu_affinity: [1]
@@ -120,11 +127,15 @@ nodes:
       settle_ms: 20
       speed_fraction: 0.5                      # transit speed, of each joint's limit
       accel_rad_s2: 1.0                        # an assumption: KUKA publishes none
+      shift_limit_mm: 2.0                      # an image offset beyond this: beam off, couch corrects
+      rotation_limit_deg: 1.0
       record_path: ../out/treatment/record.json
     inputs:
       state: plant/state
       tracking: tracker/status
       proximity: monitor/proximity
+      imaging: target/imaging                  # each X-ray pair's offset of the patient
+      couch: couch/state
   # Every stream into out/treatment/treatment.rrd (`rerun out/treatment/treatment.rrd`), with the
   # room and the plan drawn; `beamflow run … --rerun web` serves it live instead.
   - id: rerun

@@ -28,19 +28,26 @@ fn full() -> bool {
 
 /// The treatment dataflow for `s`, with the plan of this suite.
 fn flow(s: &Scratch) -> std::path::PathBuf {
+    let text = flow_text(s, (!full()).then_some(&["--total-mu", "300"]));
+    s.write("flow.yaml", &text)
+}
+
+/// The treatment dataflow's text for `s`, with the shipped plan or one from `beamflow plan`
+/// with `plan_args`.
+fn flow_text(s: &Scratch, plan_args: Option<&[&str]>) -> String {
     let mut text = shipped_dataflow_in(s, "treatment.yaml");
-    if !full() {
+    if let Some(args) = plan_args {
         let plan = s.path("plan.yaml");
         let nodes = s.path("nodes.yaml");
-        let out = beamflow_cmd(&[
-            "plan",
-            "--total-mu",
-            "300",
+        let mut all = vec!["plan"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&[
             "--plan-out",
             plan.to_str().expect("utf-8"),
             "--out",
             nodes.to_str().expect("utf-8"),
         ]);
+        let out = beamflow_cmd(&all);
         assert!(
             out.status.success(),
             "{}",
@@ -52,7 +59,7 @@ fn flow(s: &Scratch) -> std::path::PathBuf {
             plan.to_str().expect("utf-8"),
         );
     }
-    s.write("flow.yaml", &text)
+    text
 }
 
 #[test]
@@ -105,7 +112,19 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
         ev_beam["beam_on_samples"].as_u64().expect("on") > 10_000,
         "{ev_beam}"
     );
-    assert_eq!(ev_beam["beam_on_unscored"], 0, "{ev_beam}");
+    // A beam-on state the evaluator cannot score is one it never received: Zenoh drops a
+    // sample whose link queue stays full for 10 ms (`kit::session::tx_queue`), which a 2-core
+    // machine running the nine nodes and the viewer's mirror did 5 times in 18 000 beam-on
+    // states in one CI run. Such a loss is counted (by sequence gaps), never silent: every
+    // unscored beam-on state must be one of the evaluator's missing states, and those stay
+    // under 0.1 % of the states.
+    let unscored = ev_beam["beam_on_unscored"].as_u64().expect("unscored");
+    let missing = eval["states_missing"].as_u64().expect("missing");
+    let states = eval["states"].as_u64().expect("states");
+    assert!(
+        unscored <= missing && missing * 1000 <= states,
+        "{unscored} beam-on states unscored, {missing} of {states} states missing: {ev_beam}"
+    );
     assert_eq!(ev_beam["beam_on_over_limit"], 0, "{ev_beam}");
     let worst = ev_beam["beam_on_error_mm"]["max"].as_f64().expect("max");
     assert!(worst < 2.0, "worst beam-on error {worst} mm");
@@ -274,10 +293,9 @@ fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_cont
     q[0] += 0.15;
     q[1] -= 0.6;
     let q = q.map(|v| v.to_string()).join(",");
-    let text = std::fs::read_to_string(flow(&s)).expect("flow").replace(
-        "      clock: plant/state\n      proximity: monitor/proximity",
-        "      clock: plant/state\n      proximity: monitor/proximity\n      command: fault/command",
-    );
+    let text = std::fs::read_to_string(flow(&s)).expect("flow");
+    assert!(text.contains("command: treatment/couch_command"));
+    let text = text.replace("command: treatment/couch_command", "command: fault/command");
     let text = format!(
         "{text}  - id: fault\n    command: [\"{python}\", \"{root}/tests/py/couch_command.py\", \"4\", \"{q}\"]\n    outputs:\n      command: beamflow/JointSetpoint/v1\n"
     );
@@ -341,4 +359,132 @@ fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_cont
     }
     let eval = json(&s, "evaluation.json");
     assert_eq!(eval["beam"]["beam_on_over_limit"], 0, "{}", eval["beam"]);
+}
+
+/// A 5 mm patient shift mid-beam (the target's `shift` at 4.3 s, while the first beam of a
+/// two-beam plan is on): the next image pair (1 s period, 115 ms latency) turns the beam off,
+/// the treatment commands the couch correction, the couch carries the target back to the
+/// machine centre, an image after the couch's arrival confirms it, and the beam resumes; the
+/// record says why. Scored from outside: the couch's final joints put the shifted target back
+/// on the planned one (couch kinematics in `beamflow_treatment`), and the evaluator's true
+/// errors on beam-on states.
+#[test]
+fn a_5_mm_patient_shift_mid_beam_turns_the_beam_off_the_couch_corrects_and_the_beam_resumes() {
+    use beamflow_treatment::couch::{CouchModel, HOME};
+    let s = Scratch::new();
+    let (at_s, shift) = (4.3, [0.005, 0.0, 0.0]);
+    let text = flow_text(&s, Some(&["--beams", "2", "--total-mu", "200"]));
+    let marker = "      imaging: { period_s: 1.0";
+    assert!(
+        text.contains(marker),
+        "the shipped imaging parameters moved"
+    );
+    let text = text.replacen(
+        marker,
+        &format!("      shift: {{ at_s: {at_s}, offset_m: {shift:?} }}\n{marker}"),
+        1,
+    );
+    let file = s.write("shift.yaml", &text);
+    let mut run = Running::start(&file, &["--timeout", "600s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(600)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let record = json(&s, "record.json");
+    let eval = json(&s, "evaluation.json");
+    let couch = json(&s, "couch-summary.json");
+    assert_eq!(record["delivered"], true, "{record}");
+
+    // One correction, from the first image acquired after the shift.
+    let corrections = record["corrections"].as_array().expect("corrections");
+    assert_eq!(corrections.len(), 1, "{corrections:?}");
+    let c = &corrections[0];
+    let f = |k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k}: {c}"));
+    let (period, latency) = (1.0, 0.115);
+    assert!(
+        f("acquired_s") >= at_s && f("acquired_s") < at_s + period,
+        "{c}"
+    );
+    assert!(
+        f("detected_s") - at_s <= period + latency + 0.005,
+        "detected {} s after the shift: {c}",
+        f("detected_s") - at_s
+    );
+    assert!((f("offset_norm_mm") - 5.0).abs() < 0.5, "{c}");
+    assert!(
+        f("arrived_s") > f("detected_s") && f("confirmed_s") >= f("arrived_s"),
+        "{c}"
+    );
+    assert!(f("residual_mm") < 2.0, "{c}");
+
+    // The beam on at the shift went off by the time the image was had, for the shift, and came
+    // back on after the confirmation: its MU are complete.
+    let beam = record["beams"]
+        .as_array()
+        .expect("beams")
+        .iter()
+        .find(|b| {
+            b["first_on_s"].as_f64().is_some_and(|t| t < at_s)
+                && b["done_s"].as_f64().is_some_and(|t| t > at_s)
+        })
+        .unwrap_or_else(|| panic!("no beam on at {at_s} s: {record}"));
+    let pause = beam["pauses"]
+        .as_array()
+        .expect("pauses")
+        .iter()
+        .find(|p| {
+            p["kinds"]
+                .as_array()
+                .expect("kinds")
+                .iter()
+                .any(|k| k == "patient shift")
+        })
+        .unwrap_or_else(|| panic!("no pause for the shift: {beam}"));
+    let (p_at, p_for) = (
+        pause["at_s"].as_f64().expect("at"),
+        pause["for_s"].as_f64().expect("for"),
+    );
+    assert!(p_at <= f("detected_s") + 0.002, "{pause}");
+    assert!(
+        p_at + p_for >= f("confirmed_s"),
+        "resumed before the confirmation: {pause}"
+    );
+    let (planned, delivered) = (
+        beam["mu_planned"].as_f64().expect("p"),
+        beam["mu_delivered"].as_f64().expect("d"),
+    );
+    assert!((delivered - planned).abs() <= 0.01 * planned, "{beam}");
+
+    // The couch's final joints put the patient back: the shifted target on the planned one.
+    let q: Vec<f64> = couch["final_q"]
+        .as_array()
+        .expect("final_q")
+        .iter()
+        .map(|v| v.as_f64().expect("q"))
+        .collect();
+    let q: [f64; 6] = q.try_into().expect("6 joints");
+    let motion = CouchModel::default().motion(&HOME, &q);
+    let planned_m = nalgebra::Vector3::new(1.0986374, 0.0, -0.0436597);
+    let now = motion.transform(&(planned_m + nalgebra::Vector3::from(shift)));
+    let residual_mm = (now - planned_m).norm() * 1e3;
+    // Imaging's noise (0.1 mm per axis) is all that is left: the correction is exact (unit
+    // tests of `CouchModel::realign`).
+    assert!(
+        residual_mm < 0.5,
+        "the target is {residual_mm} mm from the machine centre"
+    );
+    assert!(motion.angle().to_degrees() < 0.1, "{}", motion.angle());
+
+    // Beam-on states over 2 mm only before the fast target stream could show the shift (its
+    // 115 ms latency and a few ms to react); none after.
+    let ev_beam = &eval["beam"];
+    if let Some(span) = ev_beam["over_limit_span_s"].as_array() {
+        let (first, last) = (span[0].as_f64().expect("f"), span[1].as_f64().expect("l"));
+        assert!(
+            first >= at_s - 0.011 && last <= at_s + latency + 0.03,
+            "beam-on states over 2 mm from {first} to {last} s: {ev_beam}"
+        );
+    }
 }

@@ -28,6 +28,8 @@ pub struct BeamScore {
     pub beam_on_over_limit: u64,
     /// The worst of them: (stamp s, error mm).
     pub worst: Option<(f64, f64)>,
+    /// The first and last stamps of a beam-on state over `limit_mm`, s.
+    pub over_limit_span_s: Option<(f64, f64)>,
     /// Beam-on time, s (sum of beam-on periods).
     pub beam_on_s: f64,
     /// Monitor units per beam index, from the beam-on periods at `mu_per_min`.
@@ -87,6 +89,9 @@ impl BeamLog {
                     let mm = e * 1e3;
                     if mm > limit_mm {
                         out.beam_on_over_limit += 1;
+                        let ts = t as f64 * 1e-9;
+                        let (first, _) = out.over_limit_span_s.unwrap_or((ts, ts));
+                        out.over_limit_span_s = Some((first, ts));
                     }
                     if out.worst.is_none_or(|(_, w)| mm > w) {
                         out.worst = Some((t as f64 * 1e-9, mm));
@@ -125,6 +130,7 @@ mod tests {
         assert_eq!(s.beam_on_unscored, 1, "state 9 was not scored");
         assert_eq!(s.beam_on_over_limit, 1);
         assert_eq!(s.worst, Some((0.003, 2.5)));
+        assert_eq!(s.over_limit_span_s, Some((0.003, 0.003)));
         // The last sample has no next stamp: its period is not counted.
         let mu0 = s.mu_by_beam[&0];
         assert!((mu0 - 6.0 * 1e-3 * 1000.0 / 60.0).abs() < 1e-12, "{mu0}");

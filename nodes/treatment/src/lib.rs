@@ -28,16 +28,20 @@
 //! treatment record) when it stops.
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Aim, BeamState, JointState, Message, Proximity, TrackingStatus};
+use beamflow_messages::{
+    Aim, BeamState, Imaging, JointSetpoint, JointState, Message, Proximity, TrackingStatus,
+};
 use beamflow_robots::arm::load_model;
 use beamflow_treatment::{Plan, Room, Scene};
 use serde::Deserialize;
 
 mod record;
 mod sequencer;
+mod setup;
 
 pub use record::{BeamRecord, Pause, Record, TransitRecord};
 pub use sequencer::{SeqIn, SeqOut, Sequencer};
+pub use setup::{Correction, Limits, MAX_ATTEMPTS, Setup};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -59,6 +63,12 @@ pub struct Params {
     /// Beam on only after the gate has held this long, ms of simulation time.
     #[serde(default = "default_settle")]
     pub settle_ms: u64,
+    /// After a pause for the error over the gate, the beam comes back on only once the gate
+    /// has held this long, ms: four periods of the 26 Hz target stream, so that a predictor
+    /// thrown by a jump of the target has seen it settle (a 5 mm patient shift re-opened the
+    /// gate for a few ms at a time with a 20 ms hold, at true errors up to 10 mm).
+    #[serde(default = "default_resume")]
+    pub resume_ms: u64,
     /// A tracking status older than this (simulation time) is stale, ms.
     #[serde(default = "default_stale")]
     pub status_stale_ms: u64,
@@ -80,9 +90,30 @@ pub struct Params {
     /// A move passing closer than this is warned about, m.
     #[serde(default = "default_clearance")]
     pub transit_clearance_m: f64,
+    /// With imaging wired: an image offset longer than this turns the beam off and the couch
+    /// corrects it, mm. An assumption: the arm tracks the target inside it, the couch realigns
+    /// beyond (the plan's beams and clearances assume the target at the machine centre).
+    #[serde(default = "default_shift_limit")]
+    pub shift_limit_mm: f64,
+    /// The same for the offset's rotation, degrees (an assumption).
+    #[serde(default = "default_rotation_limit")]
+    pub rotation_limit_deg: f64,
+    /// With imaging wired: no image for this long holds the beam off, ms of simulation time.
+    #[serde(default = "default_imaging_stale")]
+    pub imaging_stale_ms: u64,
     /// Where to write the treatment record (JSON).
     #[serde(default)]
     pub record_path: Option<String>,
+}
+
+fn default_shift_limit() -> f64 {
+    2.0
+}
+fn default_rotation_limit() -> f64 {
+    1.0
+}
+fn default_imaging_stale() -> u64 {
+    3000
 }
 
 fn default_gate() -> f64 {
@@ -96,6 +127,9 @@ fn default_settle() -> u64 {
 }
 fn default_stale() -> u64 {
     20
+}
+fn default_resume() -> u64 {
+    150
 }
 fn default_proximity_stale() -> u64 {
     50
@@ -128,6 +162,12 @@ impl Params {
         }
         if !(p.accel_rad_s2.is_finite() && p.accel_rad_s2 > 0.0) {
             return Err(ParamError::at("accel_rad_s2", "must be > 0"));
+        }
+        if !(p.shift_limit_mm > 0.0 && p.rotation_limit_deg > 0.0 && p.imaging_stale_ms > 0) {
+            return Err(ParamError::at(
+                "shift_limit_mm",
+                "shift_limit_mm, rotation_limit_deg and imaging_stale_ms must be > 0",
+            ));
         }
         if p.status_stale_ms == 0 || p.proximity_stale_ms == 0 || p.resend_ms == 0 {
             return Err(ParamError::at(
@@ -162,6 +202,18 @@ pub static SPEC: KindSpec = KindSpec {
             required: false,
             doc: "the proximity monitor: its interlock (or its silence) turns the beam off",
         },
+        PortSpec {
+            name: "imaging",
+            schema: Imaging::SCHEMA,
+            required: false,
+            doc: "each image pair's offset of the patient: over the limits, beam off and couch correction",
+        },
+        PortSpec {
+            name: "couch",
+            schema: JointState::SCHEMA,
+            required: false,
+            doc: "the couch's joints, from which a correction is computed",
+        },
     ],
     outputs: &[
         PortSpec {
@@ -175,6 +227,12 @@ pub static SPEC: KindSpec = KindSpec {
             schema: BeamState::SCHEMA,
             required: false,
             doc: "the beam each state: on/off and why, source, direction, cone, MU",
+        },
+        PortSpec {
+            name: "couch_command",
+            schema: JointSetpoint::SCHEMA,
+            required: false,
+            doc: "the couch joints that correct a patient shift (to the couch plant's command)",
         },
     ],
     clock: None,
@@ -200,8 +258,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     if env.inputs.contains_key("proximity") {
         seq.expect_proximity();
     }
+    if env.inputs.contains_key("imaging") {
+        seq.expect_imaging();
+    }
     let mut aim_out = node.output::<Aim>("aim").await?;
     let mut beam_out = node.output::<BeamState>("beam").await?;
+    let mut couch_out = node.output::<JointSetpoint>("couch_command").await?;
     let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
     let announcer = node.clone();
     tokio::spawn(async move {
@@ -213,6 +275,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut driver = node.driver(seq, move |o| match o {
         SeqOut::Aim(mut m) => aim_out.publish_now(&mut m),
         SeqOut::Beam(mut m) => beam_out.publish_now(&mut m),
+        SeqOut::Couch(mut m) => couch_out.publish_now(&mut m),
         SeqOut::Done(why) => {
             let _ = done_tx.send(why);
             Ok(())
@@ -220,6 +283,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     });
     driver.input("tracking", SeqIn::Tracking).await?;
     driver.input_opt("proximity", SeqIn::Proximity).await?;
+    driver.input_opt("imaging", SeqIn::Imaging).await?;
+    driver.input_opt("couch", SeqIn::Couch).await?;
     driver.input("state", SeqIn::State).await?;
     let mut core = driver.run().await?;
     core.finish();

@@ -11,6 +11,8 @@ pub struct Pause {
     pub for_s: f64,
     /// Why it went off.
     pub reason: String,
+    /// The kinds of reason that held it off, in order, each once (the first is `reason`'s).
+    pub kinds: Vec<String>,
 }
 
 /// One beam's record.
@@ -82,6 +84,9 @@ pub struct Record {
     /// Dose rate, MU/min.
     pub mu_per_min: f64,
     /// Times the beam went off before its MU were complete, by kind of reason (`error over
-    /// gate`, `tracking stale`, `tracking not healthy`, `interlock`, `proximity stale`).
+    /// gate`, `tracking stale`, `tracking not healthy`, `interlock`, `proximity stale`, `patient
+    /// shift`, `imaging stale`, `couch moving`).
     pub pauses_by_reason: std::collections::BTreeMap<String, u64>,
+    /// Every correction of the patient's setup (an image over the limits, the couch moved).
+    pub corrections: Vec<crate::setup::Correction>,
 }

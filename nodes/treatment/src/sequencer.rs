@@ -4,7 +4,8 @@ use std::time::Duration;
 
 use beamflow_kit::{Outbox, Step};
 use beamflow_messages::{
-    Aim, AimMode, BeamState, Header, JointState, Proximity, TrackingCode, TrackingStatus,
+    Aim, AimMode, BeamState, Header, Imaging, JointSetpoint, JointState, Proximity, TrackingCode,
+    TrackingStatus,
 };
 use beamflow_robots::arm::{ArmModel, JVec, forward};
 use beamflow_treatment::Plan;
@@ -13,6 +14,9 @@ use beamflow_treatment::transit::{Move, MoveLimits, move_clearance};
 
 use crate::Params;
 use crate::record::{BeamRecord, Pause, Record, TransitRecord};
+use crate::setup::{Limits, Setup};
+
+mod gate;
 
 /// The naive move's constant speed, °/s (as in `treatment/tests/transit.rs`).
 const NAIVE_SPEED_DEG_S: f64 = 10.0;
@@ -26,6 +30,10 @@ pub enum SeqIn {
     Tracking(TrackingStatus),
     /// The proximity monitor's word.
     Proximity(Proximity),
+    /// An image pair's offset of the patient.
+    Imaging(Imaging),
+    /// The couch's state.
+    Couch(JointState),
 }
 
 /// An output of the sequencer.
@@ -35,6 +43,8 @@ pub enum SeqOut {
     Aim(Aim),
     /// The beam's state, each arm state.
     Beam(BeamState),
+    /// A couch command (a setup correction).
+    Couch(JointSetpoint),
     /// The plan is delivered (the reason to tell the launcher).
     Done(String),
 }
@@ -71,6 +81,8 @@ pub struct Sequencer {
     proximity: Option<Proximity>,
     proximity_wired: bool,
     last_q: Option<JVec>,
+    setup: Setup,
+    couch_sent_s: f64,
     /// The record so far.
     pub record: Record,
 }
@@ -107,7 +119,13 @@ impl Sequencer {
             gate_mm: p.gate_mm,
             mu_per_min: p.mu_per_min,
             pauses_by_reason: Default::default(),
+            corrections: Vec::new(),
         };
+        let setup = Setup::new(Limits {
+            shift_m: p.shift_limit_mm * 1e-3,
+            rotation_rad: p.rotation_limit_deg.to_radians(),
+            stale_ns: p.imaging_stale_ms * 1_000_000,
+        });
         Self {
             model,
             plan,
@@ -127,6 +145,8 @@ impl Sequencer {
             proximity: None,
             proximity_wired: false,
             last_q: None,
+            setup,
+            couch_sent_s: f64::NEG_INFINITY,
             record,
         }
     }
@@ -134,6 +154,11 @@ impl Sequencer {
     /// Marks the proximity port as wired: then the beam needs the monitor's fresh word.
     pub fn expect_proximity(&mut self) {
         self.proximity_wired = true;
+    }
+
+    /// Marks the imaging port as wired: then the beam needs a fresh image.
+    pub fn expect_imaging(&mut self) {
+        self.setup.expect_imaging();
     }
 
     fn limits(&self) -> MoveLimits {
@@ -220,50 +245,6 @@ impl Sequencer {
         self.aim_sent_s = f64::NEG_INFINITY;
     }
 
-    /// Why the beam may not be on at `t_ns`, if it may not: (the kind of reason, in full).
-    fn gate(&self, t_ns: u64) -> Option<(String, String)> {
-        let why = |kind: &str, full: String| Some((kind.to_owned(), full));
-        match self.phase {
-            Phase::Start | Phase::Moving => return why("moving", "moving".into()),
-            Phase::Done => return why("done", "done".into()),
-            Phase::AtNode => {}
-        }
-        if self.proximity_wired {
-            let stale_ns = self.p.proximity_stale_ms * 1_000_000;
-            match &self.proximity {
-                None => return why("proximity stale", "proximity: none yet".into()),
-                Some(p) if p.interlock => {
-                    return why("interlock", format!("interlock: {}", p.reason));
-                }
-                Some(p) if t_ns.saturating_sub(p.header.stamp_ns) > stale_ns => {
-                    return why("proximity stale", "proximity stale".into());
-                }
-                Some(_) => {}
-            }
-        }
-        let Some(s) = &self.tracking else {
-            return why("tracking stale", "tracking: none yet".into());
-        };
-        if t_ns.saturating_sub(s.header.stamp_ns) > self.p.status_stale_ms * 1_000_000 {
-            return why("tracking stale", "tracking stale".into());
-        }
-        if s.status != TrackingCode::Tracking {
-            let code = format!("{:?}", s.status).to_lowercase();
-            return why("tracking not healthy", format!("tracking: {code}"));
-        }
-        if s.error_m * 1e3 >= self.p.gate_mm {
-            return why(
-                "error over gate",
-                format!(
-                    "error {:.2} mm > gate {:.2} mm",
-                    s.error_m * 1e3,
-                    self.p.gate_mm
-                ),
-            );
-        }
-        None
-    }
-
     fn on_state(&mut self, s: JointState, out: &mut Outbox<SeqOut>) {
         let t_ns = s.header.stamp_ns;
         if self.last_t_ns.is_some_and(|l| t_ns <= l) {
@@ -340,13 +321,24 @@ impl Sequencer {
             Phase::AtNode | Phase::Done => {}
         }
 
-        // Gate: the beam comes on once the gate has held for `settle_ms`, and goes off at once.
+        // Gate: the beam comes on once the gate has held for `settle_ms` (`resume_ms` after a
+        // pause for the error: the predictor needs a few observations to recover from what
+        // threw it), and goes off at once.
         let why = self.gate(t_ns);
         let was_on = self.beam_on;
         match &why {
             None => {
                 let since = *self.gate_since_ns.get_or_insert(t_ns);
-                self.beam_on = t_ns - since >= self.p.settle_ms * 1_000_000;
+                let after_error = self.phase == Phase::AtNode
+                    && self.record.beams[self.beam].pauses.last().is_some_and(|p| {
+                        p.for_s == 0.0 && p.kinds.iter().any(|k| k == "error over gate")
+                    });
+                let hold_ms = if after_error {
+                    self.p.resume_ms
+                } else {
+                    self.p.settle_ms
+                };
+                self.beam_on = t_ns - since >= hold_ms * 1_000_000;
             }
             Some(_) => {
                 self.gate_since_ns = None;
@@ -371,7 +363,17 @@ impl Sequencer {
                     at_s: t,
                     for_s: 0.0,
                     reason: full.clone(),
+                    kinds: vec![kind.clone()],
                 });
+            }
+            // Reasons that take over while the beam is off are recorded too, each kind once.
+            if !self.beam_on
+                && let Some((kind, _)) = &why
+                && let Some(p) = r.pauses.last_mut()
+                && p.for_s == 0.0
+                && !p.kinds.contains(kind)
+            {
+                p.kinds.push(kind.clone());
             }
             if !was_on
                 && self.beam_on
@@ -393,6 +395,12 @@ impl Sequencer {
             a.header = Header::new(t_ns, "world");
             out.emit(SeqOut::Aim(a.clone()));
         }
+        if t - self.couch_sent_s >= self.p.resend_ms as f64 * 1e-3
+            && let Some(c) = self.setup.command(t_ns)
+        {
+            self.couch_sent_s = t;
+            out.emit(SeqOut::Couch(c));
+        }
 
         let tool = forward(&self.model, &q).world_from_tool;
         let b = &self.plan.beams[self.beam];
@@ -413,6 +421,7 @@ impl Sequencer {
 
     /// Closes the record at the end of the run.
     pub fn finish(&mut self) {
+        self.record.corrections = self.setup.corrections.clone();
         let t_ns = self.last_t_ns.unwrap_or(0);
         let t = t_ns as f64 * 1e-9;
         if !self.record.delivered {
@@ -465,6 +474,14 @@ impl Step for Sequencer {
                     self.proximity = Some(p);
                 }
             }
+            SeqIn::Imaging(img) => {
+                let now = self.last_t_ns.unwrap_or(img.header.stamp_ns);
+                if let Some(c) = self.setup.on_image(&img, now) {
+                    self.couch_sent_s = now as f64 * 1e-9;
+                    out.emit(SeqOut::Couch(c));
+                }
+            }
+            SeqIn::Couch(c) => self.setup.on_couch(&c),
         }
     }
 }
@@ -517,8 +534,10 @@ mod tests {
             beams: vec![beam(1, 1.0), beam(1, 1.0), beam(2, 1.0)],
         };
         plan.check().expect("plan");
-        let p = Params::parse(&serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5}))
-            .expect("params");
+        let p = Params::parse(
+            &serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5, "resume_ms": 8}),
+        )
+        .expect("params");
         Harness::new(Sequencer::new(m, plan, None, p))
     }
 
@@ -621,7 +640,10 @@ mod tests {
         let b = run(&mut h, 20, 21, 1, 1.5).remove(0);
         assert!(!b.beam_on);
         assert_eq!(b.reason, "error 1.50 mm > gate 1.00 mm");
-        run(&mut h, 21, 30, 1, 0.3);
+        // After an error pause the gate must hold `resume_ms` (8 ms here), not `settle_ms` (5).
+        run(&mut h, 21, 27, 1, 0.3);
+        assert!(!h.core.beam_on, "held 5 ms after an error pause: still off");
+        run(&mut h, 27, 30, 1, 0.3);
         assert!(h.core.beam_on, "back on once under the gate again");
         // The proximity monitor raises its interlock.
         h.input(SeqIn::Proximity(Proximity {
