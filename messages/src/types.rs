@@ -188,57 +188,6 @@ impl TrackingStatus {
     }
 }
 
-/// The arm's clearance from everything it could hit, from one of its states: the closest pair
-/// overall and the minimum per group, and the interlock (beam off, arm holds) when it is too
-/// close or the state is stale or invalid.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Proximity {
-    /// Header: the stamp of the state it was computed from (of the last good one when stale);
-    /// frame `world` (the arm's base).
-    pub header: Header,
-    /// Minimum signed distance over every checked pair, m (negative: overlap).
-    pub distance_m: f64,
-    /// The arm body of the closest pair (`link3`, `linac`).
-    pub body_a: String,
-    /// The other body (an obstacle's name, or another arm body).
-    pub body_b: String,
-    /// Minimum distance, arm to its own non-adjacent links, m.
-    pub self_m: f64,
-    /// Minimum distance, arm to the couch, m.
-    pub couch_m: f64,
-    /// Minimum distance, arm to the patient, m.
-    pub patient_m: f64,
-    /// Minimum distance, arm to the imaging system, m.
-    pub imaging_m: f64,
-    /// Minimum distance, arm to the room (floor, walls, pedestal), m.
-    pub room_m: f64,
-    /// Beam off and arm on hold.
-    pub interlock: bool,
-    /// Why the interlock is raised (`too close`, `stale state`, `invalid state`), empty when
-    /// it is not.
-    pub reason: String,
-}
-message!(Proximity, "beamflow/Proximity/v1");
-
-impl Proximity {
-    fn check_values(&self) -> Result<(), Invalid> {
-        // A group with nothing in it reports +inf; only NaN is meaningless.
-        for (f, v) in [
-            ("distance_m", self.distance_m),
-            ("self_m", self.self_m),
-            ("couch_m", self.couch_m),
-            ("patient_m", self.patient_m),
-            ("imaging_m", self.imaging_m),
-            ("room_m", self.room_m),
-        ] {
-            if v.is_nan() {
-                return Err(Invalid::new(f, "NaN"));
-            }
-        }
-        Ok(())
-    }
-}
-
 /// Velocity command (ROS `geometry_msgs/Twist`): m/s and rad/s in the base frame.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Twist {

@@ -116,6 +116,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             room_m: 0.4,
             interlock: false,
             reason: String::new(),
+            points_m: Some([[0.83, 0.05, 0.21], [0.86, 0.07, 0.11]]),
         }),
         enc(&Aim {
             header: header("world"),

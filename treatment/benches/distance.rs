@@ -1,5 +1,6 @@
-//! The full distance query (every arm body against the room and itself) per arm state, and
-//! plan generation for 100 candidate nodes. `cargo bench -p beamflow-treatment --bench distance`.
+//! The full distance query (every arm body against the room and itself) per arm state, the
+//! monitor's whole work per state with the couch moving, and plan generation for 100 candidate
+//! nodes. `cargo bench -p beamflow-treatment --bench distance`.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -28,6 +29,33 @@ fn distance_query(c: &mut Criterion) {
     });
 }
 
+/// What the proximity monitor does per arm state at the worst: the couch moved (a couch state
+/// comes at 100 Hz, so this is more than the average), the per-group distances and the closest
+/// pair, and the pair's points (sent while it is near).
+fn monitor_state(c: &mut Criterion) {
+    use beamflow_treatment::couch::{CouchModel, HOME};
+    let (mut scene, home) = scene();
+    let couch = CouchModel::default();
+    let mut q = home;
+    let mut k = 0u32;
+    c.bench_function(
+        "monitor state: couch moved, distances per group, the pair's points",
+        |b| {
+            b.iter(|| {
+                k = k.wrapping_add(1);
+                let s = f64::from(k % 100) * 0.01 - 0.5;
+                q[0] = home[0] + 0.3 * s;
+                let mut qc = HOME;
+                qc[0] += 0.02 * s;
+                scene.move_couch(&couch.motion(&HOME, &qc));
+                let d = scene.distances(black_box(&q));
+                let w = scene.witness(&q, d.closest.a, d.closest.b);
+                black_box((d.closest.distance_m, w))
+            })
+        },
+    );
+}
+
 fn plan_generation(c: &mut Criterion) {
     let (scene, home) = scene();
     let target = beamflow_treatment::room::default_target(&scene, &home, 0.8);
@@ -44,5 +72,5 @@ fn plan_generation(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, distance_query, plan_generation);
+criterion_group!(benches, distance_query, monitor_state, plan_generation);
 criterion_main!(benches);

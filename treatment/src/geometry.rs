@@ -280,6 +280,46 @@ pub fn distance(x: &Shape, y: &Shape) -> f64 {
     }
 }
 
+/// The closest points of two shapes, one on each surface (`x`'s first): where [`distance`] is
+/// measured, for drawing the closest pair. Two boxes give their centres.
+pub fn closest_points(x: &Shape, y: &Shape) -> (P3, P3) {
+    // From points `p` (of x's core) and `q` (of y's), each pushed out by its radius.
+    let surfaces = |p: P3, rp: f64, q: P3, rq: f64| {
+        let d = q - p;
+        let n = d.norm();
+        if n < 1e-12 {
+            return (p, q);
+        }
+        let u = d / n;
+        (p + u * rp, q - u * rq)
+    };
+    let on_box = |c: &P3, rot: &Matrix3<f64>, h: &P3, p: &P3| {
+        let local = rot.tr_mul(&(p - c));
+        c + rot
+            * P3::new(
+                local.x.clamp(-h.x, h.x),
+                local.y.clamp(-h.y, h.y),
+                local.z.clamp(-h.z, h.z),
+            )
+    };
+    match (core(x), core(y)) {
+        (Core::Swept(a1, b1, r1), Core::Swept(a2, b2, r2)) => {
+            let (s, t, _) = segment_segment(&a1, &b1, &a2, &b2);
+            surfaces(a1 + (b1 - a1) * s, r1, a2 + (b2 - a2) * t, r2)
+        }
+        (Core::Swept(a, b, r), Core::Cuboid(c, rot, h)) => {
+            let p = a + (b - a) * segment_box(&a, &b, c, rot, h).1;
+            surfaces(p, r, on_box(c, rot, h, &p), 0.0)
+        }
+        (Core::Cuboid(c, rot, h), Core::Swept(a, b, r)) => {
+            let p = a + (b - a) * segment_box(&a, &b, c, rot, h).1;
+            let (on_capsule, on_cuboid) = surfaces(p, r, on_box(c, rot, h, &p), 0.0);
+            (on_cuboid, on_capsule)
+        }
+        (Core::Cuboid(c1, _, _), Core::Cuboid(c2, _, _)) => (*c1, *c2),
+    }
+}
+
 /// A cheap lower bound of [`distance`] (exact for spheres and capsules; for a box, the larger
 /// of the distance to its circumscribed sphere and the Lipschitz bound from the midpoint): a query skips the exact box distance when this bound is
 /// already above its best pair.
@@ -396,6 +436,40 @@ mod tests {
         }
         // Each sample is within half a step (≤ 6.7 m / 20 000 / 2) of the true minimum.
         assert!(worst < 2e-4, "search misses the minimum by {worst} m");
+    }
+
+    #[test]
+    fn the_closest_points_lie_on_both_surfaces_at_the_distance_apart() {
+        let b = unit_box([20.0, -35.0, 50.0]);
+        for k in 0..100 {
+            let f = k as f64;
+            let a = P3::new((f * 0.37).sin() * 3.0 + 3.5, (f * 0.71).cos() * 3.0, 0.2);
+            let e = P3::new((f * 0.29).cos() * 3.0 + 3.5, (f * 0.53).sin(), 1.0);
+            let c = capsule(a.into(), e.into(), 0.05);
+            let other = capsule([-0.5, -4.0, 0.0], [-0.5, -4.0, 1.0], 0.1);
+            for (x, y) in [(&c, &b), (&b, &c), (&c, &other)] {
+                let d = distance(x, y);
+                if d <= 0.0 {
+                    continue;
+                }
+                let (p, q) = closest_points(x, y);
+                // Apart by the distance (the box's search is to 1e-9 of the segment).
+                assert!(
+                    ((p - q).norm() - d).abs() < 1e-6,
+                    "k {k}: {} vs {d}",
+                    (p - q).norm()
+                );
+                // Each on its own shape's surface: at distance 0 from it, d from the other.
+                for (point, own, far) in [(p, x, y), (q, y, x)] {
+                    let dot = Shape::Sphere {
+                        centre: point,
+                        radius: 0.0,
+                    };
+                    assert!(distance(&dot, own).abs() < 1e-6, "k {k}: off its surface");
+                    assert!((distance(&dot, far) - d).abs() < 1e-6, "k {k}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -231,6 +231,23 @@ impl Scene {
         }
     }
 
+    /// The closest points of the pair named `a` (an arm body) and `b` (an obstacle or another
+    /// arm body) at joints `q`, as a query named them: for drawing the pair. None for a name
+    /// the scene does not have.
+    pub fn witness(&self, q: &JVec, a: &str, b: &str) -> Option<(P3, P3)> {
+        let (arm, _) = self.arm_shapes(q);
+        let body = |name: &str| self.bodies.iter().position(|n| n == name).map(|i| arm[i]);
+        let shape_a = body(a)?;
+        let shape_b = body(b).or_else(|| {
+            self.room
+                .obstacles
+                .iter()
+                .find(|o| o.name == b)
+                .map(|o| o.shape)
+        })?;
+        Some(crate::geometry::closest_points(&shape_a, &shape_b))
+    }
+
     /// The arm's bodies at joint positions `q`, in the order of [`Scene::bodies`].
     pub fn arm_shapes(&self, q: &JVec) -> ([Shape; MAX_BODIES], usize) {
         let frames = forward(&self.model, q);
