@@ -35,6 +35,10 @@ pub struct Params {
     /// Release the interlock only above this clearance, m (≥ `interlock_m`).
     #[serde(default = "default_release_m")]
     pub release_m: f64,
+    /// Within this clearance the closest pair's points are sent too (`points_m`, for drawing
+    /// the pair), m.
+    #[serde(default = "default_near_m")]
+    pub near_m: f64,
     /// Interlock when no state has come for this long (kit clock), ms.
     #[serde(default = "default_stale_ms")]
     pub stale_ms: u64,
@@ -52,6 +56,9 @@ fn default_release_m() -> f64 {
 fn default_stale_ms() -> u64 {
     200
 }
+fn default_near_m() -> f64 {
+    0.08
+}
 
 impl Params {
     /// Parses and range-checks.
@@ -65,6 +72,9 @@ impl Params {
                 "release_m",
                 "must be finite and ≥ interlock_m",
             ));
+        }
+        if !(p.near_m.is_finite() && p.near_m >= 0.0) {
+            return Err(ParamError::at("near_m", "must be finite and ≥ 0"));
         }
         if !(1..=60_000).contains(&p.stale_ms) {
             return Err(ParamError::at("stale_ms", "must be in 1..=60000"));
@@ -268,6 +278,10 @@ impl Step for Monitor {
             // interlock, for the clearance now.
             self.reason = "too close".into();
         }
+        let points_m = (dist < self.p.near_m)
+            .then(|| self.scene.witness(&q, &a, &b))
+            .flatten()
+            .map(|(pa, pb)| [pa.into(), pb.into()]);
         let m = Proximity {
             header: Header::new(stamp, "world"),
             distance_m: dist,
@@ -280,6 +294,7 @@ impl Step for Monitor {
             room_m: groups[4],
             interlock: self.interlock,
             reason: self.reason.clone(),
+            points_m,
         };
         self.last = m.clone();
         out.emit(m);
@@ -333,6 +348,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use beamflow_kit::Harness;
+    use beamflow_treatment::geometry::P3;
     use std::path::Path;
 
     fn monitor() -> (Harness<Monitor>, Vec<f64>) {
@@ -403,6 +419,13 @@ mod tests {
         .into_iter()
         .fold(f64::INFINITY, f64::min);
         assert_eq!(min, out[0].distance_m);
+        // The pair's points only when near (`near_m`, 0.08 m); when sent, as far apart as the
+        // distance says.
+        assert_eq!(out[0].points_m.is_some(), out[0].distance_m < 0.08);
+        if let Some([a, b]) = out[0].points_m {
+            let apart = (P3::from(a) - P3::from(b)).norm();
+            assert!((apart - out[0].distance_m).abs() < 1e-6, "{apart}");
+        }
     }
 
     #[test]
@@ -415,6 +438,7 @@ mod tests {
         let m = h.input(state(2, &down)).remove(0);
         assert!(m.interlock && m.reason == "too close", "{m:?}");
         assert!(m.distance_m < 0.0);
+        assert!(m.points_m.is_some(), "a near pair is drawn");
         // Back home: released, and the rise was counted once.
         assert!(!h.input(state(3, &home))[0].interlock);
         assert_eq!(h.core.summary.interlocks, 1);

@@ -54,6 +54,7 @@ pub fn default_blueprint(v: Views) -> rerun::blueprint::Blueprint {
                 "+ /room/room/pedestal",
                 "+ /plan/**",
                 "+ /treatment/beam/line",
+                "+ /monitor/proximity/closest",
             ]);
         }
         let name = if v.treatment { "treatment room" } else { "arm" };

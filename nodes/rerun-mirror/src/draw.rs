@@ -6,7 +6,6 @@ use beamflow_messages::{
 use beamflow_robots::arm::forward;
 use beamflow_robots::base::Pose2;
 use beamflow_robots::world::World;
-use beamflow_treatment::couch::{CouchModel, CouchQ, HOME};
 
 use crate::Mirror;
 
@@ -41,22 +40,7 @@ impl Mirror {
         if m.header.frame == "couch" {
             // The couch's joints (nodes/couch-plant): series, and the room's couch and patient
             // moved by the couch's motion from home (the pose the room file draws them at).
-            if let Ok(q) = CouchQ::try_from(m.position.as_slice()) {
-                let w = CouchModel::default().motion(&HOME, &q);
-                let (r, t) = (w.rotation, w.translation);
-                let mat = [
-                    [r[(0, 0)] as f32, r[(1, 0)] as f32, r[(2, 0)] as f32],
-                    [r[(0, 1)] as f32, r[(1, 1)] as f32, r[(2, 1)] as f32],
-                    [r[(0, 2)] as f32, r[(1, 2)] as f32, r[(2, 2)] as f32],
-                ];
-                let tf = rerun::Transform3D::from_translation_mat3x3(
-                    [t.x as f32, t.y as f32, t.z as f32],
-                    mat,
-                );
-                for group in ["room/couch", "room/patient"] {
-                    self.rec.log(group, &tf)?;
-                }
-            }
+            self.couch_pose(&m.position)?;
             return Ok(true);
         }
         self.torque_fraction(entity, &m.effort)?;
@@ -293,6 +277,37 @@ impl Mirror {
             &format!("{entity}/interlock"),
             f64::from(u8::from(m.interlock)),
         )?;
+        // The closest pair while near: a line between its points, labelled, red under the
+        // interlock; cleared once the pair is far again.
+        let path = format!("{entity}/closest");
+        match m.points_m {
+            Some([a, b]) => {
+                let colour = if m.interlock {
+                    rerun::Color::from_rgb(230, 30, 30)
+                } else {
+                    rerun::Color::from_rgb(255, 140, 0)
+                };
+                let f = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+                self.rec.log(
+                    path.as_str(),
+                    &rerun::LineStrips3D::new([[f(a), f(b)]])
+                        .with_colors([colour])
+                        .with_radii([0.004f32])
+                        .with_labels([format!(
+                            "{} – {}: {:.0} mm",
+                            m.body_a,
+                            m.body_b,
+                            m.distance_m * 1e3
+                        )]),
+                )?;
+                self.near_drawn.insert(key.to_owned());
+            }
+            None => {
+                if self.near_drawn.remove(key) {
+                    self.rec.log(path.as_str(), &rerun::Clear::flat())?;
+                }
+            }
+        }
         Ok(true)
     }
 

@@ -78,6 +78,8 @@ pub struct Mirror {
     undrawn: BTreeMap<String, (String, Vec<u8>)>,
     trails: BTreeMap<String, VecDeque<[f32; 3]>>,
     last_status: BTreeMap<String, String>,
+    /// Proximity keys whose closest pair is drawn now.
+    near_drawn: std::collections::BTreeSet<String>,
     trails2d: BTreeMap<String, VecDeque<[f32; 2]>>,
     /// The newest base pose in the map (the mapper's, else the truth), for drawing scans.
     base_pose: Option<(bool, Pose2)>,
@@ -110,6 +112,7 @@ impl Mirror {
             undrawn: BTreeMap::new(),
             trails: BTreeMap::new(),
             last_status: BTreeMap::new(),
+            near_drawn: Default::default(),
             trails2d: BTreeMap::new(),
             base_pose: None,
             odom_start: Pose2::from_array(p.odom_start),

@@ -139,6 +139,29 @@ impl Mirror {
         Ok(true)
     }
 
+    /// The couch's joints (six, else nothing): the room's couch and patient (`room/couch`,
+    /// `room/patient`) moved by the couch's motion from its home pose, where the room file
+    /// draws them.
+    pub(crate) fn couch_pose(&mut self, position: &[f64]) -> anyhow::Result<()> {
+        use beamflow_treatment::couch::{CouchModel, CouchQ, HOME};
+        let Ok(q) = CouchQ::try_from(position) else {
+            return Ok(());
+        };
+        let w = CouchModel::default().motion(&HOME, &q);
+        let (r, t) = (w.rotation, w.translation);
+        let mat = [
+            [r[(0, 0)] as f32, r[(1, 0)] as f32, r[(2, 0)] as f32],
+            [r[(0, 1)] as f32, r[(1, 1)] as f32, r[(2, 1)] as f32],
+            [r[(0, 2)] as f32, r[(1, 2)] as f32, r[(2, 2)] as f32],
+        ];
+        let tf =
+            rerun::Transform3D::from_translation_mat3x3([t.x as f32, t.y as f32, t.z as f32], mat);
+        for group in ["room/couch", "room/patient"] {
+            self.rec.log(group, &tf)?;
+        }
+        Ok(())
+    }
+
     /// An image pair's offset of the patient: `…/offset_mm/{x,y,z}` and a line in `…/log`.
     pub(crate) fn imaging(&mut self, entity: &str, m: &Imaging) -> anyhow::Result<bool> {
         self.set_time(m.header.stamp_ns);
