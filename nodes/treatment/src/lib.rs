@@ -98,6 +98,14 @@ pub struct Params {
     /// The same for the offset's rotation, degrees (an assumption).
     #[serde(default = "default_rotation_limit")]
     pub rotation_limit_deg: f64,
+    /// Offsets beyond this are not corrected by the couch on its own (the beam stays off: a
+    /// new setup is needed), mm. An assumption: the couch moves the patient automatically by a
+    /// few millimetres, not by a gross misplacement.
+    #[serde(default = "default_max_correction")]
+    pub max_correction_mm: f64,
+    /// The same for the rotation, degrees (an assumption).
+    #[serde(default = "default_max_correction_deg")]
+    pub max_correction_deg: f64,
     /// With imaging wired: no image for this long holds the beam off, ms of simulation time.
     #[serde(default = "default_imaging_stale")]
     pub imaging_stale_ms: u64,
@@ -111,6 +119,12 @@ fn default_shift_limit() -> f64 {
 }
 fn default_rotation_limit() -> f64 {
     1.0
+}
+fn default_max_correction() -> f64 {
+    10.0
+}
+fn default_max_correction_deg() -> f64 {
+    3.0
 }
 fn default_imaging_stale() -> u64 {
     3000
@@ -162,6 +176,14 @@ impl Params {
         }
         if !(p.accel_rad_s2.is_finite() && p.accel_rad_s2 > 0.0) {
             return Err(ParamError::at("accel_rad_s2", "must be > 0"));
+        }
+        if !(p.max_correction_mm >= p.shift_limit_mm
+            && p.max_correction_deg >= p.rotation_limit_deg)
+        {
+            return Err(ParamError::at(
+                "max_correction_mm",
+                "max_correction_mm and max_correction_deg must be at least the shift limits",
+            ));
         }
         if !(p.shift_limit_mm > 0.0 && p.rotation_limit_deg > 0.0 && p.imaging_stale_ms > 0) {
             return Err(ParamError::at(

@@ -1,8 +1,7 @@
-//! The sequencer: the node's [`Step`] core (the crate doc has the method).
+//! The sequencer: the node's [`beamflow_kit::Step`] core (the crate doc has the method); the
+//! gate and the `Step` impl are in `sequencer/gate.rs`.
 
-use std::time::Duration;
-
-use beamflow_kit::{Outbox, Step};
+use beamflow_kit::Outbox;
 use beamflow_messages::{
     Aim, AimMode, BeamState, Header, Imaging, JointSetpoint, JointState, Proximity, TrackingCode,
     TrackingStatus,
@@ -57,6 +56,9 @@ enum Phase {
     Moving,
     /// At the node: the beam is gated.
     AtNode,
+    /// The couch moves under another command: the arm holds where it is (it would chase the
+    /// target the couch carries); it goes back to the node once the couch is still.
+    Held,
     /// Every beam delivered.
     Done,
 }
@@ -125,6 +127,8 @@ impl Sequencer {
             shift_m: p.shift_limit_mm * 1e-3,
             rotation_rad: p.rotation_limit_deg.to_radians(),
             stale_ns: p.imaging_stale_ms * 1_000_000,
+            max_correction_m: p.max_correction_mm * 1e-3,
+            max_correction_rad: p.max_correction_deg.to_radians(),
         });
         Self {
             model,
@@ -319,8 +323,21 @@ impl Sequencer {
                 }
             }
             Phase::AtNode | Phase::Done => {}
+            Phase::Held => {
+                if !self.setup.couch_moving() {
+                    let node = self.plan.beams[self.beam].node;
+                    self.go_to_beam_node(q, Some(node), out);
+                }
+            }
+        }
+        if matches!(self.phase, Phase::Moving | Phase::AtNode) && self.setup.couch_moving_unbidden()
+        {
+            tracing::warn!("treatment: the couch moves under another command: the arm holds");
+            self.hold();
+            self.phase = Phase::Held;
         }
 
+        self.setup.tick(t_ns);
         // Gate: the beam comes on once the gate has held for `settle_ms` (`resume_ms` after a
         // pause for the error: the predictor needs a few observations to recover from what
         // threw it), and goes off at once.
@@ -345,7 +362,7 @@ impl Sequencer {
                 self.beam_on = false;
             }
         }
-        if self.phase == Phase::AtNode {
+        if self.phase != Phase::Done {
             let r = &mut self.record.beams[self.beam];
             if self.beam_on && r.first_on_s.is_none() {
                 r.first_on_s = Some(t);
@@ -439,50 +456,6 @@ impl Sequencer {
         } else {
             0.0
         };
-    }
-}
-
-impl Step for Sequencer {
-    type In = SeqIn;
-    type Out = SeqOut;
-
-    fn on_input(&mut self, _now: Duration, input: SeqIn, out: &mut Outbox<SeqOut>) {
-        match input {
-            SeqIn::State(s) => self.on_state(s, out),
-            SeqIn::Tracking(st) => {
-                if self
-                    .tracking
-                    .as_ref()
-                    .is_none_or(|o| st.header.stamp_ns >= o.header.stamp_ns)
-                {
-                    self.tracking = Some(st);
-                }
-            }
-            SeqIn::Proximity(p) => {
-                self.proximity_wired = true;
-                if self.record.min_distance_m.is_none_or(|m| p.distance_m < m)
-                    && !p.reason.starts_with("no state")
-                {
-                    self.record.min_distance_m = Some(p.distance_m);
-                    self.record.min_pair = Some((p.body_a.clone(), p.body_b.clone()));
-                }
-                if self
-                    .proximity
-                    .as_ref()
-                    .is_none_or(|o| p.header.stamp_ns >= o.header.stamp_ns)
-                {
-                    self.proximity = Some(p);
-                }
-            }
-            SeqIn::Imaging(img) => {
-                let now = self.last_t_ns.unwrap_or(img.header.stamp_ns);
-                if let Some(c) = self.setup.on_image(&img, now) {
-                    self.couch_sent_s = now as f64 * 1e-9;
-                    out.emit(SeqOut::Couch(c));
-                }
-            }
-            SeqIn::Couch(c) => self.setup.on_couch(&c),
-        }
     }
 }
 
@@ -627,6 +600,44 @@ mod tests {
         assert!(h.core.record.delivered);
         assert_eq!(beams.last().map(|b| b.reason.as_str()), Some("done"));
         assert_eq!(h.core.aim.as_ref().map(|a| a.mode), Some(AimMode::Hold));
+    }
+
+    #[test]
+    fn a_couch_moved_by_another_command_holds_the_arm_and_the_beam_until_it_is_still() {
+        use beamflow_treatment::couch::HOME;
+        let mut h = sequencer();
+        let s = state(&h, 0);
+        h.input(s);
+        run(&mut h, 1, 20, 1, 0.3);
+        assert!(h.core.beam_on);
+        let couch = |ms: u64, v: f64| {
+            SeqIn::Couch(JointState {
+                header: Header::new(ms * 1_000_000, "couch"),
+                position: HOME.to_vec(),
+                velocity: vec![0.0, v, 0.0, 0.0, 0.0, 0.0],
+                effort: vec![0.0; 6],
+            })
+        };
+        h.input(couch(20, 0.05));
+        h.input(status(20, 1, TrackingCode::Tracking, 0.3));
+        let s = state(&h, 20);
+        let out = h.input(s);
+        assert!(!beam(&out).beam_on);
+        assert_eq!(aims(&out).first().map(|a| a.mode), Some(AimMode::Hold));
+        assert_eq!(h.core.phase, Phase::Held);
+        let pause = h.core.record.beams[0].pauses.last().expect("a pause");
+        assert!(pause.reason.starts_with("couch moving"), "{pause:?}");
+        // Still again: back to the node (a new request), and the beam after arrival.
+        h.input(couch(30, 0.0));
+        let s = state(&h, 30);
+        let out = h.input(s);
+        let a = aims(&out);
+        assert_eq!(
+            a.first().map(|a| (a.mode, a.aim_seq)),
+            Some((AimMode::Node, 3))
+        );
+        let beams = run(&mut h, 31, 60, 3, 0.3);
+        assert!(beams.last().is_some_and(|b| b.beam_on));
     }
 
     #[test]

@@ -6,7 +6,9 @@
 //! image came (the patient rides on the top, so the top moves by the offset's inverse); the
 //! command goes to the couch plant, again every resend, until the couch is there. The beam
 //! stays off until an image acquired after the couch arrived shows the offset under the limits.
-//! A correction that the next image does not confirm is tried again, up to [`MAX_ATTEMPTS`]
+//! An offset beyond `max_correction_mm` or `max_correction_deg` is not corrected: the beam
+//! stays off, for a new setup. A correction that the next image does not confirm is tried
+//! again, up to [`MAX_ATTEMPTS`]
 //! times; then the beam stays off. Without a couch the beam stays off until an image shows the
 //! patient back. With imaging wired, no image for `imaging_stale_ms` holds the beam off too,
 //! and with the couch's state known, so does the couch's motion.
@@ -21,6 +23,11 @@ pub const MAX_ATTEMPTS: usize = 3;
 
 /// A couch joint within this of its goal has arrived, m or rad (the plant reaches it exactly).
 const ARRIVED: f64 = 1e-6;
+
+/// A correction the couch has not reached in this long is given up (the couch is stopped, or
+/// another command moves it), s: the largest automatic correction takes about 1 s (10 mm at
+/// 20 mm/s, 3° at 3°/s).
+pub const CORRECTION_TIMEOUT_S: f64 = 5.0;
 
 /// One correction of the patient's setup, in the record.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -73,6 +80,11 @@ pub struct Limits {
     pub rotation_rad: f64,
     /// An image older than this holds the beam off, ns.
     pub stale_ns: u64,
+    /// Offsets beyond this translation are not corrected automatically (a new setup is
+    /// needed), m.
+    pub max_correction_m: f64,
+    /// Nor beyond this rotation, rad.
+    pub max_correction_rad: f64,
 }
 
 /// The patient's setup.
@@ -185,8 +197,20 @@ impl Setup {
             }
         };
         let from = self.couch.map(|(_, q)| q);
+        let too_far = norm > self.limits.max_correction_m || angle > self.limits.max_correction_rad;
         let to = from.map(|q| self.model.realign(&q, &offset));
         let (goal, error) = match to {
+            _ if too_far => (
+                None,
+                Some(format!(
+                    "an offset of {:.1} mm, {:.2}° is beyond the automatic correction ({:.1} mm, \
+                     {:.1}°): a new setup is needed",
+                    norm * 1e3,
+                    angle.to_degrees(),
+                    self.limits.max_correction_m * 1e3,
+                    self.limits.max_correction_rad.to_degrees()
+                )),
+            ),
             None => (None, Some("no couch state".to_owned())),
             Some(Ok(q)) => (Some(q), None),
             Some(Err(e)) => (None, Some(e.to_string())),
@@ -213,6 +237,26 @@ impl Setup {
         self.command(now_ns)
     }
 
+    /// Gives up a correction the couch has not reached within [`CORRECTION_TIMEOUT_S`] of
+    /// simulation time: no more commands; the beam stays off until an image shows the patient
+    /// back.
+    pub fn tick(&mut self, now_ns: u64) {
+        if let State::Shifted {
+            goal: goal @ Some(_),
+            arrived_ns: None,
+            ..
+        } = &mut self.state
+            && let Some(c) = self.corrections.last_mut()
+            && now_ns as f64 * 1e-9 - c.detected_s > CORRECTION_TIMEOUT_S
+        {
+            *goal = None;
+            c.error = Some(format!(
+                "the couch did not reach the correction within {CORRECTION_TIMEOUT_S} s"
+            ));
+            tracing::warn!("treatment: {}", c.error.as_deref().unwrap_or_default());
+        }
+    }
+
     /// The couch command of the correction under way (to send again), if one is.
     pub fn command(&self, now_ns: u64) -> Option<JointSetpoint> {
         match self.state {
@@ -227,6 +271,24 @@ impl Setup {
             }),
             _ => None,
         }
+    }
+
+    /// Whether the couch's newest state has a joint speed.
+    pub fn couch_moving(&self) -> bool {
+        self.couch_moving
+    }
+
+    /// Whether the couch moves and not for a correction of ours (another command moves it).
+    pub fn couch_moving_unbidden(&self) -> bool {
+        self.couch_moving
+            && !matches!(
+                self.state,
+                State::Shifted {
+                    goal: Some(_),
+                    arrived_ns: None,
+                    ..
+                }
+            )
     }
 
     /// Why the beam may not be on at `t_ns` for the setup: (kind, in full). The beam is off
@@ -295,6 +357,8 @@ mod tests {
             shift_m: 0.002,
             rotation_rad: 1f64.to_radians(),
             stale_ns: 3 * S,
+            max_correction_m: 0.01,
+            max_correction_rad: 3f64.to_radians(),
         }
     }
 
@@ -355,6 +419,15 @@ mod tests {
         assert_eq!(s.gate(S), None);
         // Then imaging falls silent.
         assert_eq!(s.gate(4 * S + 1).expect("stale").0, "imaging stale");
+        // An offset beyond the automatic range is not corrected, though the couch is known.
+        s.on_couch(&couch(4 * S, &HOME));
+        assert_eq!(s.on_image(&image(5, [0.0, 0.2, 0.0]), 5 * S), None);
+        let c = s.corrections.last().expect("recorded");
+        assert!(
+            c.error.as_deref().is_some_and(|e| e.contains("new setup")),
+            "{c:?}"
+        );
+        assert!(s.gate(5 * S).is_some());
     }
 
     #[test]
@@ -375,5 +448,27 @@ mod tests {
         assert_eq!(commands, MAX_ATTEMPTS);
         assert_eq!(s.corrections.len(), MAX_ATTEMPTS);
         assert!(s.gate(t).is_some(), "the beam stays off");
+    }
+
+    #[test]
+    fn a_correction_the_couch_never_reaches_is_given_up() {
+        let mut s = Setup::new(limits());
+        s.on_couch(&couch(0, &HOME));
+        assert!(s.on_image(&image(1, [0.004, 0.0, 0.0]), S).is_some());
+        s.tick(5 * S);
+        assert!(s.command(5 * S).is_some(), "still within the timeout");
+        s.tick(7 * S);
+        assert!(s.command(7 * S).is_none(), "given up");
+        let c = s.corrections.last().expect("recorded");
+        assert!(
+            c.error
+                .as_deref()
+                .is_some_and(|e| e.contains("did not reach")),
+            "{c:?}"
+        );
+        assert!(s.gate(7 * S).expect("held").1.contains("no correction"));
+        // The patient back (moved by hand): released.
+        assert_eq!(s.on_image(&image(8, [0.0; 3]), 8 * S), None);
+        assert_eq!(s.gate(8 * S), None);
     }
 }

@@ -1,8 +1,11 @@
-//! The beam gate: why the beam may not be on.
+//! The beam gate (why the beam may not be on) and the sequencer's inputs.
 
+use std::time::Duration;
+
+use beamflow_kit::{Outbox, Step};
 use beamflow_messages::TrackingCode;
 
-use super::{Phase, Sequencer};
+use super::{Phase, SeqIn, SeqOut, Sequencer};
 
 impl Sequencer {
     /// Why the beam may not be on at `t_ns`, if it may not: (the kind of reason, in full).
@@ -10,6 +13,9 @@ impl Sequencer {
         let why = |kind: &str, full: String| Some((kind.to_owned(), full));
         match self.phase {
             Phase::Start | Phase::Moving => return why("moving", "moving".into()),
+            Phase::Held => {
+                return why("couch moving", "couch moving: the arm holds".into());
+            }
             Phase::Done => return why("done", "done".into()),
             Phase::AtNode => {}
         }
@@ -50,5 +56,49 @@ impl Sequencer {
             );
         }
         None
+    }
+}
+
+impl Step for Sequencer {
+    type In = SeqIn;
+    type Out = SeqOut;
+
+    fn on_input(&mut self, _now: Duration, input: SeqIn, out: &mut Outbox<SeqOut>) {
+        match input {
+            SeqIn::State(s) => self.on_state(s, out),
+            SeqIn::Tracking(st) => {
+                if self
+                    .tracking
+                    .as_ref()
+                    .is_none_or(|o| st.header.stamp_ns >= o.header.stamp_ns)
+                {
+                    self.tracking = Some(st);
+                }
+            }
+            SeqIn::Proximity(p) => {
+                self.proximity_wired = true;
+                if self.record.min_distance_m.is_none_or(|m| p.distance_m < m)
+                    && !p.reason.starts_with("no state")
+                {
+                    self.record.min_distance_m = Some(p.distance_m);
+                    self.record.min_pair = Some((p.body_a.clone(), p.body_b.clone()));
+                }
+                if self
+                    .proximity
+                    .as_ref()
+                    .is_none_or(|o| p.header.stamp_ns >= o.header.stamp_ns)
+                {
+                    self.proximity = Some(p);
+                }
+            }
+            SeqIn::Imaging(img) => {
+                let now = self.last_t_ns.unwrap_or(img.header.stamp_ns);
+                if let Some(c) = self.setup.on_image(&img, now) {
+                    self.couch_sent_s = now as f64 * 1e-9;
+                    out.emit(SeqOut::Couch(c));
+                }
+            }
+            SeqIn::Couch(c) => self.setup.on_couch(&c),
+        }
     }
 }
