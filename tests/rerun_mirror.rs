@@ -411,7 +411,25 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
     let (w, h, _, pixels) =
         beamflow_robots::mapfile::parse_pgm(&std::fs::read(&pgm).expect("pgm")).expect("pgm");
     let saved = beamflow_robots::mapfile::load_map(&s.path("map.yaml")).expect("saved map");
-    assert_eq!((w, h), (saved.width, saved.height));
+    // The image is the grid cropped to its known cells with a margin (the mirror's summary says
+    // where): every known cell of the saved map lies inside it, the rest of the grid unknown.
+    let crop = &last["image"];
+    let at = |k: &str| crop[k].as_u64().unwrap_or_else(|| panic!("{k}: {last}")) as usize;
+    let (c0, r0) = (at("col"), at("row"));
+    assert_eq!((w, h), (at("width"), at("height")), "{last}");
+    assert!(w < saved.width || h < saved.height, "cropped: {last}");
+    for row in 0..saved.height {
+        for col in 0..saved.width {
+            let inside = (c0..c0 + w).contains(&col) && (r0..r0 + h).contains(&row);
+            if !inside {
+                assert_eq!(
+                    beamflow_robots::mapfile::trinary(saved.at(col, row)),
+                    -1,
+                    "a known cell ({col}, {row}) outside the image {last}"
+                );
+            }
+        }
+    }
     // The image's greys are 254 − 2.54·v (unknown 205); map_saver's classes are occupied at
     // v ≥ 65 (grey ≤ 89), free at v ≤ 19 (grey ≥ 206), unknown otherwise.
     let class = |grey: u16| -> i8 {
@@ -427,7 +445,8 @@ fn the_mapping_streams_are_drawn_and_the_map_image_is_the_grid() {
         for col in 0..w {
             // Image rows go north to south; grid rows south to north.
             let image = class(pixels[row * w + col]);
-            if image != beamflow_robots::mapfile::trinary(saved.at(col, h - 1 - row)) {
+            let grid = saved.at(c0 + col, r0 + h - 1 - row);
+            if image != beamflow_robots::mapfile::trinary(grid) {
                 differ += 1;
             }
         }

@@ -64,6 +64,23 @@ pub struct Counts {
     pub undecodable: u64,
 }
 
+/// Known cells of a map nearer an edge of its image than this are given this margin, cells.
+pub const MAP_MARGIN_CELLS: usize = 20;
+
+/// The part of a grid an image shows: its first column and row (grid rows, south first) and
+/// its size, cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Crop {
+    /// First column.
+    pub col: usize,
+    /// First row (the southmost).
+    pub row: usize,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+}
+
 /// Logs samples to a recording stream.
 pub struct Mirror {
     rec: rerun::RecordingStream,
@@ -85,8 +102,9 @@ pub struct Mirror {
     base_pose: Option<(bool, Pose2)>,
     odom_start: Pose2,
     laser_pose: Pose2,
-    /// Size of the last map drawn (width, height, cells known).
-    pub last_map: Option<(u32, u32, usize)>,
+    /// Size of the last map drawn (width, height, cells known), and the part of it the image
+    /// shows.
+    pub last_map: Option<(u32, u32, usize, Crop)>,
     /// Counts per key.
     pub counts: BTreeMap<String, Counts>,
     started: std::time::Instant,

@@ -209,7 +209,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         "cpu_fraction": if wall_s > 0.0 { cpu_s / wall_s } else { 0.0 },
         "max_rss_mb": usage.ru_maxrss as f64 / 1024.0,
         "queued_at_stop": drained,
-        "last_map": mirror.last_map.map(|(w, h, known)| serde_json::json!({ "width": w, "height": h, "known_cells": known })),
+        "last_map": mirror.last_map.map(|(w, h, known, crop)| serde_json::json!({ "width": w, "height": h, "known_cells": known, "image": crop })),
     });
     println!("rerun-mirror: {where_}");
     println!("rerun-mirror summary: {summary}");
