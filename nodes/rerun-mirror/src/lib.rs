@@ -44,6 +44,7 @@ use beamflow_robots::base::Pose2;
 
 mod blueprint;
 mod draw;
+mod map;
 mod node;
 mod params;
 mod sinks;
