@@ -6,7 +6,8 @@
 //!   time-optimally along the straight joint path within `speed_fraction` of each joint's speed
 //!   limit and `accel_rad_s2` (`beamflow_treatment::transit`), then tracks the target along the
 //!   node's beam. The sequencer checks each move's clearance against the room before it asks
-//!   (sampled every 0.01 rad of the joint that moves most) and records it. Two beams on one
+//!   (sampled every 0.01 rad of the joint that moves most) and records it; a move closer than
+//!   `transit_clearance_m` is not made and its node's beams are skipped. Two beams on one
 //!   node follow each other without a move.
 //! - **Gate.** The beam is on only while, on the newest arm state: the tracker has arrived (its
 //!   status names this request and is neither `moving` nor `holding`), its status is fresh
@@ -87,7 +88,7 @@ pub struct Params {
     /// rad/s² is an assumption, a gentle one for an arm carrying a linac.
     #[serde(default = "default_accel")]
     pub accel_rad_s2: f64,
-    /// A move passing closer than this is warned about, m.
+    /// A move passing closer than this is not made (its node's beams are skipped), m.
     #[serde(default = "default_clearance")]
     pub transit_clearance_m: f64,
     /// With imaging wired: an image offset longer than this turns the beam off and the couch

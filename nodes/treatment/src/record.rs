@@ -36,6 +36,8 @@ pub struct BeamRecord {
     pub done_s: Option<f64>,
     /// Pauses after it was first on, with why.
     pub pauses: Vec<Pause>,
+    /// Why it was not delivered at all (its node's move was blocked), if it was not.
+    pub skipped: Option<String>,
 }
 
 /// One node-to-node move.
@@ -56,6 +58,8 @@ pub struct TransitRecord {
     pub clearance_m: Option<f64>,
     /// The pair at that clearance.
     pub pair: Option<(String, String)>,
+    /// Not made: the clearance is under `transit_clearance_m`.
+    pub blocked: bool,
 }
 
 /// The treatment record (`record.json`).

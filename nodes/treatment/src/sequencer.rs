@@ -3,19 +3,19 @@
 
 use beamflow_kit::Outbox;
 use beamflow_messages::{
-    Aim, AimMode, BeamState, Header, Imaging, JointSetpoint, JointState, Proximity, TrackingCode,
+    Aim, BeamState, Header, Imaging, JointSetpoint, JointState, Proximity, TrackingCode,
     TrackingStatus,
 };
 use beamflow_robots::arm::{ArmModel, JVec, forward};
 use beamflow_treatment::Plan;
 use beamflow_treatment::Scene;
-use beamflow_treatment::transit::{Move, MoveLimits, move_clearance};
 
 use crate::Params;
-use crate::record::{BeamRecord, Pause, Record, TransitRecord};
+use crate::record::{BeamRecord, Pause, Record};
 use crate::setup::{Limits, Setup};
 
 mod gate;
+mod moves;
 
 /// The naive move's constant speed, °/s (as in `treatment/tests/transit.rs`).
 const NAIVE_SPEED_DEG_S: f64 = 10.0;
@@ -106,6 +106,7 @@ impl Sequencer {
                 first_on_s: None,
                 done_s: None,
                 pauses: Vec::new(),
+                skipped: None,
             })
             .collect();
         let record = Record {
@@ -165,90 +166,6 @@ impl Sequencer {
         self.setup.expect_imaging();
     }
 
-    fn limits(&self) -> MoveLimits {
-        let mut l = MoveLimits {
-            speed_rad_s: JVec::zeros(),
-            accel_rad_s2: JVec::zeros(),
-        };
-        for (i, j) in self.model.joints.iter().enumerate() {
-            l.speed_rad_s[i] = j.limits.velocity_rad_s * self.p.speed_fraction;
-            l.accel_rad_s2[i] = self.p.accel_rad_s2;
-        }
-        l
-    }
-
-    /// Sends the tracker to the node of the current beam, from `from` (joints).
-    fn go_to_beam_node(&mut self, from: JVec, from_node: Option<usize>, out: &mut Outbox<SeqOut>) {
-        let b = &self.plan.beams[self.beam];
-        let Some(node) = self.plan.node(b.node).cloned() else {
-            out.fail(format!("beam {}: no node {}", self.beam, b.node));
-            return;
-        };
-        let Some(q_to) = self.model.jvec(&node.q_rad) else {
-            out.fail(format!(
-                "node {}: {} joints for this arm",
-                node.id,
-                node.q_rad.len()
-            ));
-            return;
-        };
-        let dof = self.model.dof();
-        let mv = Move::new(from, q_to, dof, &self.limits());
-        let (clearance, pair) = match &self.scene {
-            Some(scene) => {
-                let (c, a, b) = move_clearance(scene, &mv, 0.01);
-                (Some(c), Some((a, b)))
-            }
-            None => (None, None),
-        };
-        if let Some(c) = clearance
-            && c < self.p.transit_clearance_m
-        {
-            tracing::warn!(
-                "treatment: the move to node {} passes {:.1} mm from {:?} (< {:.1} mm)",
-                node.id,
-                c * 1e3,
-                pair,
-                self.p.transit_clearance_m * 1e3
-            );
-        }
-        self.record.transits.push(TransitRecord {
-            from_node,
-            to_node: node.id,
-            planned_s: mv.duration_s,
-            naive_s: mv.naive_duration_s(dof, NAIVE_SPEED_DEG_S.to_radians()),
-            took_s: None,
-            clearance_m: clearance,
-            pair,
-        });
-        self.aim_seq += 1;
-        let aim = Aim {
-            header: Header::new(0, "world"),
-            aim_seq: self.aim_seq,
-            mode: AimMode::Node,
-            node: node.id as u64,
-            q_to: node.q_rad.clone(),
-            direction: node.direction,
-            speed_fraction: self.p.speed_fraction,
-            accel_rad_s2: self.p.accel_rad_s2,
-        };
-        self.aim = Some(aim);
-        self.aim_sent_s = f64::NEG_INFINITY;
-        self.phase = Phase::Moving;
-        self.gate_since_ns = None;
-    }
-
-    fn hold(&mut self) {
-        self.aim_seq += 1;
-        self.aim = Some(Aim {
-            header: Header::new(0, "world"),
-            aim_seq: self.aim_seq,
-            mode: AimMode::Hold,
-            ..Default::default()
-        });
-        self.aim_sent_s = f64::NEG_INFINITY;
-    }
-
     fn on_state(&mut self, s: JointState, out: &mut Outbox<SeqOut>) {
         let t_ns = s.header.stamp_ns;
         if self.last_t_ns.is_some_and(|l| t_ns <= l) {
@@ -284,19 +201,8 @@ impl Sequencer {
                 let node = r.node;
                 self.beam += 1;
                 if self.beam == self.plan.beams.len() {
-                    self.phase = Phase::Done;
                     self.beam -= 1;
-                    self.record.delivered = true;
-                    self.record.total_s = (t_ns - self.first_t_ns.unwrap_or(0)) as f64 * 1e-9;
-                    self.hold();
-                    out.emit(SeqOut::Done(format!(
-                        "plan `{}` delivered: {} beams, {:.1} MU in {:.1} s ({:.1} s beam on)",
-                        self.plan.name,
-                        self.plan.beams.len(),
-                        self.plan.total_mu(),
-                        self.record.total_s,
-                        self.record.beam_on_s
-                    )));
+                    self.end_plan(t_ns, out);
                 } else if self.plan.beams[self.beam].node != node {
                     let from = self
                         .plan
@@ -324,7 +230,9 @@ impl Sequencer {
             }
             Phase::AtNode | Phase::Done => {}
             Phase::Held => {
-                if !self.setup.couch_moving() {
+                // Back to the node once the couch is still and the monitor clear (a move from
+                // where the interlock stopped the arm would start inside the clearance).
+                if !self.setup.couch_moving() && self.proximity_gate(t_ns).is_none() {
                     let node = self.plan.beams[self.beam].node;
                     self.go_to_beam_node(q, Some(node), out);
                 }
@@ -463,6 +371,7 @@ impl Sequencer {
 mod tests {
     use super::*;
     use beamflow_kit::Harness;
+    use beamflow_messages::AimMode;
     use beamflow_robots::arm::load_model;
     use beamflow_treatment::{PlanBeam, PlanNode, Prescription};
 
@@ -600,6 +509,73 @@ mod tests {
         assert!(h.core.record.delivered);
         assert_eq!(beams.last().map(|b| b.reason.as_str()), Some("done"));
         assert_eq!(h.core.aim.as_ref().map(|a| a.mode), Some(AimMode::Hold));
+    }
+
+    #[test]
+    fn a_move_that_would_collide_is_not_made_and_its_beams_are_skipped() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let (scene, home) = beamflow_treatment::room::shipped_scene(&root).expect("scene");
+        let home: Vec<f64> = home.iter().take(scene.model.dof()).copied().collect();
+        // Shoulder down 110°: the arm ends in the couch and the floor.
+        let mut down = home.clone();
+        down[1] = 110f64.to_radians();
+        let mut other = home.clone();
+        other[0] += 0.2;
+        let beam = |node, mu| PlanBeam {
+            node,
+            collimator_mm: 10.0,
+            mu,
+        };
+        let plan = Plan {
+            name: "unit".into(),
+            target_m: [1.0, 0.0, 0.0],
+            sad_m: 0.8,
+            clearance_m: 0.05,
+            prescription: Prescription {
+                dose_gy: 1.0,
+                fractions: 1,
+            },
+            nodes: vec![node(1, &down), node(2, &other)],
+            paths: vec![vec![1, 2]],
+            beams: vec![beam(1, 1.0), beam(1, 1.0), beam(2, 1.0)],
+        };
+        let p = Params::parse(&serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5}))
+            .expect("params");
+        let model = scene.model.clone();
+        let mut h = Harness::new(Sequencer::new(model, plan, Some(scene), p));
+        let out = h.input(state(&h, 0));
+        // Node 1's move is refused (both its beams skipped, with why); the arm goes to node 2.
+        let a = aims(&out);
+        assert_eq!(
+            a.first().map(|a| (a.mode, a.node)),
+            Some((AimMode::Node, 2))
+        );
+        let r = &h.core.record;
+        assert!(
+            r.transits[0].blocked && !r.transits[1].blocked,
+            "{:?}",
+            r.transits
+        );
+        for b in &r.beams[..2] {
+            let why = b.skipped.as_deref().expect("skipped");
+            assert!(why.contains("not made"), "{why}");
+        }
+        assert_eq!(h.core.beam, 2);
+        // Node 2's beam is delivered; the plan ends undelivered, saying why.
+        let mut done = None;
+        for ms in 1..200 {
+            h.input(status(ms, 1, TrackingCode::Tracking, 0.3));
+            let s = state(&h, ms);
+            for o in h.input(s) {
+                if let SeqOut::Done(why) = o {
+                    done = Some(why);
+                }
+            }
+        }
+        let why = done.expect("done");
+        assert!(why.contains("2 beams skipped"), "{why}");
+        assert!(!h.core.record.delivered);
+        assert!(h.core.record.beams[2].done_s.is_some());
     }
 
     #[test]

@@ -8,6 +8,23 @@ use beamflow_messages::TrackingCode;
 use super::{Phase, SeqIn, SeqOut, Sequencer};
 
 impl Sequencer {
+    /// With the monitor wired: why its word keeps the beam off (none yet, stale, interlock).
+    pub(super) fn proximity_gate(&self, t_ns: u64) -> Option<(String, String)> {
+        if !self.proximity_wired {
+            return None;
+        }
+        let why = |kind: &str, full: String| Some((kind.to_owned(), full));
+        let stale_ns = self.p.proximity_stale_ms * 1_000_000;
+        match &self.proximity {
+            None => why("proximity stale", "proximity: none yet".into()),
+            Some(p) if p.interlock => why("interlock", format!("interlock: {}", p.reason)),
+            Some(p) if t_ns.saturating_sub(p.header.stamp_ns) > stale_ns => {
+                why("proximity stale", "proximity stale".into())
+            }
+            Some(_) => None,
+        }
+    }
+
     /// Why the beam may not be on at `t_ns`, if it may not: (the kind of reason, in full).
     pub(super) fn gate(&self, t_ns: u64) -> Option<(String, String)> {
         let why = |kind: &str, full: String| Some((kind.to_owned(), full));
@@ -19,18 +36,8 @@ impl Sequencer {
             Phase::Done => return why("done", "done".into()),
             Phase::AtNode => {}
         }
-        if self.proximity_wired {
-            let stale_ns = self.p.proximity_stale_ms * 1_000_000;
-            match &self.proximity {
-                None => return why("proximity stale", "proximity: none yet".into()),
-                Some(p) if p.interlock => {
-                    return why("interlock", format!("interlock: {}", p.reason));
-                }
-                Some(p) if t_ns.saturating_sub(p.header.stamp_ns) > stale_ns => {
-                    return why("proximity stale", "proximity stale".into());
-                }
-                Some(_) => {}
-            }
+        if let Some(w) = self.proximity_gate(t_ns) {
+            return Some(w);
         }
         if let Some(w) = self.setup.gate(t_ns) {
             return Some(w);
