@@ -48,7 +48,8 @@ enum Cmd {
         /// Join the Zenoh network of this config file instead of an isolated scope.
         #[arg(long)]
         zenoh_config: Option<PathBuf>,
-        /// Where the Rerun mirror sends the recording: save:FILE.rrd, connect[:ADDR], spawn,
+        /// Where the Rerun mirror sends the recording: save:FILE.rrd (relative to the current
+        /// directory), connect[:ADDR], spawn,
         /// web[:PORT] (serve the web viewer, print its URL) or off (adds a mirror node if the
         /// dataflow has none).
         #[arg(long, value_parser = rerun_mode::parse)]

@@ -1,7 +1,9 @@
 //! `beamflow run FILE --rerun MODE`: where the Rerun mirror sends the recording, whatever the
 //! dataflow file says.
 //!
-//! - `save:FILE.rrd` — a recording file (relative paths against the dataflow's folder);
+//! - `save:FILE.rrd` — a recording file (a relative path is taken against the current
+//!   directory, as any path on a command line: `save:out/a.rrd` run from the repository writes
+//!   `out/a.rrd` there, whichever folder the dataflow file is in);
 //! - `connect[:ADDR]` — a running viewer (default `rerun+http://127.0.0.1:9876/proxy`, the
 //!   viewer's standard local gRPC address);
 //! - `spawn` — start the `rerun` viewer from PATH (a clear message if it is not installed);
@@ -67,7 +69,17 @@ pub fn apply(df: &mut Dataflow, mode: &RerunMode) -> Result<(), String> {
         return Ok(());
     }
     let sink = match mode {
-        RerunMode::Save(f) => serde_yaml_ng::to_value(serde_json::json!({ "save": f })),
+        RerunMode::Save(f) => {
+            let path = std::path::Path::new(f);
+            let path = if path.is_relative() {
+                std::env::current_dir()
+                    .map_err(|e| format!("--rerun save:{f}: the current directory: {e}"))?
+                    .join(path)
+            } else {
+                path.to_path_buf()
+            };
+            serde_yaml_ng::to_value(serde_json::json!({ "save": path.display().to_string() }))
+        }
         RerunMode::Connect(a) => serde_yaml_ng::to_value(serde_json::json!({ "connect": a })),
         RerunMode::Spawn => serde_yaml_ng::to_value("spawn"),
         RerunMode::Web(port) => {
@@ -131,5 +143,22 @@ mod tests {
         assert!(parse("web:x").is_err());
         assert_eq!(parse("off"), Ok(RerunMode::Off));
         assert!(parse("save:").is_err() && parse("web2").is_err());
+    }
+
+    #[test]
+    fn a_relative_save_path_is_taken_against_the_current_directory() {
+        let mut df: Dataflow =
+            serde_yaml_ng::from_str("nodes:\n  - id: base\n    node: base-plant\n").expect("df");
+        apply(&mut df, &RerunMode::Save("out/a.rrd".into())).expect("apply");
+        let mirror = df.nodes.iter().find(|n| n.id == "rerun").expect("a mirror");
+        let save = mirror.params["sink"]["save"].as_str().expect("save");
+        let want = std::env::current_dir().expect("cwd").join("out/a.rrd");
+        assert_eq!(save, want.display().to_string());
+        let mut df: Dataflow = serde_yaml_ng::from_str("nodes: []\n").expect("df");
+        apply(&mut df, &RerunMode::Save("/tmp/b.rrd".into())).expect("apply");
+        assert_eq!(
+            df.nodes[0].params["sink"]["save"].as_str(),
+            Some("/tmp/b.rrd")
+        );
     }
 }
