@@ -167,6 +167,11 @@ impl Setup {
         let (norm, angle) = (img.translation_norm(), offset.angle());
         self.last_offset = Some((norm, angle));
         let over = norm > self.limits.shift_m || angle > self.limits.rotation_rad;
+        if self.couch_moving {
+            // An image taken while the couch moves (the beam is off for that) is not acted on:
+            // the couch is still on its way, ours or another command's.
+            return None;
+        }
         let attempt = match self.state {
             State::Aligned if !over => return None,
             State::Aligned => 1,
@@ -428,6 +433,13 @@ mod tests {
             "{c:?}"
         );
         assert!(s.gate(5 * S).is_some());
+        // Images taken while the couch moves are not acted on.
+        let mut t = Setup::new(limits());
+        let mut moving = couch(0, &HOME);
+        moving.velocity = vec![0.0, 0.05, 0.0, 0.0, 0.0, 0.0];
+        t.on_couch(&moving);
+        assert_eq!(t.on_image(&image(0, [0.004, 0.0, 0.0]), 0), None);
+        assert!(t.corrections.is_empty());
     }
 
     #[test]
