@@ -391,18 +391,14 @@ mod tests {
         }
     }
 
-    /// Two beams of 1 MU on node 1, then one on node 2; 1 MU is 60 states at 1 kHz.
-    fn sequencer() -> Harness<Sequencer> {
-        let m = model();
-        let home = m.home_rad.clone().expect("home");
-        let mut other = home.clone();
-        other[0] += 0.2;
+    /// Two beams of 1 MU on node 1 (joints `q1`), then one on node 2 (`q2`).
+    fn unit_plan(q1: &[f64], q2: &[f64]) -> Plan {
         let beam = |node, mu| PlanBeam {
             node,
             collimator_mm: 10.0,
             mu,
         };
-        let plan = Plan {
+        Plan {
             name: "unit".into(),
             target_m: [1.0, 0.0, 0.0],
             sad_m: 0.8,
@@ -411,10 +407,19 @@ mod tests {
                 dose_gy: 1.0,
                 fractions: 1,
             },
-            nodes: vec![node(1, &home), node(2, &other)],
+            nodes: vec![node(1, q1), node(2, q2)],
             paths: vec![vec![1, 2]],
             beams: vec![beam(1, 1.0), beam(1, 1.0), beam(2, 1.0)],
-        };
+        }
+    }
+
+    /// Two beams of 1 MU on node 1, then one on node 2; 1 MU is 60 states at 1 kHz.
+    fn sequencer() -> Harness<Sequencer> {
+        let m = model();
+        let home = m.home_rad.clone().expect("home");
+        let mut other = home.clone();
+        other[0] += 0.2;
+        let plan = unit_plan(&home, &other);
         plan.check().expect("plan");
         let p = Params::parse(
             &serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5, "resume_ms": 8}),
@@ -521,24 +526,7 @@ mod tests {
         down[1] = 110f64.to_radians();
         let mut other = home.clone();
         other[0] += 0.2;
-        let beam = |node, mu| PlanBeam {
-            node,
-            collimator_mm: 10.0,
-            mu,
-        };
-        let plan = Plan {
-            name: "unit".into(),
-            target_m: [1.0, 0.0, 0.0],
-            sad_m: 0.8,
-            clearance_m: 0.05,
-            prescription: Prescription {
-                dose_gy: 1.0,
-                fractions: 1,
-            },
-            nodes: vec![node(1, &down), node(2, &other)],
-            paths: vec![vec![1, 2]],
-            beams: vec![beam(1, 1.0), beam(1, 1.0), beam(2, 1.0)],
-        };
+        let plan = unit_plan(&down, &other);
         let p = Params::parse(&serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5}))
             .expect("params");
         let model = scene.model.clone();
