@@ -11,7 +11,8 @@
 # Writes out/treatment/record.json (per beam planned and delivered MU, beam-on time, pauses and
 # why; the moves; the minimum distance; total and beam-on time), out/treatment/evaluation.json
 # (the evaluator's scores from the streams: the true error on every beam-on state, MU from the
-# beam-on periods), and the plant's, tracker's and monitor's summaries.
+# beam-on periods), out/treatment/dose-summary.json, dose.nrrd and dvh.png (the dose node), and
+# the plant's, tracker's and monitor's summaries.
 namespace: treatment
 duration: 300s
 nodes:
@@ -136,6 +137,22 @@ nodes:
       proximity: monitor/proximity
       imaging: target/imaging                  # each X-ray pair's offset of the patient
       couch: couch/state
+  # The dose the moving tumour got, from the beam log (nodes/dose): each beam-on MU at the pose
+  # of the measured joints in the tumour's frame (the true target), the CyberKnife ray-trace
+  # model on a 2 mm grid at the end; GTV/PTV/ring figures, TCP, gamma against the planned dose.
+  - id: dose
+    node: dose
+    cpu_affinity: [1]
+    params:
+      model: *model
+      plan: ../plans/cyberknife-example.yaml
+      summary_path: ../out/treatment/dose-summary.json
+      grid_path: ../out/treatment/dose.nrrd     # 3D Slicer, pynrrd: the world frame in mm
+      dvh_path: ../out/treatment/dvh.png
+    inputs:
+      state: plant/state
+      truth: target/truth
+      beam: treatment/beam
   # Every stream into out/treatment/treatment.rrd (`rerun out/treatment/treatment.rrd`), with the
   # room and the plan drawn; `beamflow run … --rerun web` serves it live instead.
   - id: rerun

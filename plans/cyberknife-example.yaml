@@ -1,5 +1,6 @@
-# Written by `beamflow plan` (20 beams, 1200.0 MU on 12 nodes in 3 paths). MU are spread
-# over the beams by a fixed pattern, not weighed by dose (issue 14).
+# Written by `beamflow plan` (20 beams, 1521.0 MU on 12 nodes in 3 paths). MU are
+# weighed by a fixed pattern, then scaled so the planned dose covers 95 % of the PTV
+# with 10.00 Gy per fraction (the patient model of beamflow-dose).
 name: cyberknife-example
 target_m:
 - 1.0986373676024828
@@ -8,7 +9,7 @@ target_m:
 sad_m: 0.8
 clearance_m: 0.05
 prescription:
-  dose_gy: 30.0
+  dose_gy: 50.0
   fractions: 5
 nodes:
 - id: 17
@@ -266,62 +267,62 @@ paths:
   - 17
 beams:
 - node: 25
-  collimator_mm: 5.0
-  mu: 45.0
+  collimator_mm: 25.0
+  mu: 57.0
 - node: 25
-  collimator_mm: 7.5
-  mu: 68.3
+  collimator_mm: 30.0
+  mu: 86.5
 - node: 80
-  collimator_mm: 10.0
-  mu: 58.3
+  collimator_mm: 25.0
+  mu: 73.9
 - node: 80
-  collimator_mm: 12.5
-  mu: 48.3
+  collimator_mm: 30.0
+  mu: 61.3
 - node: 46
-  collimator_mm: 15.0
-  mu: 71.7
+  collimator_mm: 25.0
+  mu: 90.8
 - node: 46
-  collimator_mm: 20.0
-  mu: 61.7
+  collimator_mm: 30.0
+  mu: 78.2
 - node: 67
   collimator_mm: 25.0
-  mu: 51.7
+  mu: 65.6
 - node: 67
   collimator_mm: 30.0
-  mu: 75.0
+  mu: 95.1
 - node: 33
-  collimator_mm: 35.0
-  mu: 65.0
+  collimator_mm: 25.0
+  mu: 82.4
 - node: 33
-  collimator_mm: 40.0
-  mu: 55.0
+  collimator_mm: 30.0
+  mu: 69.7
 - node: 22
-  collimator_mm: 50.0
-  mu: 45.0
+  collimator_mm: 25.0
+  mu: 57.0
 - node: 22
-  collimator_mm: 60.0
-  mu: 68.3
+  collimator_mm: 30.0
+  mu: 86.5
 - node: 56
-  collimator_mm: 5.0
-  mu: 58.3
+  collimator_mm: 25.0
+  mu: 73.9
 - node: 56
-  collimator_mm: 7.5
-  mu: 48.3
+  collimator_mm: 30.0
+  mu: 61.3
 - node: 54
-  collimator_mm: 10.0
-  mu: 71.7
+  collimator_mm: 25.0
+  mu: 90.8
 - node: 54
-  collimator_mm: 12.5
-  mu: 61.7
+  collimator_mm: 30.0
+  mu: 78.2
 - node: 77
-  collimator_mm: 15.0
-  mu: 51.7
+  collimator_mm: 25.0
+  mu: 65.6
 - node: 43
-  collimator_mm: 20.0
-  mu: 75.0
+  collimator_mm: 30.0
+  mu: 95.1
 - node: 30
   collimator_mm: 25.0
-  mu: 65.0
+  mu: 82.4
 - node: 17
   collimator_mm: 30.0
-  mu: 55.0
+  mu: 69.7

@@ -18,6 +18,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_proximity_monitor::SPEC,
     &beamflow_node_treatment::SPEC,
     &beamflow_node_couch_plant::SPEC,
+    &beamflow_node_dose::SPEC,
 ];
 
 /// Every built-in kind.

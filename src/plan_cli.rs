@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use beamflow_robots::arm::load_model;
+use beamflow_treatment::dose_plan::normalise;
 use beamflow_treatment::geometry::P3;
 use beamflow_treatment::plan::{PlanSettings, generate};
 use beamflow_treatment::room::default_target;
@@ -46,12 +47,16 @@ pub struct PlanArgs {
     /// Beams of the plan, spread over the nodes path by path.
     #[arg(long, default_value_t = 20)]
     beams: usize,
-    /// Monitor units of the whole plan (spread over the beams until issue 14 weighs them by
-    /// dose).
-    #[arg(long, default_value_t = 1200.0)]
-    total_mu: f64,
-    /// Prescribed dose, Gy, over all fractions.
-    #[arg(long, default_value_t = 30.0)]
+    /// Cones the beams take in turn, mm at 800 mm (the default suits the 24 mm PTV of the
+    /// patient model, `beamflow-dose`).
+    #[arg(long, value_delimiter = ',', default_value = "25,30")]
+    cones: Vec<f64>,
+    /// Monitor units of the whole plan, as given; without it the MU are normalised so the
+    /// planned dose covers 95 % of the PTV with the prescription per fraction.
+    #[arg(long)]
+    total_mu: Option<f64>,
+    /// Prescribed dose, Gy, over all fractions (50 Gy in 5: a usual lung SBRT course).
+    #[arg(long, default_value_t = 50.0)]
     dose_gy: f64,
     /// Fractions.
     #[arg(long, default_value_t = 5)]
@@ -121,30 +126,47 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let yaml = serde_yaml_ng::to_string(&set)?;
     std::fs::write(&a.out, yaml).with_context(|| a.out.display().to_string())?;
     println!("plan: wrote {}", a.out.display());
+    let total_mu = a.total_mu.unwrap_or(1000.0);
     anyhow::ensure!(
-        !set.nodes.is_empty() && a.beams > 0 && a.total_mu > 0.0,
-        "no plan: {} nodes, --beams {}, --total-mu {}",
+        !set.nodes.is_empty() && a.beams > 0 && total_mu > 0.0,
+        "no plan: {} nodes, --beams {}, --total-mu {total_mu}",
         set.nodes.len(),
         a.beams,
-        a.total_mu
     );
-    let plan = Plan::from_nodes(
+    anyhow::ensure!(
+        a.dose_gy > 0.0 && a.fractions > 0,
+        "--dose-gy must be > 0 and --fractions ≥ 1"
+    );
+    let mut plan = Plan::from_nodes(
         &a.name,
         &set,
         a.beams,
-        a.total_mu,
+        &a.cones,
+        total_mu,
         Prescription {
             dose_gy: a.dose_gy,
             fractions: a.fractions,
         },
     );
     plan.check()?;
+    let how = if a.total_mu.is_some() {
+        "spread over the beams by a fixed pattern, as given (--total-mu)".to_owned()
+    } else {
+        let anatomy = beamflow_dose::Anatomy::default();
+        let grid = beamflow_dose::Grid::shipped();
+        normalise(&mut plan, &anatomy, &grid);
+        format!(
+            "weighed by a fixed pattern, then scaled so the planned dose covers 95 % of the PTV\n\
+             # with {:.2} Gy per fraction (the patient model of beamflow-dose)",
+            a.dose_gy / f64::from(a.fractions)
+        )
+    };
     if let Some(dir) = a.plan_out.parent() {
         std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
     }
     let header = format!(
-        "# Written by `beamflow plan` ({} beams, {:.1} MU on {} nodes in {} paths). MU are spread\n\
-         # over the beams by a fixed pattern, not weighed by dose (issue 14).\n",
+        "# Written by `beamflow plan` ({} beams, {:.1} MU on {} nodes in {} paths). MU are\n\
+         # {how}.\n",
         plan.beams.len(),
         plan.total_mu(),
         plan.nodes.len(),

@@ -3,9 +3,12 @@
 //! node to node, the beam gated — scored from outside the sequencer: the evaluator's true
 //! beam-to-target error on every beam-on state and its own MU integration of the beam stream.
 //!
-//! In CI the plan is the shipped one's nodes and beams with 300 MU in all (`beamflow plan
-//! --total-mu 300`: every move, a quarter of the beam-on time); `BEAMFLOW_TEST_FULL_TREATMENT=1`
-//! delivers the shipped 1200 MU plan.
+//! The dose node reconstructs the dose from the same streams; the test reads its summary and
+//! its NRRD grid back.
+//!
+//! In CI the plan is the shipped one's nodes and beams prescribed 10 Gy in 5 fractions
+//! (`beamflow plan --dose-gy 10`: about 300 MU, every move, a fifth of the beam-on time);
+//! `BEAMFLOW_TEST_FULL_TREATMENT=1` delivers the shipped plan (50 Gy in 5, 1521 MU).
 
 mod common;
 
@@ -28,7 +31,7 @@ fn full() -> bool {
 
 /// The treatment dataflow for `s`, with the plan of this suite.
 fn flow(s: &Scratch) -> std::path::PathBuf {
-    let text = flow_text(s, (!full()).then_some(&["--total-mu", "300"]));
+    let text = flow_text(s, (!full()).then_some(&["--dose-gy", "10"]));
     s.write("flow.yaml", &text)
 }
 
@@ -163,6 +166,46 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
     ] {
         assert_eq!(eval[k]["violations"], 0, "{k}: {}", eval[k]);
     }
+    // The dose (the dose node, from the beam log): with tracking and gating the GTV gets its
+    // prescription (D95 ≥ 98 %) and the dose matches the planned one (gamma 3 %/1 mm ≥ 95 %
+    // over the GTV); every MU of the record is in it.
+    let dose = json(&s, "dose-summary.json");
+    let rx = dose["scoring"]["rx_gy"].as_f64().expect("rx");
+    let expected_rx = if full() { 10.0 } else { 2.0 };
+    assert!((rx - expected_rx).abs() < 1e-9, "{dose}");
+    let d95 = dose["delivered"]["gtv"]["d95_gy"].as_f64().expect("d95");
+    assert!(d95 >= 0.98 * rx, "GTV D95 {d95} Gy of {rx}: {dose}");
+    let gamma = dose["gamma_pass_gtv"].as_f64().expect("gamma");
+    assert!(gamma >= 0.95, "gamma pass {gamma}");
+    let record_mu: f64 = beams
+        .iter()
+        .map(|b| b["mu_delivered"].as_f64().expect("mu"))
+        .sum();
+    let counts = &dose["counts"];
+    let dose_mu = counts["mu"].as_f64().expect("mu");
+    assert!(
+        (dose_mu - record_mu).abs() < 0.01 * record_mu,
+        "dose from {dose_mu} MU, record {record_mu}"
+    );
+    assert_eq!(counts["mu_unplaced"], 0.0, "{counts}");
+    assert!(counts["poses"].as_u64().expect("poses") >= 20, "{counts}");
+    // The grid file, read back: NRRD header and float32 voxels, its maximum the summary's.
+    let nrrd = std::fs::read(s.path("dose.nrrd")).expect("nrrd");
+    let split = nrrd
+        .windows(2)
+        .position(|w| w == b"\n\n")
+        .expect("header")
+        + 2;
+    let header = String::from_utf8_lossy(&nrrd[..split]);
+    assert!(header.starts_with("NRRD0004") && header.contains("sizes: 51 51 51"), "{header}");
+    let max = nrrd[split..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .fold(0.0f32, f32::max);
+    let summary_max = dose["delivered"]["max_gy"].as_f64().expect("max");
+    assert!((f64::from(max) - summary_max).abs() < 1e-4 * summary_max);
+    assert!(std::fs::metadata(s.path("dvh.png")).expect("dvh").len() > 10_000);
+
     // The recording: the beam's MU and the gate read back from the .rrd with Rerun's SDK.
     let mut parts: Vec<String> = std::fs::read_dir(s.path("x").parent().expect("dir"))
         .expect("scratch")

@@ -440,6 +440,7 @@ pub const ALL_SCHEMAS: &[&str] = &[
     Aim::SCHEMA,
     BeamState::SCHEMA,
     Imaging::SCHEMA,
+    DoseGrid::SCHEMA,
 ];
 
 mod treatment;

@@ -148,6 +148,20 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             planned_m: [1.0986, 0.0, -0.0437],
             target_m: [1.1036, 0.008, -0.0447],
         }),
+        enc(&DoseGrid {
+            header: header("world"),
+            origin_m: [1.0966, -0.002, -0.0457],
+            spacing_m: 0.002,
+            dims: [2, 1, 1],
+            dose_gy: vec![9.5, 10.25],
+            rx_gy: 10.0,
+            mu: 1521.0,
+            dvh: vec![DvhCurve {
+                structure: "GTV".into(),
+                dose_gy: vec![0.0, 10.0],
+                volume: vec![1.0, 0.5],
+            }],
+        }),
     ]
 }
 
@@ -181,6 +195,7 @@ fn every_type_round_trips() {
             "Aim" => rt::<Aim>(bytes),
             "BeamState" => rt::<BeamState>(bytes),
             "Imaging" => rt::<Imaging>(bytes),
+            "DoseGrid" => rt::<DoseGrid>(bytes),
             other => panic!("no round trip for {other}"),
         }
     }

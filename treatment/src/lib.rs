@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod couch;
+pub mod dose_plan;
 pub mod geometry;
 pub mod plan;
 pub mod plan_file;

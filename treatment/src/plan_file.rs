@@ -6,9 +6,10 @@
 //! Cancer Res. Treat. 9(5), 2010, 433–452: "12 fixed circular collimators … 5 to 60 mm"; the
 //! sizes are Accuray's: 5, 7.5, 10, 12.5, 15, 20, 25, 30, 35, 40, 50, 60 mm).
 //!
-//! Until a dose engine weighs the beams (issue 14), [`Plan::from_nodes`] spreads a total of
-//! monitor units over the beams with a fixed, stated pattern: it is a delivery exercise, not an
-//! optimised plan.
+//! [`Plan::from_nodes`] spreads the monitor units over the beams with a fixed, stated pattern
+//! of weights and cones; `beamflow plan` then scales them so the planned dose meets the
+//! prescription ([`crate::dose_plan::normalise`]: 95 % of the PTV at the prescription). The
+//! weights are not optimised beam by beam: it is a forward-planned, normalised plan.
 
 use std::path::Path;
 
@@ -157,11 +158,13 @@ impl Plan {
 
     /// A plan of `beams` beams over the nodes of `set`, visited path by path: each node gets
     /// `beams / nodes` beams and the first `beams % nodes` one more; cones cycle through the
-    /// twelve; `total_mu` is spread over the beams with weights 0.75–1.25 in a fixed pattern.
+    /// `cones` in turn; `total_mu` is spread over the beams with weights 0.75–1.25 in a fixed
+    /// pattern.
     pub fn from_nodes(
         name: &str,
         set: &NodeSet,
         beams: usize,
+        cones: &[f64],
         total_mu: f64,
         prescription: Prescription,
     ) -> Plan {
@@ -174,7 +177,10 @@ impl Plan {
                 let i = out.len();
                 out.push(PlanBeam {
                     node: set.nodes[idx].id,
-                    collimator_mm: CONES_MM[i % CONES_MM.len()],
+                    collimator_mm: cones
+                        .get(i % cones.len().max(1))
+                        .copied()
+                        .unwrap_or(CONES_MM[0]),
                     mu: 0.75 + 0.5 * ((i * 7) % 10) as f64 / 9.0,
                 });
             }

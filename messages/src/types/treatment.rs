@@ -221,3 +221,67 @@ impl Proximity {
         Ok(())
     }
 }
+
+/// One structure's cumulative dose–volume histogram: the fraction of its volume at or above
+/// each dose.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DvhCurve {
+    /// Structure (`GTV`, `PTV`, `ring`).
+    pub structure: String,
+    /// Dose levels, Gy (ascending).
+    pub dose_gy: Vec<f64>,
+    /// Volume fraction at or above each level, 0–1.
+    pub volume: Vec<f64>,
+}
+
+/// A dose on a voxel grid in the tumour's frame (the dose node's, one per run at its end): the
+/// grid's geometry placed in the world at the planned target, the dose of each voxel (x
+/// fastest), the prescription per fraction, and the DVH of each structure.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DoseGrid {
+    /// Header; frame `world`.
+    pub header: Header,
+    /// Centre of voxel (0, 0, 0) in the world, m.
+    pub origin_m: [f64; 3],
+    /// Voxel size, m (cubic).
+    pub spacing_m: f64,
+    /// Voxels along x, y, z.
+    pub dims: [u32; 3],
+    /// Dose per voxel, Gy.
+    pub dose_gy: Vec<f32>,
+    /// Prescription per fraction, Gy.
+    pub rx_gy: f64,
+    /// Monitor units the dose is made of.
+    pub mu: f64,
+    /// The DVH of each structure.
+    pub dvh: Vec<DvhCurve>,
+}
+message!(DoseGrid, "beamflow/DoseGrid/v1");
+
+impl DoseGrid {
+    fn check_values(&self) -> Result<(), Invalid> {
+        finite_all("origin_m", &self.origin_m)?;
+        if !(self.spacing_m > 0.0 && self.spacing_m.is_finite()) {
+            return Err(Invalid::new("spacing_m", "must be finite and > 0"));
+        }
+        let n: u64 = self.dims.iter().map(|&d| u64::from(d)).product();
+        if n != self.dose_gy.len() as u64 {
+            return Err(Invalid::new(
+                "dose_gy",
+                format!("has {} voxels, dims give {n}", self.dose_gy.len()),
+            ));
+        }
+        if self.dose_gy.iter().any(|d| !(d.is_finite() && *d >= 0.0)) {
+            return Err(Invalid::new("dose_gy", "a dose not finite or below 0"));
+        }
+        if !(self.rx_gy > 0.0 && self.rx_gy.is_finite() && self.mu.is_finite()) {
+            return Err(Invalid::new("rx_gy", "must be finite and > 0 (mu finite)"));
+        }
+        for c in &self.dvh {
+            if c.dose_gy.len() != c.volume.len() {
+                return Err(Invalid::new("dvh", "dose and volume lengths differ"));
+            }
+        }
+        Ok(())
+    }
+}
