@@ -1,5 +1,5 @@
-# A whole treatment (issue 13): the plan plans/cyberknife-example.yaml (20 beams on 12 nodes in
-# 3 paths, 1200 MU) delivered to a breathing target in the CyberKnife room. The treatment node
+# A whole treatment (issue 13): the plan plans/cyberknife-example.yaml (50 Gy in 5 fractions,
+# one fraction a run: 20 beams on 12 nodes in 3 paths, 1521 MU) delivered to a breathing target in the CyberKnife room. The treatment node
 # sends the tracker from node to node (time-optimal joint moves), the tracker aims from each
 # node, and the beam is gated on tracking health, the error to the predicted target (1 mm) and
 # the proximity monitor's interlock; MU accumulate at 1000 MU/min. An X-ray image pair each

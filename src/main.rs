@@ -6,6 +6,7 @@
 
 mod arm_cli;
 mod check;
+mod compare_cli;
 mod dataflow;
 mod graph;
 mod kinds;
@@ -93,6 +94,9 @@ enum Cmd {
     /// Treatment plan nodes: candidates on the SAD sphere around a target, kept if the arm
     /// reaches them within its limits and clear of the room; writes them with the rejections.
     Plan(plan_cli::PlanArgs),
+    /// Does tracking pay? The same plan four ways (no motion; tracked and gated; tracked, not
+    /// gated; not tracked), each a whole treatment, and one table of the dose to each.
+    Compare(compare_cli::CompareArgs),
     /// The arm model by hand: fk, jacobian, gravity, ik, and the report's circle.
     Arm {
         #[command(subcommand)]
@@ -246,6 +250,10 @@ fn run() -> anyhow::Result<u8> {
         },
         Cmd::Plan(args) => {
             plan_cli::run(args)?;
+            Ok(0)
+        }
+        Cmd::Compare(args) => {
+            compare_cli::run(args)?;
             Ok(0)
         }
         Cmd::Kinds => {

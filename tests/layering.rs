@@ -47,6 +47,7 @@ fn no_node_crate_depends_on_another_and_libraries_sit_below_nodes() {
         "beamflow-robots",
         "beamflow-slam",
         "beamflow-treatment",
+        "beamflow-dose",
         "beamflow-kit",
     ];
     assert!(
@@ -115,7 +116,15 @@ fn no_source_file_is_over_500_lines_outside_its_tests() {
     }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for top in ["src", "nodes", "messages", "robots", "slam", "treatment"] {
+    for top in [
+        "src",
+        "nodes",
+        "messages",
+        "robots",
+        "slam",
+        "treatment",
+        "dose",
+    ] {
         walk(&root.join(top), &mut files);
     }
     assert!(files.len() >= 40, "found only {} source files", files.len());

@@ -191,13 +191,12 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
     assert!(counts["poses"].as_u64().expect("poses") >= 20, "{counts}");
     // The grid file, read back: NRRD header and float32 voxels, its maximum the summary's.
     let nrrd = std::fs::read(s.path("dose.nrrd")).expect("nrrd");
-    let split = nrrd
-        .windows(2)
-        .position(|w| w == b"\n\n")
-        .expect("header")
-        + 2;
+    let split = nrrd.windows(2).position(|w| w == b"\n\n").expect("header") + 2;
     let header = String::from_utf8_lossy(&nrrd[..split]);
-    assert!(header.starts_with("NRRD0004") && header.contains("sizes: 51 51 51"), "{header}");
+    assert!(
+        header.starts_with("NRRD0004") && header.contains("sizes: 51 51 51"),
+        "{header}"
+    );
     let max = nrrd[split..]
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))

@@ -139,6 +139,62 @@ impl Grid {
     }
 }
 
+/// Reads a grid written by [`Grid::write_nrrd`]; `origin_world_mm` is subtracted from its space
+/// origin (the tumour frame's origin in the world, as given when it was written).
+pub fn read_nrrd(path: &Path, origin_world_mm: [f64; 3]) -> std::io::Result<Grid> {
+    let bad = |why: &str| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: {why}", path.display()),
+        )
+    };
+    let bytes = std::fs::read(path)?;
+    let split = bytes
+        .windows(2)
+        .position(|w| w == b"\n\n")
+        .ok_or_else(|| bad("no end of header"))?
+        + 2;
+    let header = String::from_utf8_lossy(&bytes[..split]);
+    let field = |name: &str| {
+        header
+            .lines()
+            .find_map(|l| l.strip_prefix(name).map(str::trim))
+            .ok_or_else(|| bad(&format!("no `{name}`")))
+    };
+    if field("type:")? != "float" || field("encoding:")? != "raw" {
+        return Err(bad("only raw float grids are read"));
+    }
+    let dims: Vec<usize> = field("sizes:")?
+        .split_whitespace()
+        .map(|v| v.parse().map_err(|_| bad("sizes")))
+        .collect::<Result<_, _>>()?;
+    let numbers = |s: &str| -> Vec<f64> {
+        s.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e' || c == '+'))
+            .filter(|t| !t.is_empty())
+            .filter_map(|t| t.parse().ok())
+            .collect()
+    };
+    let dirs = numbers(field("space directions:")?);
+    let origin = numbers(field("space origin:")?);
+    let [nx, ny, nz] = <[usize; 3]>::try_from(dims).map_err(|_| bad("three sizes"))?;
+    if dirs.len() != 9 || origin.len() != 3 {
+        return Err(bad("space directions or origin"));
+    }
+    let data: Vec<f64> = bytes[split..]
+        .chunks_exact(4)
+        .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+        .collect();
+    if data.len() != nx * ny * nz {
+        return Err(bad("voxel count"));
+    }
+    Ok(Grid {
+        origin_mm: std::array::from_fn(|a| origin[a] - origin_world_mm[a]),
+        spacing_mm: dirs[0],
+        dims: [nx, ny, nz],
+        data,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -177,6 +233,8 @@ mod tests {
         assert_eq!(bytes.len() - split, 27 * 4);
         let v = f32::from_le_bytes(bytes[split + 52..split + 56].try_into().expect("4"));
         assert_eq!(v, 2.5);
+        let back = read_nrrd(&path, [1000.0, 0.0, -40.0]).expect("read back");
+        assert_eq!(back, g);
         std::fs::remove_dir_all(&dir).ok();
     }
 }

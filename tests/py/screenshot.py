@@ -7,6 +7,8 @@ viewer is before its wasm has compiled (a dark page with "Loading Application Bu
 time and is photographed every second until it shows the colour.
 
 usage: python screenshot.py URL OUT.png DEADLINE_S R,G,B MIN_PIXELS
+BEAMFLOW_CLICK="x,y;x,y" clicks those points (CSS pixels) once, half-way to the deadline (to
+open a tab of the viewer before the picture).
 Prints one JSON line: {"seconds": .., "pixels": .., "shots": ..}. Exit 1 if Chromium does not
 start or the page cannot be photographed (a page that never shows the colour is not an error
 here: the caller decides).
@@ -114,8 +116,18 @@ def main() -> int:
         except websocket.WebSocketTimeoutException:
             pass  # the navigation goes on; the screenshots below wait for it
         shots, pixels, png = 0, 0, b""
+        clicks = [
+            tuple(float(v) for v in xy.split(","))
+            for xy in os.environ.get("BEAMFLOW_CLICK", "").split(";")
+            if xy
+        ]
         while True:
             time.sleep(1.0)
+            if clicks and time.monotonic() - t0 > deadline_s / 2:
+                for x, y in clicks:
+                    for kind in ("mousePressed", "mouseReleased"):
+                        call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
+                clicks = []
             try:
                 shot = call("Page.captureScreenshot", format="png")
             except (websocket.WebSocketTimeoutException, RuntimeError) as e:

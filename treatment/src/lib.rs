@@ -6,12 +6,13 @@
 //!   the arm's links as capsules, and the minimum-distance query with its closest pair;
 //! - [`couch`]: the RoboCouch (lift, SCARA shoulder and elbow, a 3-axis intersecting wrist),
 //!   its closed-form kinematics and the correction of a patient shift;
+//! - [`dose_plan`]: a plan's beams for the dose engine, its planned dose and its MU normalised;
 //! - [`plan`]: candidate nodes on the SAD sphere around the target, each checked for reach,
 //!   joint limits and clearance, grouped into paths;
 //! - [`transit`]: time-optimal synchronised joint moves between nodes within speed and
 //!   acceleration limits, collision-checked along their length.
 //!
-//! It depends only on `beamflow-robots` among our crates.
+//! It depends only on `beamflow-robots` and `beamflow-dose` among our crates.
 
 #![warn(missing_docs)]
 

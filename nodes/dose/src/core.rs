@@ -325,7 +325,10 @@ impl Step for DoseCore {
             return;
         };
         let result = self.reporter.score(grid);
-        out.emit(self.reporter.message(&result, self.counts.mu));
+        out.emit(
+            self.reporter
+                .message(&result, self.counts.mu, self.last_beam_ns),
+        );
         self.result = Some(result);
     }
 }

@@ -105,10 +105,10 @@ impl Reporter {
     }
 
     /// The grid as the message the mirror draws (placed at the plan's target in the world).
-    pub fn message(&self, r: &DoseResult, mu: f64) -> DoseGrid {
+    pub fn message(&self, r: &DoseResult, mu: f64, stamp_ns: u64) -> DoseGrid {
         let g = &r.grid;
         DoseGrid {
-            header: Header::new(0, "world"),
+            header: Header::new(stamp_ns, "world"),
             origin_m: std::array::from_fn(|a| self.plan.target_m[a] + g.origin_mm[a] / 1000.0),
             spacing_m: g.spacing_mm / 1000.0,
             dims: g.dims.map(|d| d as u32),

@@ -55,15 +55,25 @@ pub fn default_blueprint(v: Views) -> rerun::blueprint::Blueprint {
                 "+ /plan/**",
                 "+ /treatment/beam/line",
                 "+ /monitor/proximity/closest",
+                "+ /dose/dose/isodose/**",
             ]);
         }
         let name = if v.treatment { "treatment room" } else { "arm" };
-        left.push(
-            Spatial3DView::new(name)
+        let room: ContainerLike = Spatial3DView::new(name)
+            .with_origin("/")
+            .with_contents(contents)
+            .into();
+        if v.treatment {
+            // The dose node's isodose bands, close up: blue 50 %, green 80 %, yellow 100 %,
+            // red 110 % of the prescription, on the three planes through the target.
+            let dose: ContainerLike = Spatial3DView::new("dose (isodose 50/80/100/110 % of Rx)")
                 .with_origin("/")
-                .with_contents(contents)
-                .into(),
-        );
+                .with_contents(["+ /dose/dose/isodose/**", "+ /target/truth/point"])
+                .into();
+            left.push(Tabs::new([room, dose]).into());
+        } else {
+            left.push(room);
+        }
         right.push(
             Tabs::new([
                 plot("joint position (rad)", &["+ /plant/state/position/**"]),
@@ -104,13 +114,22 @@ pub fn default_blueprint(v: Views) -> rerun::blueprint::Blueprint {
             ],
         ));
         if v.treatment {
-            right.push(plot(
-                "MU",
-                &[
-                    "+ /treatment/beam/mu_delivered",
-                    "+ /treatment/beam/mu_planned",
-                ],
-            ));
+            right.push(
+                Tabs::new([
+                    plot(
+                        "MU",
+                        &[
+                            "+ /treatment/beam/mu_delivered",
+                            "+ /treatment/beam/mu_planned",
+                        ],
+                    ),
+                    Spatial2DView::new("DVH (volume % up, dose % of Rx across)")
+                        .with_origin("/dose/dose/dvh")
+                        .with_contents(["+ /dose/dose/dvh/**"])
+                        .into(),
+                ])
+                .into(),
+            );
         }
     }
     if v.map {

@@ -36,13 +36,14 @@ use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
 use beamflow_messages::{
-    Aim, BeamState, Imaging, JointEffort, JointSetpoint, JointState, LaserScan, Message, NodeStats,
-    OccupancyGrid, Odometry, Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
+    Aim, BeamState, DoseGrid, Imaging, JointEffort, JointSetpoint, JointState, LaserScan, Message,
+    NodeStats, OccupancyGrid, Odometry, Pose2D, Proximity, Target, TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::ArmModel;
 use beamflow_robots::base::Pose2;
 
 mod blueprint;
+mod dose;
 mod draw;
 mod map;
 mod node;
@@ -296,6 +297,12 @@ impl Mirror {
             },
             s if s == BeamState::SCHEMA => match decode::<BeamState>(encoding, payload) {
                 Ok(m) => self.beam_state(key, &entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == DoseGrid::SCHEMA => match decode::<DoseGrid>(encoding, payload) {
+                Ok(m) => self.dose_grid(&entity, &m)?,
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }
