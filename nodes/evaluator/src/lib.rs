@@ -9,9 +9,9 @@
 pub mod beam;
 pub mod score;
 
-use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
 use beamflow_messages::{BeamState, JointEffort, JointSetpoint, JointState, Message, Target};
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
@@ -121,6 +121,45 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
+/// One input of the evaluator.
+#[derive(Debug, Clone)]
+pub enum EvalIn {
+    /// The plant's measured joints.
+    State(JointState),
+    /// The true target.
+    Truth(Target),
+    /// A commanded torque.
+    Effort(JointEffort),
+    /// A commanded setpoint.
+    Setpoint(JointSetpoint),
+    /// The treatment's beam.
+    Beam(BeamState),
+}
+
+/// The node's core ([`Step`]): the scores and the beam log, fed by the driver. It emits
+/// nothing; the scores are read when the run ends.
+pub struct EvalCore {
+    /// The scores of the states, commands and truth.
+    pub evaluator: Evaluator,
+    /// The beam stream.
+    pub beams: BeamLog,
+}
+
+impl Step for EvalCore {
+    type In = EvalIn;
+    type Out = ();
+
+    fn on_input(&mut self, _now: Duration, input: EvalIn, _out: &mut Outbox<()>) {
+        match input {
+            EvalIn::State(s) => self.evaluator.on_state(&s),
+            EvalIn::Truth(t) => self.evaluator.on_truth(&t),
+            EvalIn::Effort(e) => self.evaluator.on_effort(&e),
+            EvalIn::Setpoint(m) => self.evaluator.on_setpoint(&m),
+            EvalIn::Beam(b) => self.beams.on_beam(b.header.stamp_ns, b.beam_on, b.beam),
+        }
+    }
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let model =
@@ -130,33 +169,24 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         score_after_s: p.score_after_s,
     };
     // The work per sample is a few µs (one FK per state), done where the sample lands.
-    let core = Arc::new(Mutex::new(Evaluator::new(model, config)));
-    let _state = node
-        .input_into::<JointState, _, _>("state", &core, |e, s| e.on_state(&s))
-        .await?;
-    let _truth = node
-        .input_into::<Target, _, _>("truth", &core, |e, t| e.on_truth(&t))
-        .await?;
-    let _effort = node
-        .input_into_opt::<JointEffort, _, _>("effort", &core, |e, m| e.on_effort(&m))
-        .await?;
-    let _setpoint = node
-        .input_into_opt::<JointSetpoint, _, _>("setpoint", &core, |e, m| e.on_setpoint(&m))
-        .await?;
-    let beams = Arc::new(Mutex::new(BeamLog::default()));
-    let _beam = node
-        .input_into_opt::<BeamState, _, _>("beam", &beams, |l, b| {
-            l.on_beam(b.header.stamp_ns, b.beam_on, b.beam)
-        })
-        .await?;
-    node.shutdown().wait().await;
-    let poisoned = || anyhow::anyhow!("the evaluator's state was poisoned by a panic");
-    let mut evaluator = core.lock().map_err(|_| poisoned())?;
-    let mut evaluation = evaluator.finish();
-    let log = beams.lock().map_err(|_| poisoned())?;
-    if !log.is_empty() {
-        evaluation.beam =
-            Some(log.score(evaluator.errors_by_stamp(), p.beam_limit_mm, p.mu_per_min));
+    let core = EvalCore {
+        evaluator: Evaluator::new(model, config),
+        beams: BeamLog::default(),
+    };
+    let mut driver = node.driver(core, |()| Ok(()));
+    driver.input("state", EvalIn::State).await?;
+    driver.input("truth", EvalIn::Truth).await?;
+    driver.input_opt("effort", EvalIn::Effort).await?;
+    driver.input_opt("setpoint", EvalIn::Setpoint).await?;
+    driver.input_opt("beam", EvalIn::Beam).await?;
+    let mut core = driver.run().await?;
+    let mut evaluation = core.evaluator.finish();
+    if !core.beams.is_empty() {
+        evaluation.beam = Some(core.beams.score(
+            core.evaluator.errors_by_stamp(),
+            p.beam_limit_mm,
+            p.mu_per_min,
+        ));
     }
     println!(
         "evaluator summary: {}",
@@ -166,4 +196,67 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         node.write_summary(path, &evaluation)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_kit::Harness;
+    use beamflow_messages::Header;
+    use std::path::Path;
+
+    #[test]
+    fn the_core_scores_each_state_on_the_truth_and_integrates_the_beam() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let model = load_model(&root.join("models/lbr-iiwa-report.yaml")).expect("model");
+        let q = model.home_rad.clone().expect("home");
+        let core = EvalCore {
+            evaluator: Evaluator::new(
+                model,
+                Config {
+                    sad_m: 0.8,
+                    score_after_s: 0.0,
+                },
+            ),
+            beams: BeamLog::default(),
+        };
+        let mut h = Harness::new(core);
+        let header = |ms: u64| Header {
+            seq: ms,
+            ..Header::new(ms * 1_000_000, "world")
+        };
+        for ms in 0..=100u64 {
+            if ms % 10 == 0 {
+                h.input(EvalIn::Truth(Target {
+                    header: header(ms),
+                    position: [1.0986374, 0.0, -0.0436597],
+                    velocity: [0.0; 3],
+                }));
+            }
+            h.input(EvalIn::State(JointState {
+                header: header(ms),
+                position: q.clone(),
+                velocity: vec![0.0; q.len()],
+                effort: vec![0.0; q.len()],
+            }));
+            h.input(EvalIn::Beam(BeamState {
+                header: header(ms),
+                beam_on: ms < 60,
+                ..Default::default()
+            }));
+        }
+        let e = h.core.evaluator.finish();
+        assert_eq!(e.states, 101);
+        assert_eq!(e.states_missing, 0);
+        assert!(e.scored >= 100, "{e:?}");
+        let b = h
+            .core
+            .beams
+            .score(h.core.evaluator.errors_by_stamp(), 2.0, 1000.0);
+        assert_eq!(b.beam_on_samples, 60);
+        // 60 ms on at 1000 MU/min.
+        assert!((b.mu_by_beam[&0] - 1.0).abs() < 1e-9, "{b:?}");
+        // The home pose's beam point is the target given: within a micrometre.
+        assert!(b.beam_on_error_mm.expect("errors").max < 1e-3, "{b:?}");
+    }
 }
