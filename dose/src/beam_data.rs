@@ -102,14 +102,7 @@ impl BeamModel {
 
     /// Tissue–phantom ratio at radiological depth `d` (mm), normalised at `dmax`.
     pub fn tpr(&self, depth_mm: f64, cone_mm: f64) -> f64 {
-        let dmax = self.dmax_mm(cone_mm);
-        let d = depth_mm.max(0.0);
-        if d >= dmax {
-            (-self.mu_per_mm(cone_mm) * (d - dmax)).exp()
-        } else {
-            let u = 1.0 - d / dmax;
-            SURFACE_TPR + (1.0 - SURFACE_TPR) * (1.0 - u * u)
-        }
+        tpr_at(depth_mm, self.dmax_mm(cone_mm), self.mu_per_mm(cone_mm))
     }
 
     /// Penumbra σ at radiological depth `d`, mm (at SAD); its growth stops at
@@ -125,14 +118,7 @@ impl BeamModel {
 
     /// Off-axis ratio at radius `r` (mm, projected to SAD) and radiological depth `d`.
     pub fn oar(&self, cone_mm: f64, r_mm: f64, depth_mm: f64) -> f64 {
-        let r = r_mm.abs();
-        if r > self.cutoff_mm(cone_mm, depth_mm) {
-            return 0.0;
-        }
-        let big_r = cone_mm / 2.0;
-        let s = std::f64::consts::SQRT_2 * self.sigma_mm(depth_mm);
-        let profile = |r: f64| 0.5 * (erf((big_r - r) / s) + erf((big_r + r) / s));
-        profile(r) / profile(0.0)
+        oar_at(r_mm, cone_mm / 2.0, self.sigma_mm(depth_mm))
     }
 
     /// Dose per MU (Gy) at a point of radiological depth `d` (mm), source distance along the
@@ -145,7 +131,6 @@ impl BeamModel {
     pub fn cone(&self, cone_mm: f64) -> Cone {
         Cone {
             model: *self,
-            cone_mm,
             radius_mm: cone_mm / 2.0,
             scale: GY_PER_MU * self.output_factor(cone_mm) / self.tpr(REF_DEPTH_MM, 60.0),
             dmax_mm: self.dmax_mm(cone_mm),
@@ -158,7 +143,6 @@ impl BeamModel {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cone {
     model: BeamModel,
-    cone_mm: f64,
     radius_mm: f64,
     scale: f64,
     dmax_mm: f64,
@@ -172,29 +156,36 @@ impl Cone {
             return 0.0;
         }
         let m = &self.model;
-        let r = (r_mm * m.sad_mm / z_mm).abs();
-        let sigma = m.sigma_mm(depth_mm);
-        if r > self.radius_mm + CUTOFF_SIGMAS * sigma {
+        let oar = oar_at(r_mm * m.sad_mm / z_mm, self.radius_mm, m.sigma_mm(depth_mm));
+        if oar == 0.0 {
             return 0.0;
         }
-        let s = std::f64::consts::SQRT_2 * sigma;
-        let big_r = self.radius_mm;
-        let oar = 0.5 * (erf((big_r - r) / s) + erf((big_r + r) / s)) / erf(big_r / s);
-        let d = depth_mm.max(0.0);
-        let tpr = if d >= self.dmax_mm {
-            (-self.mu_per_mm * (d - self.dmax_mm)).exp()
-        } else {
-            let u = 1.0 - d / self.dmax_mm;
-            SURFACE_TPR + (1.0 - SURFACE_TPR) * (1.0 - u * u)
-        };
+        let tpr = tpr_at(depth_mm, self.dmax_mm, self.mu_per_mm);
         let isf = (m.sad_mm / z_mm).powi(2);
         self.scale * tpr * isf * oar
     }
+}
 
-    /// The cone's diameter, mm.
-    pub fn diameter_mm(&self) -> f64 {
-        self.cone_mm
+/// The TPR of a cone of build-up depth `dmax` and attenuation `mu` at depth `d` (mm).
+fn tpr_at(depth_mm: f64, dmax_mm: f64, mu_per_mm: f64) -> f64 {
+    let d = depth_mm.max(0.0);
+    if d >= dmax_mm {
+        (-mu_per_mm * (d - dmax_mm)).exp()
+    } else {
+        let u = 1.0 - d / dmax_mm;
+        SURFACE_TPR + (1.0 - SURFACE_TPR) * (1.0 - u * u)
     }
+}
+
+/// The off-axis ratio at radius `r` (at SAD) of a disc of `radius` with a Gaussian edge of `σ`:
+/// `½[erf((R − r)/√2σ) + erf((R + r)/√2σ)] / erf(R/√2σ)`, 0 beyond `R + 5σ`.
+fn oar_at(r_mm: f64, radius_mm: f64, sigma_mm: f64) -> f64 {
+    let r = r_mm.abs();
+    if r > radius_mm + CUTOFF_SIGMAS * sigma_mm {
+        return 0.0;
+    }
+    let s = std::f64::consts::SQRT_2 * sigma_mm;
+    0.5 * (erf((radius_mm - r) / s) + erf((radius_mm + r) / s)) / erf(radius_mm / s)
 }
 
 /// The error function, to 1.2·10⁻⁷ (Numerical Recipes' `erfcc`, Chebyshev fit).

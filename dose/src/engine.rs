@@ -37,23 +37,16 @@ pub fn add_beam(grid: &mut Grid, model: &BeamModel, medium: &Medium, beam: &Beam
     let [nx, ny, nz] = grid.dims;
     let h = grid.spacing_mm;
     let o = V3::from(grid.origin_mm);
-    let far = V3::new(
-        if (o.x - s.x).abs() > (o.x + h * (nx - 1) as f64 - s.x).abs() {
-            o.x
+    // Per axis, the grid's end farther from the source.
+    let farther = |a: usize, n: usize| {
+        let (lo, hi) = (o[a], o[a] + h * (n - 1) as f64);
+        if (lo - s[a]).abs() > (hi - s[a]).abs() {
+            lo
         } else {
-            o.x + h * (nx - 1) as f64
-        },
-        if (o.y - s.y).abs() > (o.y + h * (ny - 1) as f64 - s.y).abs() {
-            o.y
-        } else {
-            o.y + h * (ny - 1) as f64
-        },
-        if (o.z - s.z).abs() > (o.z + h * (nz - 1) as f64 - s.z).abs() {
-            o.z
-        } else {
-            o.z + h * (nz - 1) as f64
-        },
-    );
+            hi
+        }
+    };
+    let far = V3::new(farther(0, nx), farther(1, ny), farther(2, nz));
     let z_far = (far - s).norm();
     let widest = model.cutoff_mm(beam.cone_mm, SIGMA_DEPTH_MAX_MM);
     let reach = widest * z_far / model.sad_mm + h;
