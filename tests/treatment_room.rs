@@ -53,9 +53,10 @@ fn the_monitor_answers_every_state_and_keeps_the_interlock_off_on_a_clear_run() 
     let pair = &monitor["min_pair"];
     let a = pair[0].as_str().expect("body");
     assert!(a.starts_with("link") || a == "linac", "{pair}");
+    // One proximity word for each state that arrived.
     assert!(
         run.stdout().lines().any(|l| l.contains("proximity-monitor")
-            && l.contains(&format!("proximity → {} published", ticks + 1))),
+            && l.contains(&format!("proximity → {states} published"))),
         "{}",
         run.stdout()
     );
