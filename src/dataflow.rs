@@ -261,6 +261,18 @@ impl Dataflow {
             .and_then(|d| parse_duration(d).ok())
     }
 
+    /// Whether the run is lockstep: no clock of the file is paced by the wall clock (`time:
+    /// realtime`; a clock's default is lockstep). Its outputs then never drop a sample.
+    pub fn is_lockstep(&self) -> bool {
+        !self.nodes.iter().any(|n| {
+            n.node
+                .as_deref()
+                .and_then(crate::kinds::find)
+                .is_some_and(|spec| spec.clock.is_some())
+                && n.params.get("time").and_then(|t| t.as_str()) == Some("realtime")
+        })
+    }
+
     /// Output port of node `id` → the built-in nodes whose inputs the file wires to it (a
     /// `command:` or external node gives no sign that it has subscribed, so none waits for it).
     pub fn readers_of(&self, id: &str) -> BTreeMap<String, Vec<String>> {
@@ -319,6 +331,7 @@ impl Dataflow {
                 dataflow_dir: None,
                 run_until_ns: None,
                 readers: self.readers_of(&decl.id),
+                reliable: self.is_lockstep(),
             },
             start,
             extra_env: decl.env.clone(),

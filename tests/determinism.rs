@@ -1,13 +1,11 @@
-//! Deterministic lockstep (issue 12, in part): the ACES replay (carmen-replay waits for the
-//! mapper's pose after each scan), run twice with its nodes in one process (`--one-process`),
-//! gives a byte-identical trajectory and map, and the same summary but for what measures the
-//! wall clock.
+//! Deterministic lockstep (issue 12, in part), the same summaries but for what measures the
+//! wall clock:
+//! - the ACES replay (carmen-replay waits for the mapper's pose after each scan), run twice with
+//!   its nodes in one process (`--one-process`): a byte-identical trajectory and map;
+//! - the tracking loop, twice as processes, twice in one process, and the one against the
+//!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`).
 //!
 //! Not deterministic yet, so not tested here (ARCHITECTURE.md, "Determinism"):
-//! - the tracking loop at start-up: in one process 1 run in 4 differs (a start-up setpoint at
-//!   0.50 of a speed limit instead of 0.10), the rest are bit-identical, though the plant now
-//!   waits for its readers before state 0; as separate processes, which tick first sees an
-//!   imaging observation also varies;
 //! - the house mapping, in any mode: the explorer drives on the mapper's latest map and pose,
 //!   which are not part of the base's lockstep (one process: explored in 132.8 s and 134.2 s
 //!   of simulated time in two runs).
@@ -40,11 +38,26 @@ fn sim_only(v: &mut serde_json::Value) {
     }
 }
 
+/// The leaves where `a` and `b` differ, as `path: a ≠ b`.
+fn differences(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    match (a, b) {
+        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+            for k in x.keys().chain(y.keys().filter(|k| !x.contains_key(*k))) {
+                let null = serde_json::Value::Null;
+                let (va, vb) = (x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null));
+                differences(&format!("{path}/{k}"), va, vb, out);
+            }
+        }
+        _ if a != b => out.push(format!("{path}: {a} ≠ {b}")),
+        _ => {}
+    }
+}
+
 /// Runs the shipped `name` in a new scratch folder with `args`; returns the folder.
 fn run(name: &str, args: &[&str]) -> Scratch {
     let s = Scratch::new();
     let file = s.write(name, &shipped_dataflow_in(&s, name));
-    let mut all = vec!["--one-process", "--timeout", "600s"];
+    let mut all = vec!["--timeout", "600s"];
     all.extend_from_slice(args);
     let mut run = Running::start(&file, &all);
     assert_eq!(
@@ -56,10 +69,9 @@ fn run(name: &str, args: &[&str]) -> Scratch {
     s
 }
 
-/// Runs `name` twice and compares every output file: `.tum`, `.pgm` and map `.yaml` byte for
-/// byte, `.json` summaries without their wall-clock fields. Returns how many were compared.
-fn twice_the_same(name: &str, args: &[&str], expect: &[&str]) -> usize {
-    let (a, b) = (run(name, args), run(name, args));
+/// Compares the output files of two runs: `.tum`, `.pgm` and map `.yaml` byte for byte,
+/// `.json` summaries without their wall-clock fields. Returns how many were compared.
+fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize {
     let mut compared = 0;
     for file in expect {
         let (x, y) = (a.path(file), b.path(file));
@@ -73,9 +85,15 @@ fn twice_the_same(name: &str, args: &[&str], expect: &[&str]) -> usize {
             let mut jy: serde_json::Value = serde_json::from_slice(&by).expect("json");
             sim_only(&mut jx);
             sim_only(&mut jy);
-            assert_eq!(jx, jy, "{name}: {file} differs between two runs");
+            let mut diff = Vec::new();
+            differences("", &jx, &jy, &mut diff);
+            assert!(
+                diff.is_empty(),
+                "{what}: {file} differs: {}",
+                diff.join("; ")
+            );
         } else {
-            assert!(bx == by, "{name}: {file} differs between two runs");
+            assert!(bx == by, "{what}: {file} differs");
         }
         compared += 1;
     }
@@ -84,15 +102,49 @@ fn twice_the_same(name: &str, args: &[&str], expect: &[&str]) -> usize {
 
 #[test]
 fn the_aces_replay_in_one_process_is_the_same_twice() {
-    let n = twice_the_same(
-        "replay-carmen.yaml",
-        &[],
-        &[
-            "aces-estimate.tum",
-            "aces-map.pgm",
-            "aces-map.yaml",
-            "aces-mapper-summary.json",
-        ],
+    let files = [
+        "aces-estimate.tum",
+        "aces-map.pgm",
+        "aces-map.yaml",
+        "aces-mapper-summary.json",
+    ];
+    let (a, b) = (
+        run("replay-carmen.yaml", &["--one-process"]),
+        run("replay-carmen.yaml", &["--one-process"]),
     );
-    assert_eq!(n, 4);
+    assert_eq!(the_same("ACES replay, twice", &a, &b, &files), 4);
+}
+
+/// The tracking loop's scores are full-precision sums over every tick (the tracker's own, the
+/// evaluator's from the streams, the plant's counters): one tick that differs shows.
+#[test]
+fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
+    let files = [
+        "tracking-summary.json",
+        "evaluation.json",
+        "plant-summary.json",
+    ];
+    let procs = [run("tracking.yaml", &[]), run("tracking.yaml", &[])];
+    let one = [
+        run("tracking.yaml", &["--one-process"]),
+        run("tracking.yaml", &["--one-process"]),
+    ];
+    the_same("tracking as processes, twice", &procs[0], &procs[1], &files);
+    the_same("tracking in one process, twice", &one[0], &one[1], &files);
+    the_same(
+        "tracking as processes and in one process",
+        &procs[0],
+        &one[0],
+        &files,
+    );
+    // No state waited out its schedule: the sameness is the lockstep's, not luck.
+    let s: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(procs[0].path("tracking-summary.json")).expect("summary"),
+    )
+    .expect("json");
+    assert_eq!(
+        s["schedule_waits_given_up"],
+        serde_json::json!({"target": 0, "truth": 0}),
+        "{s}"
+    );
 }

@@ -83,6 +83,7 @@ async fn garbage_and_nan_on_effort_and_target_are_counted_and_ignored() {
         header: Header::new(0, "world"),
         position: [f64::NAN, 0.0, 0.0],
         velocity: [0.0; 3],
+        ..Default::default()
     })
     .expect("e");
     for _ in 0..20 {

@@ -118,13 +118,29 @@ pub struct Target {
     pub position: [f64; 3],
     /// Velocity, m/s.
     pub velocity: [f64; 3],
+    /// When a reader may first use it, ns of simulation time: the acquisition (`header`) plus
+    /// the imaging system's processing latency. A simulator sets it and publishes the sample
+    /// at acquisition, so that a lockstep reader applies it at a tick fixed by stamps, not by
+    /// when it arrived; absent (a real device), the sample is usable on arrival. Older readers
+    /// skip it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub available_ns: Option<u64>,
+    /// The clock time at which the writer publishes this stream's next sample, ns: a lockstep
+    /// reader that has seen a clock state at or after it waits for that sample before going on
+    /// (`beamflow_kit::Scheduled`). Absent: the stream keeps no schedule.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_ns: Option<u64>,
 }
 message!(Target, "beamflow/Target/v1");
 
 impl Target {
     fn check_values(&self) -> Result<(), Invalid> {
         finite_all("position", &self.position)?;
-        finite_all("velocity", &self.velocity)
+        finite_all("velocity", &self.velocity)?;
+        if self.available_ns.is_some_and(|a| a < self.header.stamp_ns) {
+            return Err(Invalid::new("available_ns", "before the acquisition stamp"));
+        }
+        Ok(())
     }
 }
 

@@ -37,6 +37,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             header: header("world"),
             position: [0.5, 0.0, 0.6],
             velocity: [0.0, 0.0, 0.12566370614359174],
+            ..Default::default()
         }),
         enc(&TrackingStatus {
             header: header("world"),
@@ -230,6 +231,7 @@ fn a_newer_writer_with_an_extra_field_still_decodes() {
         header: header("world"),
         position: [0.1, 0.2, 0.3],
         velocity: [0.0; 3],
+        ..Default::default()
     };
     let mut value = ciborium::Value::serialized(&target).expect("to value");
     if let ciborium::Value::Map(entries) = &mut value {

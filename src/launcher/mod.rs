@@ -25,6 +25,10 @@ use tokio::task::JoinSet;
 
 use crate::dataflow::{Dataflow, Start, base_dir};
 use crate::terminal::{Keyboard, NoKeyboard};
+
+/// From `--for` reached in simulated time (the clocks have stopped stepping) to the stop:
+/// time for every node to read and answer the clocks' last states.
+const DRAIN: Duration = Duration::from_millis(250);
 use report::Report;
 use run_end::RunEnd;
 use scope::open_scope;
@@ -133,6 +137,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
                 duration.unwrap_or_default()
             );
             let (s, e, id) = (stop.clone(), ending.clone(), id.clone());
+            let rt = tokio::runtime::Handle::current();
             _clock_subs.push(
                 session
                     .declare_subscriber(key.clone())
@@ -143,7 +148,14 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
                             && let Ok(mut e) = e.lock()
                             && let Some(reason) = e.tick(&id, st.header.stamp_ns)
                         {
-                            s.trigger(reason);
+                            // The clock has stopped stepping: its last state is answered and
+                            // read by every node before the stop, so how a run ends does not
+                            // depend on which process the stop reached first.
+                            let s = s.clone();
+                            rt.spawn(async move {
+                                tokio::time::sleep(DRAIN).await;
+                                s.trigger(reason);
+                            });
                         }
                     })
                     .await

@@ -375,6 +375,7 @@ mod tests {
             header: Header::new(ms * 1_000_000, "world"),
             position: p,
             velocity: [0.0; 3],
+            ..Default::default()
         })
     }
 

@@ -231,6 +231,7 @@ mod tests {
                     header: header(ms),
                     position: [1.0986374, 0.0, -0.0436597],
                     velocity: [0.0; 3],
+                    ..Default::default()
                 }));
             }
             h.input(EvalIn::State(JointState {

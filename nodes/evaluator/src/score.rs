@@ -136,6 +136,9 @@ pub struct Evaluation {
     pub beam: Option<crate::beam::BeamScore>,
 }
 
+/// The most truth samples kept while no state says which are still needed.
+const MAX_TRUTH: usize = 1000;
+
 /// Scores a tracking run from its streams.
 pub struct Evaluator {
     model: ArmModel,
@@ -147,6 +150,8 @@ pub struct Evaluator {
     /// The error of each scored state by its stamp, m.
     by_stamp: BTreeMap<u64, f64>,
     last_seq: Option<u64>,
+    /// The newest state's time, s: later states need the truth from the last sample before it.
+    last_state_t: Option<f64>,
     errors: Vec<f64>,
     off_axis: Vec<f64>,
     out: Evaluation,
@@ -162,6 +167,7 @@ impl Evaluator {
             pending: VecDeque::new(),
             by_stamp: BTreeMap::new(),
             last_seq: None,
+            last_state_t: None,
             errors: Vec::new(),
             off_axis: Vec::new(),
             out: Evaluation::default(),
@@ -186,6 +192,7 @@ impl Evaluator {
             return;
         };
         let t = s.header.stamp_s();
+        self.last_state_t = Some(self.last_state_t.map_or(t, |l| l.max(t)));
         let mut violated = false;
         for (i, j) in self.model.joints.iter().enumerate() {
             let l = &j.limits;
@@ -311,9 +318,16 @@ impl Evaluator {
             self.out.scored += 1;
             self.out.scored_by_extrapolation += u64::from(extrapolated);
         }
-        // Keep the truth a state still pending may need: the last sample before it, onwards.
-        let oldest = self.pending.front().map(|p| p.0);
-        while self.truth.len() > 2 && oldest.is_none_or(|t| self.truth[1].header.stamp_s() <= t) {
+        // Keep the truth a state may still need: the last sample before the oldest pending
+        // state, or before the newest state seen (a state not yet here comes after it), onwards.
+        // Pruned by the states alone, the samples a state is scored with do not depend on
+        // whether the truth after it arrived before it or after.
+        let bound = self.pending.front().map(|p| p.0).or(self.last_state_t);
+        while self.truth.len() > 2 && bound.is_some_and(|t| self.truth[1].header.stamp_s() <= t) {
+            self.truth.pop_front();
+        }
+        // No state yet (a silent plant): a bounded history.
+        while self.truth.len() > MAX_TRUTH {
             self.truth.pop_front();
         }
     }
@@ -367,6 +381,7 @@ mod tests {
             header: Header::new(t_ns, "world"),
             position: p.into(),
             velocity: v.into(),
+            ..Default::default()
         }
     }
 
@@ -397,6 +412,32 @@ mod tests {
         let err = out.beam_point_error_mm.expect("scored");
         assert_relative_eq!(err.rms, (1.0f64 + 9.0).sqrt(), epsilon = 1e-9);
         assert_relative_eq!(out.off_axis_mm.expect("off").max, 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn a_state_late_behind_two_truths_is_scored_as_if_it_had_come_first() {
+        let q = vec![0.1, 0.4, -0.3, 0.2, 0.5, -0.1];
+        // The truth moves, and its velocity does not match its motion: a state scored from the
+        // wrong sample (extrapolated back from the one after it) would show.
+        let p = |t: f64| Vector3::new(1.0, 0.01 * t * t, 0.0);
+        let v = Vector3::new(0.0, 0.5, 0.0);
+        let score = |late: bool| {
+            let mut e = Evaluator::new(model(), CFG);
+            e.on_truth(&truth(0, p(0.0), v));
+            e.on_state(&state(0, 1_000_000, &q));
+            e.on_truth(&truth(10_000_000, p(0.01), v));
+            if late {
+                e.on_truth(&truth(20_000_000, p(0.02), v));
+                e.on_truth(&truth(30_000_000, p(0.03), v));
+                e.on_state(&state(1, 15_000_000, &q));
+            } else {
+                e.on_state(&state(1, 15_000_000, &q));
+                e.on_truth(&truth(20_000_000, p(0.02), v));
+                e.on_truth(&truth(30_000_000, p(0.03), v));
+            }
+            e.finish().beam_point_error_mm.expect("scored").rms
+        };
+        assert_eq!(score(true).to_bits(), score(false).to_bits());
     }
 
     #[test]

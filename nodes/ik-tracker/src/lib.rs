@@ -21,9 +21,10 @@
 //!
 //! It publishes `TrackingStatus` every cycle and, on shutdown, prints and writes a JSON summary.
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
-use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
+use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Scheduled, Step, parse_params};
 use beamflow_messages::{
     Aim, JointSetpoint, JointState, Message, Proximity, Target, TrackingStatus,
 };
@@ -94,6 +95,15 @@ pub struct Params {
     /// time) holds the arm, s.
     #[serde(default = "default_proximity_stale")]
     pub proximity_stale_s: f64,
+    /// Lockstep: before a state, wait for a target sample its writer has scheduled by the
+    /// state before (`beamflow_kit::Scheduled`), so the run does not depend on which process
+    /// ran first. Set it like the PID's `lockstep`.
+    #[serde(default = "default_true")]
+    pub lockstep: bool,
+    /// Lockstep: how long to wait for such a sample (wall time, ms) before giving the stream
+    /// up (counted; no more waits until it is back).
+    #[serde(default = "default_wait_ms")]
+    pub lockstep_wait_ms: f64,
     /// Score the summary from this simulation time on, s.
     #[serde(default)]
     pub score_after_s: f64,
@@ -104,6 +114,9 @@ pub struct Params {
 
 fn default_true() -> bool {
     true
+}
+fn default_wait_ms() -> f64 {
+    100.0
 }
 fn default_window() -> f64 {
     beamflow_robots::predict::DEFAULT_WINDOW_S
@@ -156,12 +169,13 @@ impl Params {
             && p.speed_fraction <= 1.0
             && p.stale_timeout_s > 0.0
             && p.lookahead_s >= 0.0
-            && p.proximity_stale_s > 0.0)
+            && p.proximity_stale_s > 0.0
+            && p.lockstep_wait_ms > 0.0)
         {
             return Err(ParamError::at(
                 "",
                 "sad_m ≥ 0, predictor_window_s > 0, predictor_still_m ≥ 0, 0 < speed_fraction ≤ 1, stale_timeout_s > 0, \
-                 lookahead_s ≥ 0, proximity_stale_s > 0",
+                 lookahead_s ≥ 0, proximity_stale_s > 0, lockstep_wait_ms > 0",
             ));
         }
         if !(p.position_gain > 0.0 && p.orientation_gain > 0.0) {
@@ -264,19 +278,87 @@ pub enum TrackerOut {
 }
 
 /// The node's core ([`beamflow_kit::Step`]): each state answered with a setpoint and a
-/// status; observations are taken at the time of the last state.
+/// status. Target samples (observed and true) are [`Scheduled`]: each is applied at the state
+/// after the one by which it was usable, and in lockstep a state waits (at most `wait`) for a
+/// sample its writer has sent by the state before, so which process ran first does not
+/// change the run. The PID answers state k with the setpoint of state k − 1, so the plant may
+/// send state k + 1 while state k waits: states queue, and are answered in order.
 pub struct TrackerCore {
     /// The tracker.
     pub tracker: Tracker,
-    last_state_ns: u64,
+    /// The stamp of the last state handled.
+    last_state_ns: Option<u64>,
+    observed: Scheduled<Target>,
+    truth: Scheduled<Target>,
+    /// Lockstep: how long a state waits for an owed sample; `None`: never.
+    wait: Option<Duration>,
+    /// States not yet answered, oldest first.
+    pending: VecDeque<JointState>,
+    /// Until when (kit-clock time) the oldest pending state waits.
+    until: Option<Duration>,
 }
 
 impl TrackerCore {
-    /// A core around `tracker`.
-    pub fn new(tracker: Tracker) -> Self {
+    /// A core around `tracker`; `truth_wired` says whether truth samples are to be expected,
+    /// `wait` how long a lockstep state waits for an owed sample (`None`: never).
+    pub fn new(tracker: Tracker, truth_wired: bool, wait: Option<Duration>) -> Self {
         Self {
             tracker,
-            last_state_ns: 0,
+            last_state_ns: None,
+            observed: Scheduled::new(),
+            truth: if truth_wired {
+                Scheduled::new()
+            } else {
+                Scheduled::unscheduled()
+            },
+            wait,
+            pending: VecDeque::new(),
+            until: None,
+        }
+    }
+
+    /// Times a state stopped waiting for the observed and the true target.
+    pub fn waits_given_up(&self) -> (u64, u64) {
+        (self.observed.given_up(), self.truth.given_up())
+    }
+
+    fn owed(&self) -> bool {
+        self.observed.owed(self.last_state_ns) || self.truth.owed(self.last_state_ns)
+    }
+
+    fn handle(&mut self, s: &JointState, out: &mut Outbox<TrackerOut>) {
+        // A repeat of the last state (the plant offers state 0 until answered) changes nothing.
+        if self.last_state_ns != Some(s.header.stamp_ns) {
+            let prev = self.last_state_ns;
+            for o in self.observed.due(prev) {
+                self.tracker.observe(&o, s.header.stamp_ns);
+            }
+            for t in self.truth.due(prev) {
+                self.tracker.truth(t);
+            }
+            self.last_state_ns = Some(s.header.stamp_ns);
+        }
+        if let Some((sp, st)) = self.tracker.step(s) {
+            out.emit(TrackerOut::Setpoint(sp));
+            out.emit(TrackerOut::Status(st));
+        }
+    }
+
+    /// Answers the pending states in order, up to one that must wait (its wait armed at `now`).
+    fn drain(&mut self, now: Duration, out: &mut Outbox<TrackerOut>) {
+        while let Some(s) = self.pending.front() {
+            let repeat = self.last_state_ns == Some(s.header.stamp_ns);
+            if let Some(wait) = self.wait
+                && !repeat
+                && self.owed()
+            {
+                self.until.get_or_insert(now + wait);
+                return;
+            }
+            self.until = None;
+            if let Some(s) = self.pending.pop_front() {
+                self.handle(&s, out);
+            }
         }
     }
 }
@@ -285,20 +367,49 @@ impl Step for TrackerCore {
     type In = TrackerIn;
     type Out = TrackerOut;
 
-    fn on_input(&mut self, _now: Duration, input: TrackerIn, out: &mut Outbox<TrackerOut>) {
+    fn on_input(&mut self, now: Duration, input: TrackerIn, out: &mut Outbox<TrackerOut>) {
         match input {
             TrackerIn::State(s) => {
-                self.last_state_ns = s.header.stamp_ns;
-                if let Some((sp, st)) = self.tracker.step(&s) {
-                    out.emit(TrackerOut::Setpoint(sp));
-                    out.emit(TrackerOut::Status(st));
+                // A re-offer of a state already waiting is the same question.
+                if self
+                    .pending
+                    .back()
+                    .is_none_or(|b| b.header.stamp_ns != s.header.stamp_ns)
+                {
+                    self.pending.push_back(s);
                 }
             }
-            TrackerIn::Target(t) => self.tracker.observe(&t, self.last_state_ns),
-            TrackerIn::Truth(t) => self.tracker.truth(t),
+            TrackerIn::Target(t) => {
+                let (at, next) = (t.available_ns, t.next_ns);
+                self.observed.push(t, at, next, self.last_state_ns);
+            }
+            TrackerIn::Truth(t) => {
+                let (at, next) = (t.available_ns, t.next_ns);
+                self.truth.push(t, at, next, self.last_state_ns);
+            }
             TrackerIn::Aim(a) => self.tracker.aim(a),
             TrackerIn::Proximity(p) => self.tracker.proximity(&p),
         }
+        self.drain(now, out);
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        self.until
+    }
+
+    /// The wait ran out: the streams still owing are given up, and the states go on without.
+    fn on_timer(&mut self, now: Duration, out: &mut Outbox<TrackerOut>) {
+        let prev = self.last_state_ns;
+        if self.observed.owed(prev) {
+            tracing::warn!("no observed target sample by its schedule: going on without");
+            self.observed.give_up();
+        }
+        if self.truth.owed(prev) {
+            tracing::warn!("no true target sample by its schedule: going on without");
+            self.truth.give_up();
+        }
+        self.until = None;
+        self.drain(now, out);
     }
 }
 
@@ -309,11 +420,14 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let summary_path = p.summary_path.clone();
     let mut setpoint_out = node.output::<JointSetpoint>("setpoint").await?;
     let mut status_out = node.output::<TrackingStatus>("status").await?;
+    let wait = p
+        .lockstep
+        .then(|| Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3));
     let mut tracker = Tracker::new(model, p);
     if node.env().inputs.contains_key("proximity") {
         tracker.expect_proximity();
     }
-    let core = TrackerCore::new(tracker);
+    let core = TrackerCore::new(tracker, node.env().inputs.contains_key("truth"), wait);
     let mut driver = node.driver(core, move |o| match o {
         TrackerOut::Setpoint(mut m) => setpoint_out.publish_now(&mut m),
         TrackerOut::Status(mut m) => status_out.publish_now(&mut m),
@@ -324,7 +438,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     driver.input_opt("proximity", TrackerIn::Proximity).await?;
     driver.input("state", TrackerIn::State).await?;
     let core = driver.run().await?;
-    let summary = core.tracker.summary();
+    let mut summary = core.tracker.summary();
+    let (observed, truth) = core.waits_given_up();
+    summary["schedule_waits_given_up"] = serde_json::json!({"target": observed, "truth": truth});
     println!("ik-tracker summary: {summary}");
     if let Some(path) = summary_path {
         node.write_summary(&path, &summary)?;
@@ -343,7 +459,11 @@ mod tests {
             .join("../../models/lbr-iiwa-report.yaml");
         let model = load_model(&path).expect("model");
         let p = Params::parse(&serde_json::json!({"model": "x"})).expect("params");
-        Harness::new(TrackerCore::new(Tracker::new(model, p)))
+        Harness::new(TrackerCore::new(
+            Tracker::new(model, p),
+            false,
+            Some(Duration::from_millis(100)),
+        ))
     }
 
     fn state(t_ns: u64) -> TrackerIn {
@@ -376,9 +496,68 @@ mod tests {
             header: Header::new(2_000_000, "world"),
             position: [0.5, 0.0, 0.5],
             velocity: [0.0; 3],
+            ..Default::default()
         };
         assert!(h.input(TrackerIn::Target(target.clone())).is_empty());
         assert!(h.input(TrackerIn::Truth(target)).is_empty());
-        assert_eq!(h.core.next_timer(), None, "the tracker keeps no timer");
+        assert_eq!(h.core.next_timer(), None, "no state waits");
+    }
+
+    fn observed(acquired_ns: u64, next_ns: u64) -> TrackerIn {
+        TrackerIn::Target(Target {
+            header: Header::new(acquired_ns, "world"),
+            position: [0.5, 0.0, 0.5],
+            velocity: [0.0; 3],
+            available_ns: Some(acquired_ns),
+            next_ns: Some(next_ns),
+        })
+    }
+
+    #[test]
+    fn a_lockstep_state_waits_for_the_target_sample_scheduled_before_it_and_no_longer_than_the_wait()
+     {
+        let ms = 1_000_000;
+        let mut h = core();
+        assert_eq!(h.input(state(0)).len(), 2);
+        // The observation sent with state 0 is owed before state 1: state 1 waits for it.
+        assert!(h.input(state(ms)).is_empty());
+        assert_eq!(h.core.next_timer(), Some(Duration::from_millis(100)));
+        // A re-offer of the waiting state does not answer either, and a newer state (the PID
+        // answers with the setpoint before) queues behind it.
+        assert!(h.input(state(ms)).is_empty());
+        assert!(h.input(state(2 * ms)).is_empty());
+        let out = h.input(observed(0, 3 * ms));
+        let stamps: Vec<u64> = out
+            .iter()
+            .filter_map(|o| match o {
+                TrackerOut::Setpoint(sp) => Some(sp.header.stamp_ns),
+                TrackerOut::Status(_) => None,
+            })
+            .collect();
+        assert_eq!(stamps, [ms, 2 * ms], "answered once each, in order");
+        assert_eq!(h.core.next_timer(), None);
+        // The next goes out with state 3 ms: state 3 ms is answered at once, 4 ms waits.
+        assert_eq!(h.input(state(3 * ms)).len(), 2);
+        assert!(h.input(state(4 * ms)).is_empty());
+        // It never comes: after the wait, state 4 ms goes on without, counted, and the stream
+        // is not waited for again until it is back.
+        assert!(h.advance(Duration::from_millis(99)).is_empty());
+        let out = h.advance(Duration::from_millis(1));
+        assert!(matches!(&out[0], TrackerOut::Setpoint(sp) if sp.header.stamp_ns == 4 * ms));
+        assert_eq!(h.core.waits_given_up(), (1, 0));
+        assert_eq!(h.input(state(5 * ms)).len(), 2);
+        assert_eq!(h.input(state(6 * ms)).len(), 2);
+    }
+
+    #[test]
+    fn without_lockstep_no_state_waits() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/lbr-iiwa-report.yaml");
+        let model = load_model(&path).expect("model");
+        let p = Params::parse(&serde_json::json!({"model": "x", "lockstep": false})).expect("p");
+        let mut h = Harness::new(TrackerCore::new(Tracker::new(model, p), true, None));
+        for k in 0..5 {
+            assert_eq!(h.input(state(k * 1_000_000)).len(), 2);
+        }
     }
 }

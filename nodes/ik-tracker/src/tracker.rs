@@ -521,6 +521,7 @@ mod tests {
             header: Header::new(t_ns, "world"),
             position: p.into(),
             velocity: [0.0; 3],
+            ..Default::default()
         }
     }
 

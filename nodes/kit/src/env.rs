@@ -41,6 +41,9 @@ pub mod env_vars {
     /// JSON object: output port → ids of the built-in nodes that read it (a clock waits for
     /// them to subscribe before its first tick).
     pub const READERS: &str = "BEAMFLOW_READERS";
+    /// `1` when the run is lockstep (no clock of the dataflow paced by the wall clock): every
+    /// output then blocks on a full link queue instead of dropping the sample.
+    pub const RELIABLE: &str = "BEAMFLOW_RELIABLE";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -78,6 +81,12 @@ pub struct NodeEnv {
     /// subscribed with a liveliness token, [`crate::Node::wait_for_readers`]).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub readers: BTreeMap<String, Vec<String>>,
+    /// The run is lockstep: outputs block on a full link queue (Zenoh's
+    /// `CongestionControl::Block`) rather than drop, so no sample of the loop is lost to load
+    /// and the run does not depend on it. Off (a realtime run), a stuck reader cannot stall a
+    /// publisher: a sample waits at most 10 ms for room, then is dropped (`tx_queue`).
+    #[serde(default)]
+    pub reliable: bool,
 }
 
 /// Why the environment could not be read.
@@ -144,6 +153,9 @@ impl NodeEnv {
         if let Some(until) = self.run_until_ns {
             vars.push((RUN_UNTIL_NS.to_owned(), until.to_string()));
         }
+        if self.reliable {
+            vars.push((RELIABLE.to_owned(), "1".to_owned()));
+        }
         if !self.readers.is_empty() {
             vars.push((
                 READERS.to_owned(),
@@ -209,6 +221,7 @@ impl NodeEnv {
             })?;
         Ok(Self {
             readers,
+            reliable: get(RELIABLE).is_some_and(|v| v == "1"),
             stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
             kind: get(KIND).unwrap_or_default(),
             inputs: ports(INPUTS)?,
@@ -264,6 +277,7 @@ mod tests {
             dataflow_dir: Some("/tmp/flows".into()),
             run_until_ns: Some(150_000_000_000),
             readers: [("truth".to_owned(), vec!["tracker".to_owned()])].into(),
+            reliable: true,
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

@@ -57,12 +57,17 @@ pub(crate) fn publishing<R>(put: impl FnOnce() -> R) -> R {
     BUSY.set(false);
     let queued: VecDeque<Delivery> = QUEUED.with(|q| std::mem::take(&mut *q.borrow_mut()));
     if !queued.is_empty() {
+        // All of them ahead of what they cause: the put's other readers get it before a
+        // closed loop that the first reader answers runs on (the whole run, in lockstep).
         let run_all = move || {
             BUSY.set(true);
-            for d in queued {
-                d();
-                run_queued();
-            }
+            QUEUED.with(|q| {
+                let mut q = q.borrow_mut();
+                for d in queued.into_iter().rev() {
+                    q.push_front(d);
+                }
+            });
+            run_queued();
             BUSY.set(false);
         };
         match tokio::runtime::Handle::try_current() {
@@ -99,6 +104,27 @@ mod tests {
         assert_eq!(log.len(), 100_001);
         assert!(log.iter().enumerate().all(|(i, &n)| i as u32 == n));
         assert!(!BUSY.get());
+    }
+
+    /// A put from outside any delivery reaches all its readers before anything the first of
+    /// them publishes: a reader that answers it (the PID answering state 0, so the plant sends
+    /// state 1) does not run the loop ahead of the put's other readers (the tracker).
+    #[test]
+    fn every_reader_of_an_outside_put_gets_it_before_what_the_first_one_caused() {
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let (a, b) = (log.clone(), log.clone());
+        publishing(move || {
+            deliver(move || {
+                a.lock().expect("lock").push("first reader");
+                let a = a.clone();
+                publishing(move || deliver(move || a.lock().expect("lock").push("its answer")));
+            });
+            deliver(move || b.lock().expect("lock").push("second reader"));
+        });
+        assert_eq!(
+            *log.lock().expect("lock"),
+            ["first reader", "second reader", "its answer"]
+        );
     }
 
     /// A publish from a node's task, holding the lock its callback needs, does not deadlock:

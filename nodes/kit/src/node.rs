@@ -161,6 +161,24 @@ impl Node {
         }
     }
 
+    /// [`Node::wait_for_readers`] for every output port, at most `timeout` in all; returns the
+    /// readers still missing, as `reader (port)`. A node whose outputs answer a clock calls it
+    /// before it subscribes to the clock: the clock waits for its subscription (its liveliness
+    /// token), so the clock's own wait then covers this node's readers too, and none misses
+    /// the first samples (a cycle, as plant and PID, must not: each would wait for the other).
+    pub async fn wait_for_all_readers(&self, timeout: Duration) -> Vec<String> {
+        let deadline = Instant::now() + timeout;
+        let mut missing = Vec::new();
+        let ports: Vec<String> = self.env.readers.keys().cloned().collect();
+        for port in ports {
+            let left = deadline.saturating_duration_since(Instant::now());
+            for r in self.wait_for_readers(&port, left).await {
+                missing.push(format!("{r} ({port})"));
+            }
+        }
+        missing
+    }
+
     fn register(&self, counters: &Arc<PortCounters>) {
         if let Ok(mut ports) = self.ports.lock() {
             ports.push(counters.clone());
@@ -292,6 +310,11 @@ impl Node {
             .declare_publisher(key.clone())
             .encoding(Output::<M>::encoding())
             .express(true)
+            .congestion_control(if self.env.reliable {
+                zenoh::qos::CongestionControl::Block
+            } else {
+                zenoh::qos::CongestionControl::Drop
+            })
             .await
             .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))?;
         let counters = Arc::new(PortCounters::new(port, &key, "output", M::SCHEMA));

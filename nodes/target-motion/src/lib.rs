@@ -5,7 +5,11 @@
 //! variation, drift and hysteresis), `trace` (a recorded motion from CSV) and `static`.
 //! `observed` is the truth sampled at the imaging rate, delayed by the imaging latency and with
 //! Gaussian noise: each observation is stamped with its *acquisition* time (the ROS convention
-//! for a measurement) and published when it becomes available, `latency_s` later.
+//! for a measurement) and becomes usable `latency_s` later (`available_ns`). It is published at
+//! acquisition with that time, and every truth and observed sample says when the stream's next
+//! one goes out (`next_ns`): a lockstep reader (the tracker) then applies each at the tick its
+//! stamps fix, whichever process ran first (`beamflow_kit::Scheduled`). A reader that ignores
+//! `available_ns` would see each observation `latency_s` early.
 //!
 //! With its `clock` input wired (the arm plant's state) it follows simulation time; unwired, it
 //! runs on its own timer. The logic is [`TargetMotion::step`]: pure, time in, samples out; the
@@ -133,7 +137,7 @@ impl Motion {
 pub struct Due {
     /// A truth sample, if one is due.
     pub truth: Option<Target>,
-    /// Observations that became available (stamped at acquisition).
+    /// Observations acquired (stamped at acquisition, usable from `available_ns`).
     pub observed: Vec<Target>,
     /// Image pairs that became available (stamped at acquisition).
     pub imaging: Vec<Imaging>,
@@ -281,6 +285,7 @@ impl TargetMotion {
             header: Header::new(t_ns, self.frame.clone()),
             position: w.transform(&p).into(),
             velocity: (w.rotation * v).into(),
+            ..Default::default()
         }
     }
 
@@ -294,19 +299,28 @@ impl TargetMotion {
         {
             let k = now_ns / self.period_ns;
             self.next_k = k + 1;
-            due.truth = Some(self.at(k * self.period_ns));
+            let mut t = self.at(k * self.period_ns);
+            t.available_ns = Some(t.header.stamp_ns);
+            t.next_ns = self.next_k.checked_mul(self.period_ns);
+            due.truth = Some(t);
         }
+        // Observations go out at acquisition, saying when they become usable (acquisition plus
+        // the latency) and when the next goes out: a lockstep reader then applies each at a
+        // tick fixed by stamps (`beamflow_kit::Scheduled`), not at the one it happened to
+        // arrive before.
         loop {
             let acquired = self.next_obs.saturating_mul(self.obs_period_ns);
-            if acquired.saturating_add(self.latency_ns) > now_ns {
+            if acquired > now_ns {
                 break;
             }
             let mut t = self.at(acquired);
             for p in &mut t.position {
                 *p += self.noise_m * gaussian(&mut self.rng);
             }
-            due.observed.push(t);
             self.next_obs += 1;
+            t.available_ns = Some(acquired.saturating_add(self.latency_ns));
+            t.next_ns = self.next_obs.checked_mul(self.obs_period_ns);
+            due.observed.push(t);
         }
         // Image pairs: the offset taken at acquisition, published once the latency has passed.
         while let Some(acq) = self.next_image.checked_mul(self.img_period_ns)
@@ -465,6 +479,9 @@ impl Step for MotionCore {
     }
 }
 
+/// How long target-motion waits for its readers before it follows the clock.
+const STARTUP_WAIT: Duration = Duration::from_secs(20);
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let params = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let env = node.env().clone();
@@ -489,6 +506,17 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         MotionOut::Imaging(mut i) => imaging.publish_now(&mut i),
     });
     driver.input_opt("couch", MotionIn::Couch).await?;
+    if !paced {
+        // Its readers first, then the clock: the plant waits for this subscription before
+        // state 0, so no reader misses truth 0 or the first observation.
+        let missing = node.wait_for_all_readers(STARTUP_WAIT).await;
+        if !missing.is_empty() {
+            tracing::warn!(
+                "following the clock without {}: not subscribed after {STARTUP_WAIT:?}",
+                missing.join(", ")
+            );
+        }
+    }
     driver.input_opt("clock", MotionIn::Clock).await?;
     driver.run().await?;
     Ok(())
@@ -569,18 +597,18 @@ mod tests {
         for tick in 0..60_000u64 {
             let now = tick * 1_000_000;
             for o in m.step(now).observed {
-                // Available exactly when acquisition + latency has passed (at 1 ms resolution).
-                assert!(o.header.stamp_ns + 115_000_000 <= now);
-                assert!(o.header.stamp_ns + 116_000_000 > now);
+                // Sent at acquisition (at 1 ms resolution), usable once the latency has passed,
+                // with the time the next one goes out.
+                assert!(o.header.stamp_ns <= now && o.header.stamp_ns + 1_000_000 > now);
+                assert_eq!(o.available_ns, Some(o.header.stamp_ns + 115_000_000));
+                assert_eq!(o.next_ns, Some(o.header.stamp_ns + 38_461_538));
                 obs.push(o);
             }
         }
         // The imaging period is 1/26 s rounded to whole nanoseconds.
         let period: u64 = 38_461_538;
-        let available = (0..)
-            .take_while(|k| k * period + 115_000_000 <= 59_999_000_000)
-            .count();
-        assert_eq!(obs.len(), available);
+        let acquired = (0..).take_while(|k| k * period <= 59_999_000_000).count();
+        assert_eq!(obs.len(), acquired);
         let noise: Vec<f64> = obs
             .iter()
             .enumerate()
@@ -686,7 +714,8 @@ mod tests {
                 ..Default::default()
             })
         };
-        assert_eq!(h.input(state(0)).len(), 1);
+        // Truth 0 and the observation acquired at 0 (usable 115 ms later).
+        assert_eq!(h.input(state(0)).len(), 2);
         assert!(h.input(state(5_000_000)).is_empty());
         assert_eq!(h.input(state(10_000_000)).len(), 1);
     }
