@@ -151,6 +151,10 @@ pub struct Monitor {
     last: Proximity,
     stale: bool,
     couch_unknown: bool,
+    /// The run's end in simulated time (`--for`): the clock stops there, and its silence after
+    /// the last state is the end of the run, not a stale state.
+    until_ns: Option<u64>,
+    last_stamp_ns: Option<u64>,
     /// What it counted.
     pub summary: MonitorSummary,
 }
@@ -176,11 +180,19 @@ impl Monitor {
             },
             stale: false,
             couch_unknown: false,
+            until_ns: None,
+            last_stamp_ns: None,
             summary: MonitorSummary {
                 min_distance_m: f64::INFINITY,
                 ..Default::default()
             },
         }
+    }
+
+    /// The run ends at `until_ns` of simulated time (the node's `run_until_ns`).
+    pub fn with_run_end(mut self, until_ns: Option<u64>) -> Self {
+        self.until_ns = until_ns;
+        self
     }
 
     fn raise(&mut self, why: &str) {
@@ -248,6 +260,7 @@ impl Step for Monitor {
         self.last_state_at = Some(now);
         self.stale = false;
         let stamp = s.header.stamp_ns;
+        self.last_stamp_ns = Some(stamp);
         let Some(q) = self.joints(&s).filter(|_| !self.couch_unknown) else {
             self.summary.invalid_states += 1;
             self.raise("invalid state");
@@ -301,8 +314,9 @@ impl Step for Monitor {
     }
 
     fn next_timer(&self) -> Option<Duration> {
+        let ended = matches!((self.last_stamp_ns, self.until_ns), (Some(s), Some(u)) if s >= u);
         match (self.last_state_at, self.stale) {
-            (Some(t), false) => Some(t + Duration::from_millis(self.p.stale_ms)),
+            (Some(t), false) if !ended => Some(t + Duration::from_millis(self.p.stale_ms)),
             _ => None,
         }
     }
@@ -329,9 +343,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let room = Room::load(&node.env().resolve_path(&p.room))?;
     let summary_path = p.summary_path.clone();
     let mut out = node.output::<Proximity>("proximity").await?;
-    let mut driver = node.driver(Monitor::new(model, room, p), move |mut m| {
-        out.publish_now(&mut m)
-    });
+    let monitor = Monitor::new(model, room, p).with_run_end(node.env().run_until_ns);
+    let mut driver = node.driver(monitor, move |mut m| out.publish_now(&mut m));
     driver.input_opt("couch", MonitorIn::Couch).await?;
     driver.input("state", MonitorIn::State).await?;
     let mut core = driver.run().await?;
@@ -444,6 +457,19 @@ mod tests {
         assert_eq!(h.core.summary.interlocks, 1);
         assert!(h.core.summary.min_distance_m < 0.0);
         assert_eq!(h.core.summary.min_stamp_ns, 2_000_000);
+    }
+
+    #[test]
+    fn the_clock_silent_after_the_runs_last_state_is_the_end_not_a_stale_state() {
+        let (h, home) = monitor();
+        let mut h = Harness::new(h.core.with_run_end(Some(5_000_000)));
+        h.input(state(4, &home));
+        // Before the end, silence is stale ...
+        assert_eq!(h.advance(Duration::from_millis(300)).len(), 1);
+        assert!(!h.input(state(5, &home))[0].interlock);
+        // ... from the last state on (the run's end), it is not.
+        assert!(h.advance(Duration::from_secs(5)).is_empty());
+        assert_eq!(h.core.summary.stale_events, 1);
     }
 
     #[test]
