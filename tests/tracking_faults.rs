@@ -28,7 +28,7 @@ fn when_the_target_stream_stops_the_tracker_goes_stale_and_the_arm_holds() {
     let _guard = SERIAL.blocking_lock();
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--for", "30s", "--timeout", "300s"]);
-    let pids = run.wait_started(4);
+    let pids = run.wait_started(5);
     // Let it track for a while (~5 s of simulated time at ≥ 3× real time), then kill the target.
     std::thread::sleep(Duration::from_secs(2));
     // SAFETY: kill has no memory-safety preconditions.

@@ -261,7 +261,7 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
 fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_resumes() {
     let s = Scratch::new();
     let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
-    let pids = run.wait_started(9);
+    let pids = run.wait_started(10);
     // A few seconds of wall time: the first beams are being delivered.
     std::thread::sleep(Duration::from_secs(6));
     let pid = pids["monitor"];
