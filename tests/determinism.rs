@@ -1,7 +1,8 @@
 //! Deterministic lockstep (issue 12, in part), the same summaries but for what measures the
 //! wall clock:
-//! - the ACES replay (carmen-replay waits for the mapper's pose after each scan), run twice with
-//!   its nodes in one process (`--one-process`): a byte-identical trajectory and map;
+//! - the ACES replay (carmen-replay waits for the mapper's pose after each scan), twice as
+//!   processes, twice in one process (`--one-process`), and the one against the other: a
+//!   byte-identical trajectory and map;
 //! - the tracking loop, twice as processes, twice in one process, and the one against the
 //!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`).
 //!
@@ -101,18 +102,35 @@ fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize {
 }
 
 #[test]
-fn the_aces_replay_in_one_process_is_the_same_twice() {
+fn the_aces_replay_is_the_same_twice_as_processes_and_in_one_process() {
     let files = [
         "aces-estimate.tum",
         "aces-map.pgm",
         "aces-map.yaml",
         "aces-mapper-summary.json",
     ];
-    let (a, b) = (
+    let procs = [
+        run("replay-carmen.yaml", &[]),
+        run("replay-carmen.yaml", &[]),
+    ];
+    let one = [
         run("replay-carmen.yaml", &["--one-process"]),
         run("replay-carmen.yaml", &["--one-process"]),
+    ];
+    let what = "ACES replay as processes, twice";
+    assert_eq!(the_same(what, &procs[0], &procs[1], &files), 4);
+    the_same(
+        "ACES replay in one process, twice",
+        &one[0],
+        &one[1],
+        &files,
     );
-    assert_eq!(the_same("ACES replay, twice", &a, &b, &files), 4);
+    the_same(
+        "ACES replay as processes and in one process",
+        &procs[0],
+        &one[0],
+        &files,
+    );
 }
 
 /// The tracking loop's scores are full-precision sums over every tick (the tracker's own, the
