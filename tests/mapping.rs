@@ -105,7 +105,8 @@ fn check_house_run(s: &Scratch, sums: &serde_json::Value, label: &str) {
     let (pos, yaw, n) = pose_rms(&truth, &est);
     let sim = sums["explorer"]["sim_time_s"].as_f64().expect("t");
     println!(
-        "{label}: explored in {sim:.1} s simulated, contacts {}, odometry end error {:.3} m, pose RMS {:.4} m / {:.3}° over {n} poses, {sc:?}",
+        "{label}: explored in {sim:.1} s simulated, explorer {}, contacts {}, odometry end error {:.3} m, pose RMS {:.4} m / {:.3}° over {n} poses, {sc:?}",
+        sums["explorer"]["counts"],
         sums["base"]["contacts"],
         sums["base"]["odom_error_m"].as_f64().unwrap_or(f64::NAN),
         pos,

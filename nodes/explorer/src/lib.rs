@@ -98,6 +98,8 @@ pub struct ExplorerCounts {
     pub reached: u64,
     /// Goals given up (stuck or unseeable).
     pub given_up: u64,
+    /// Goals given up when stuck, tried once more when nothing else was left.
+    pub retried: u64,
     /// Ticks the scan guard stopped forward motion.
     pub guard_stops: u64,
 }
@@ -118,6 +120,10 @@ pub struct Explorer {
     /// Current mode.
     pub mode: Mode,
     blacklist: Vec<[f64; 2]>,
+    /// Stuck give-ups not yet tried again (a subset of `blacklist`).
+    retry: Vec<[f64; 2]>,
+    /// Places already tried again: a give-up near one is final.
+    retried: Vec<[f64; 2]>,
     reached_at: Option<[f64; 2]>,
     no_frontier_maps: u32,
     progress: (u64, f64),
@@ -142,6 +148,8 @@ impl Explorer {
             path_idx: 0,
             mode: Mode::Waiting,
             blacklist: Vec::new(),
+            retry: Vec::new(),
+            retried: Vec::new(),
             reached_at: None,
             no_frontier_maps: 0,
             progress: (0, f64::INFINITY),
@@ -245,6 +253,16 @@ impl Explorer {
                         self.no_frontier_maps = 0;
                         self.mode = Mode::Frontier;
                         self.set_path(p);
+                    }
+                    // Nothing left but goals given up when stuck (a slow map, a scan that
+                    // caught a door jamb): try each of them once more before calling the
+                    // map complete, or a doorway given up once hides the rooms behind it.
+                    None if !self.retry.is_empty() => {
+                        let retry = std::mem::take(&mut self.retry);
+                        self.blacklist.retain(|b| !retry.contains(b));
+                        self.counts.retried += retry.len() as u64;
+                        self.retried.extend(retry);
+                        self.replan();
                     }
                     None => {
                         self.path.clear();
@@ -419,8 +437,75 @@ impl Explorer {
             Mode::Goal(_) => self.replan(),
             _ => {
                 self.blacklist.push(end);
+                let m = self.cfg.blacklist_m;
+                if !self
+                    .retried
+                    .iter()
+                    .any(|r| (r[0] - end[0]).hypot(r[1] - end[1]) < m)
+                {
+                    self.retry.push(end);
+                }
                 self.replan();
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beamflow_messages::{Header, Origin2D};
+
+    /// A 4 × 3 m room at 5 cm with a door at x = 2 m into an unknown right half.
+    fn room() -> OccupancyGrid {
+        let (w, h) = (80u32, 60u32);
+        let mut data = vec![0u8; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let border = x == 0 || y == 0 || x == w - 1 || y == h - 1;
+                let wall = x == 40 && !(25..35).contains(&y);
+                let i = (y * w + x) as usize;
+                if border || wall {
+                    data[i] = 100;
+                } else if x > 40 {
+                    data[i] = (-1i8) as u8;
+                }
+            }
+        }
+        OccupancyGrid {
+            header: Header::new(0, "map"),
+            resolution: 0.05,
+            width: w,
+            height: h,
+            origin: Origin2D::default(),
+            data,
+        }
+    }
+
+    #[test]
+    fn a_doorway_given_up_when_stuck_is_tried_once_more_then_the_map_is_complete() {
+        let cfg = ExplorerConfig {
+            initial_pose: [0.5, 0.5, 0.0],
+            ..ExplorerConfig::default()
+        };
+        let mut ex = Explorer::new(cfg, PlanConfig::default());
+        let map = room();
+        ex.on_odom(0, Pose2::new(0.0, 0.0, 0.0));
+        ex.on_map(&map);
+        assert_eq!(ex.mode, Mode::Frontier);
+        let end = *ex.path().last().expect("a path to the door");
+        assert!(end[0] > 1.3 && end[0] < 2.0, "toward the door: {end:?}");
+        // Stuck on the way: the door is the only frontier, so it comes straight back.
+        ex.give_up(end);
+        assert_eq!((ex.counts.given_up, ex.counts.retried), (1, 1));
+        assert_eq!(ex.mode, Mode::Frontier);
+        assert!(!ex.path().is_empty(), "the door is tried again");
+        // Stuck there again: now it is final, and two maps without a frontier end the run.
+        let end = *ex.path().last().expect("end");
+        ex.give_up(end);
+        assert_eq!((ex.counts.given_up, ex.counts.retried), (2, 1));
+        assert!(ex.path().is_empty());
+        ex.on_map(&map);
+        assert!(ex.done(), "{:?}", ex.mode);
     }
 }
