@@ -32,7 +32,7 @@ pub use node::{ClockOut, Node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters};
 pub use run::{init_tracing, run_group, run_node};
-pub use schedule::Scheduled;
+pub use schedule::{Scheduled, StateQueue};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};

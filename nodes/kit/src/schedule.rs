@@ -103,9 +103,99 @@ impl<T> Scheduled<T> {
     }
 }
 
+/// The clock states a lockstep reader has received and not yet answered, oldest first: each
+/// is answered once no [`Scheduled`] input owes it a sample, or once its wait ran out (the
+/// core arms [`StateQueue::timer`] as its timer, and gives the owing streams up on it).
+#[derive(Debug, Clone)]
+pub struct StateQueue<S> {
+    pending: VecDeque<(u64, S)>,
+    /// How long a state waits for an owed sample; `None`: never (not in lockstep).
+    wait: Option<std::time::Duration>,
+    /// Until when (kit-clock time) the oldest pending state waits.
+    until: Option<std::time::Duration>,
+}
+
+impl<S> StateQueue<S> {
+    /// An empty queue whose states wait at most `wait` for what they are owed.
+    pub fn new(wait: Option<std::time::Duration>) -> Self {
+        Self {
+            pending: VecDeque::new(),
+            wait,
+            until: None,
+        }
+    }
+
+    /// Queues the state stamped `stamp_ns`, unless it repeats the newest one queued (a plant
+    /// offers its first state again until it is answered: the same question).
+    pub fn push(&mut self, stamp_ns: u64, s: S) {
+        if self.pending.back().is_none_or(|(b, _)| *b != stamp_ns) {
+            self.pending.push_back((stamp_ns, s));
+        }
+    }
+
+    /// The oldest pending state, to be answered now, unless it must wait: `owed` says whether
+    /// an input still owes it a sample, `last_ns` is the stamp of the last state answered (a
+    /// repeat of it never waits). A state that must wait arms the timer at `now` + the wait.
+    pub fn pop(&mut self, now: std::time::Duration, owed: bool, last_ns: Option<u64>) -> Option<S> {
+        let (stamp, _) = self.pending.front()?;
+        let repeat = last_ns == Some(*stamp);
+        if let Some(wait) = self.wait
+            && !repeat
+            && owed
+        {
+            self.until.get_or_insert(now + wait);
+            return None;
+        }
+        self.until = None;
+        self.pending.pop_front().map(|(_, s)| s)
+    }
+
+    /// When the oldest state's wait runs out, if it waits.
+    pub fn timer(&self) -> Option<std::time::Duration> {
+        self.until
+    }
+
+    /// The wait ran out (the core gives the owing streams up): no state waits any more.
+    pub fn expire(&mut self) {
+        self.until = None;
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::Scheduled;
+    use super::{Scheduled, StateQueue};
+    use std::time::Duration;
+
+    #[test]
+    fn a_queued_state_waits_while_owed_at_most_its_wait_and_a_repeat_never_waits() {
+        let mut q = StateQueue::new(Some(Duration::from_millis(100)));
+        q.push(0, "s0");
+        q.push(0, "s0 again");
+        q.push(1, "s1");
+        assert_eq!(q.pop(Duration::ZERO, false, None), Some("s0"));
+        // Owed: s1 waits, the timer armed once, at the first wait.
+        assert_eq!(q.pop(Duration::from_millis(5), true, Some(0)), None);
+        assert_eq!(q.pop(Duration::from_millis(7), true, Some(0)), None);
+        assert_eq!(q.timer(), Some(Duration::from_millis(105)));
+        q.expire();
+        assert_eq!(q.timer(), None);
+        assert_eq!(
+            q.pop(Duration::from_millis(106), false, Some(0)),
+            Some("s1")
+        );
+        // A repeat of the last state answered does not wait; without a wait nothing does.
+        q.push(1, "s1 again");
+        q.push(1, "s1 a third time");
+        assert_eq!(q.pop(Duration::ZERO, true, Some(1)), Some("s1 again"));
+        assert_eq!(
+            q.pop(Duration::ZERO, false, Some(1)),
+            None,
+            "a repeat is queued once"
+        );
+        let mut free = StateQueue::new(None);
+        free.push(3, "s3");
+        assert_eq!(free.pop(Duration::ZERO, true, Some(2)), Some("s3"));
+    }
 
     #[test]
     fn a_sample_is_used_at_the_state_after_it_became_available_and_owed_until_it_came() {
