@@ -128,6 +128,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             direction: [0.6, 0.0, -0.8],
             speed_fraction: 0.5,
             accel_rad_s2: 1.0,
+            next_ns: None,
         }),
         enc(&BeamState {
             header: header("world"),

@@ -42,6 +42,14 @@ pub struct Aim {
     pub speed_fraction: f64,
     /// Transit acceleration of every joint, rad/s².
     pub accel_rad_s2: f64,
+    /// The clock time at which the sequencer publishes its next request (it repeats the
+    /// current one with every arm state: `header` + 1 ns, "with the next state"), ns: a
+    /// lockstep tracker that has seen a state at or after it waits for that request, so a
+    /// request is taken up at the state after the one it answers, whichever process ran first
+    /// (`beamflow_kit::Scheduled`). Absent: no schedule (taken up on arrival). Older readers
+    /// skip it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_ns: Option<u64>,
 }
 message!(Aim, "beamflow/Aim/v1");
 

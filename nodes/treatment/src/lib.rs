@@ -36,11 +36,13 @@ use beamflow_robots::arm::load_model;
 use beamflow_treatment::{Plan, Room, Scene};
 use serde::Deserialize;
 
+mod lockstep;
 mod record;
 mod sequencer;
 mod setup;
 
-pub use record::{BeamRecord, Pause, Record, TransitRecord};
+pub use lockstep::SequencerCore;
+pub use record::{BeamRecord, Pause, Record, ScheduleWaits, TransitRecord};
 pub use sequencer::{SeqIn, SeqOut, Sequencer};
 pub use setup::{Correction, Limits, MAX_ATTEMPTS, Setup};
 
@@ -78,7 +80,8 @@ pub struct Params {
     /// at the same 50 ms).
     #[serde(default = "default_proximity_stale")]
     pub proximity_stale_ms: u64,
-    /// The request is sent again this often, ms of simulation time.
+    /// A couch correction is sent again this often, ms of simulation time (the tracker's
+    /// request goes out with every state).
     #[serde(default = "default_resend")]
     pub resend_ms: u64,
     /// Transit speed, fraction of each joint's speed limit (under the PID's 0.6 guard).
@@ -113,6 +116,22 @@ pub struct Params {
     /// Where to write the treatment record (JSON).
     #[serde(default)]
     pub record_path: Option<String>,
+    /// Lockstep: apply the tracker's status and the monitor's word answering a state at the
+    /// state after it, waiting for them before going on (`beamflow_kit::Scheduled`), so the
+    /// treatment does not depend on which process ran first. Set it like the tracker's.
+    #[serde(default = "default_true")]
+    pub lockstep: bool,
+    /// Lockstep: how long a state waits for them (wall time, ms) before the stream is given
+    /// up (counted; no more waits until it is back).
+    #[serde(default = "default_wait_ms")]
+    pub lockstep_wait_ms: f64,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_wait_ms() -> f64 {
+    100.0
 }
 
 fn default_shift_limit() -> f64 {
@@ -191,6 +210,9 @@ impl Params {
                 "shift_limit_mm",
                 "shift_limit_mm, rotation_limit_deg and imaging_stale_ms must be > 0",
             ));
+        }
+        if !(p.lockstep_wait_ms > 0.0 && p.lockstep_wait_ms.is_finite()) {
+            return Err(ParamError::at("lockstep_wait_ms", "must be > 0"));
         }
         if p.status_stale_ms == 0 || p.proximity_stale_ms == 0 || p.resend_ms == 0 {
             return Err(ParamError::at(
@@ -277,6 +299,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         None => None,
     };
     let record_path = p.record_path.clone();
+    let wait = p
+        .lockstep
+        .then(|| std::time::Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3));
     let mut seq = Sequencer::new(model, plan, scene, p);
     if env.inputs.contains_key("proximity") {
         seq.expect_proximity();
@@ -295,7 +320,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             announcer.announce_done(&why).await;
         }
     });
-    let mut driver = node.driver(seq, move |o| match o {
+    let core = SequencerCore::new(seq, env.inputs.contains_key("proximity"), wait);
+    let mut driver = node.driver(core, move |o| match o {
         SeqOut::Aim(mut m) => aim_out.publish_now(&mut m),
         SeqOut::Beam(mut m) => beam_out.publish_now(&mut m),
         SeqOut::Couch(mut m) => couch_out.publish_now(&mut m),
@@ -310,7 +336,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     driver.input_opt("couch", SeqIn::Couch).await?;
     driver.input("state", SeqIn::State).await?;
     let mut core = driver.run().await?;
+    let (tracking_waits, proximity_waits) = core.waits_given_up();
+    let core = &mut core.seq;
     core.finish();
+    core.record.schedule_waits_given_up = ScheduleWaits {
+        tracking: tracking_waits,
+        proximity: proximity_waits,
+    };
     let r = &core.record;
     println!(
         "treatment summary: plan `{}` delivered {}: {:.1} of {:.1} MU, {:.1} s total, {:.1} s beam on (duty {:.2}), min distance {:?} m",

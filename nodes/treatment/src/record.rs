@@ -93,4 +93,16 @@ pub struct Record {
     pub pauses_by_reason: std::collections::BTreeMap<String, u64>,
     /// Every correction of the patient's setup (an image over the limits, the couch moved).
     pub corrections: Vec<crate::setup::Correction>,
+    /// Lockstep: times a state stopped waiting for the tracker's status and for the monitor's
+    /// word (each costs one wait; 0 in a healthy run).
+    pub schedule_waits_given_up: ScheduleWaits,
+}
+
+/// Lockstep waits given up, by stream.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ScheduleWaits {
+    /// The tracker's status.
+    pub tracking: u64,
+    /// The proximity monitor's word.
+    pub proximity: u64,
 }

@@ -123,6 +123,7 @@ impl Sequencer {
             mu_per_min: p.mu_per_min,
             pauses_by_reason: Default::default(),
             corrections: Vec::new(),
+            schedule_waits_given_up: Default::default(),
         };
         let setup = Setup::new(Limits {
             shift_m: p.shift_limit_mm * 1e-3,
@@ -309,15 +310,16 @@ impl Sequencer {
             }
         }
 
-        // The request, again every `resend_ms` (a lost put is not a lost treatment).
-        if let Some(a) = &mut self.aim
-            && t - self.aim_sent_s >= self.p.resend_ms as f64 * 1e-3
-        {
+        // The request, with every state: a lost put is not a lost treatment, and a lockstep
+        // tracker takes a request up at the state after the one it answers, so it must hear
+        // with each state whether one is on its way (`next_ns`: with the next state).
+        if let Some(a) = &mut self.aim {
             if self.aim_sent_s == f64::NEG_INFINITY {
                 self.aim_first_s = t;
             }
             self.aim_sent_s = t;
             a.header = Header::new(t_ns, "world");
+            a.next_ns = Some(t_ns + 1);
             out.emit(SeqOut::Aim(a.clone()));
         }
         if t - self.couch_sent_s >= self.p.resend_ms as f64 * 1e-3
@@ -368,7 +370,7 @@ impl Sequencer {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use beamflow_kit::Harness;
     use beamflow_messages::AimMode;
@@ -415,6 +417,11 @@ mod tests {
 
     /// Two beams of 1 MU on node 1, then one on node 2; 1 MU is 60 states at 1 kHz.
     fn sequencer() -> Harness<Sequencer> {
+        Harness::new(bare())
+    }
+
+    /// The sequencer of [`sequencer`], without its harness.
+    pub(crate) fn bare() -> Sequencer {
         let m = model();
         let home = m.home_rad.clone().expect("home");
         let mut other = home.clone();
@@ -425,7 +432,18 @@ mod tests {
             &serde_json::json!({"model": "m", "plan": "p", "settle_ms": 5, "resume_ms": 8}),
         )
         .expect("params");
-        Harness::new(Sequencer::new(m, plan, None, p))
+        Sequencer::new(m, plan, None, p)
+    }
+
+    /// The arm at home at `ms`.
+    pub(crate) fn home_state(ms: u64) -> SeqIn {
+        let q = model().home_rad.clone().expect("home");
+        SeqIn::State(JointState {
+            header: Header::new(ms * 1_000_000, "world"),
+            velocity: vec![0.0; q.len()],
+            effort: vec![0.0; q.len()],
+            position: q,
+        })
     }
 
     fn state(h: &Harness<Sequencer>, ms: u64) -> SeqIn {

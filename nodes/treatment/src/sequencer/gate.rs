@@ -84,7 +84,9 @@ impl Step for Sequencer {
             }
             SeqIn::Proximity(p) => {
                 self.proximity_wired = true;
+                // The treatment's closest approach: until the plan is delivered.
                 if self.record.min_distance_m.is_none_or(|m| p.distance_m < m)
+                    && self.phase != Phase::Done
                     && !p.reason.starts_with("no state")
                 {
                     self.record.min_distance_m = Some(p.distance_m);

@@ -138,6 +138,7 @@ impl Sequencer {
             direction: node.direction,
             speed_fraction: self.p.speed_fraction,
             accel_rad_s2: self.p.accel_rad_s2,
+            next_ns: None,
         };
         self.aim = Some(aim);
         self.aim_sent_s = f64::NEG_INFINITY;
