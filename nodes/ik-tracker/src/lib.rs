@@ -21,10 +21,11 @@
 //!
 //! It publishes `TrackingStatus` every cycle and, on shutdown, prints and writes a JSON summary.
 
-use std::collections::VecDeque;
 use std::time::Duration;
 
-use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Scheduled, Step, parse_params};
+use beamflow_kit::{
+    KindSpec, Node, Outbox, ParamError, PortSpec, Scheduled, StateQueue, Step, parse_params,
+};
 use beamflow_messages::{
     Aim, JointSetpoint, JointState, Message, Proximity, Target, TrackingStatus,
 };
@@ -290,12 +291,12 @@ pub struct TrackerCore {
     last_state_ns: Option<u64>,
     observed: Scheduled<Target>,
     truth: Scheduled<Target>,
-    /// Lockstep: how long a state waits for an owed sample; `None`: never.
-    wait: Option<Duration>,
+    /// The treatment's requests (with every state, when it is wired).
+    aim: Scheduled<Aim>,
+    /// The proximity monitor's words (one answers each state, when it is wired).
+    proximity: Scheduled<Proximity>,
     /// States not yet answered, oldest first.
-    pending: VecDeque<JointState>,
-    /// Until when (kit-clock time) the oldest pending state waits.
-    until: Option<Duration>,
+    states: StateQueue<JointState>,
 }
 
 impl TrackerCore {
@@ -311,19 +312,40 @@ impl TrackerCore {
             } else {
                 Scheduled::unscheduled()
             },
-            wait,
-            pending: VecDeque::new(),
-            until: None,
+            aim: Scheduled::unscheduled(),
+            proximity: Scheduled::unscheduled(),
+            states: StateQueue::new(wait),
         }
     }
 
-    /// Times a state stopped waiting for the observed and the true target.
-    pub fn waits_given_up(&self) -> (u64, u64) {
-        (self.observed.given_up(), self.truth.given_up())
+    /// The treatment's requests are wired: each state waits for the one answering the state
+    /// before (the sequencer sends one with every state, and says so in `next_ns`).
+    pub fn expect_aim(mut self) -> Self {
+        self.aim = Scheduled::new();
+        self
+    }
+
+    /// The proximity monitor is wired: each state waits for its word on the state before.
+    pub fn expect_proximity(mut self) -> Self {
+        self.tracker.expect_proximity();
+        self.proximity = Scheduled::new();
+        self
+    }
+
+    /// Times a state stopped waiting, by stream: the observed target, the true target, the
+    /// treatment's request, the monitor's word.
+    pub fn waits_given_up(&self) -> [u64; 4] {
+        [
+            self.observed.given_up(),
+            self.truth.given_up(),
+            self.aim.given_up(),
+            self.proximity.given_up(),
+        ]
     }
 
     fn owed(&self) -> bool {
-        self.observed.owed(self.last_state_ns) || self.truth.owed(self.last_state_ns)
+        let p = self.last_state_ns;
+        self.observed.owed(p) || self.truth.owed(p) || self.aim.owed(p) || self.proximity.owed(p)
     }
 
     fn handle(&mut self, s: &JointState, out: &mut Outbox<TrackerOut>) {
@@ -336,6 +358,12 @@ impl TrackerCore {
             for t in self.truth.due(prev) {
                 self.tracker.truth(t);
             }
+            for a in self.aim.due(prev) {
+                self.tracker.aim(a);
+            }
+            for p in self.proximity.due(prev) {
+                self.tracker.proximity(&p);
+            }
             self.last_state_ns = Some(s.header.stamp_ns);
         }
         if let Some((sp, st)) = self.tracker.step(s) {
@@ -346,19 +374,12 @@ impl TrackerCore {
 
     /// Answers the pending states in order, up to one that must wait (its wait armed at `now`).
     fn drain(&mut self, now: Duration, out: &mut Outbox<TrackerOut>) {
-        while let Some(s) = self.pending.front() {
-            let repeat = self.last_state_ns == Some(s.header.stamp_ns);
-            if let Some(wait) = self.wait
-                && !repeat
-                && self.owed()
-            {
-                self.until.get_or_insert(now + wait);
-                return;
-            }
-            self.until = None;
-            if let Some(s) = self.pending.pop_front() {
-                self.handle(&s, out);
-            }
+        loop {
+            let owed = self.owed();
+            let Some(s) = self.states.pop(now, owed, self.last_state_ns) else {
+                break;
+            };
+            self.handle(&s, out);
         }
     }
 }
@@ -369,16 +390,8 @@ impl Step for TrackerCore {
 
     fn on_input(&mut self, now: Duration, input: TrackerIn, out: &mut Outbox<TrackerOut>) {
         match input {
-            TrackerIn::State(s) => {
-                // A re-offer of a state already waiting is the same question.
-                if self
-                    .pending
-                    .back()
-                    .is_none_or(|b| b.header.stamp_ns != s.header.stamp_ns)
-                {
-                    self.pending.push_back(s);
-                }
-            }
+            // A re-offer of a state already waiting is the same question.
+            TrackerIn::State(s) => self.states.push(s.header.stamp_ns, s),
             TrackerIn::Target(t) => {
                 let (at, next) = (t.available_ns, t.next_ns);
                 self.observed.push(t, at, next, self.last_state_ns);
@@ -387,14 +400,22 @@ impl Step for TrackerCore {
                 let (at, next) = (t.available_ns, t.next_ns);
                 self.truth.push(t, at, next, self.last_state_ns);
             }
-            TrackerIn::Aim(a) => self.tracker.aim(a),
-            TrackerIn::Proximity(p) => self.tracker.proximity(&p),
+            TrackerIn::Aim(a) => {
+                let (at, next) = (a.header.stamp_ns, a.next_ns);
+                self.aim.push(a, Some(at), next, self.last_state_ns);
+            }
+            // The monitor answers every state: its next word comes with the next state.
+            TrackerIn::Proximity(p) => {
+                let t = p.header.stamp_ns;
+                self.proximity
+                    .push(p, Some(t), Some(t + 1), self.last_state_ns);
+            }
         }
         self.drain(now, out);
     }
 
     fn next_timer(&self) -> Option<Duration> {
-        self.until
+        self.states.timer()
     }
 
     /// The wait ran out: the streams still owing are given up, and the states go on without.
@@ -408,7 +429,15 @@ impl Step for TrackerCore {
             tracing::warn!("no true target sample by its schedule: going on without");
             self.truth.give_up();
         }
-        self.until = None;
+        if self.aim.owed(prev) {
+            tracing::warn!("no request from the treatment for the last state: going on without");
+            self.aim.give_up();
+        }
+        if self.proximity.owed(prev) {
+            tracing::warn!("no proximity word for the last state: going on without");
+            self.proximity.give_up();
+        }
+        self.states.expire();
         self.drain(now, out);
     }
 }
@@ -423,11 +452,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let wait = p
         .lockstep
         .then(|| Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3));
-    let mut tracker = Tracker::new(model, p);
-    if node.env().inputs.contains_key("proximity") {
-        tracker.expect_proximity();
+    let tracker = Tracker::new(model, p);
+    let inputs = &node.env().inputs;
+    let mut core = TrackerCore::new(tracker, inputs.contains_key("truth"), wait);
+    if inputs.contains_key("aim") {
+        core = core.expect_aim();
     }
-    let core = TrackerCore::new(tracker, node.env().inputs.contains_key("truth"), wait);
+    if inputs.contains_key("proximity") {
+        core = core.expect_proximity();
+    }
     let mut driver = node.driver(core, move |o| match o {
         TrackerOut::Setpoint(mut m) => setpoint_out.publish_now(&mut m),
         TrackerOut::Status(mut m) => status_out.publish_now(&mut m),
@@ -439,8 +472,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     driver.input("state", TrackerIn::State).await?;
     let core = driver.run().await?;
     let mut summary = core.tracker.summary();
-    let (observed, truth) = core.waits_given_up();
-    summary["schedule_waits_given_up"] = serde_json::json!({"target": observed, "truth": truth});
+    let [observed, truth, aim, proximity] = core.waits_given_up();
+    summary["schedule_waits_given_up"] = serde_json::json!({
+        "target": observed, "truth": truth, "aim": aim, "proximity": proximity,
+    });
     println!("ik-tracker summary: {summary}");
     if let Some(path) = summary_path {
         node.write_summary(&path, &summary)?;
@@ -544,7 +579,7 @@ mod tests {
         assert!(h.advance(Duration::from_millis(99)).is_empty());
         let out = h.advance(Duration::from_millis(1));
         assert!(matches!(&out[0], TrackerOut::Setpoint(sp) if sp.header.stamp_ns == 4 * ms));
-        assert_eq!(h.core.waits_given_up(), (1, 0));
+        assert_eq!(h.core.waits_given_up(), [1, 0, 0, 0]);
         assert_eq!(h.input(state(5 * ms)).len(), 2);
         assert_eq!(h.input(state(6 * ms)).len(), 2);
     }

@@ -622,6 +622,7 @@ mod tests {
             direction: tool.rotation.column(2).into_owned().into(),
             speed_fraction: 0.5,
             accel_rad_s2: 1.0,
+            next_ns: None,
         });
         let (_, st) = tr.step(&state(&m, 0, &q0)).expect("step");
         assert_eq!((st.status, st.aim_seq), (TrackingCode::Moving, Some(1)));
