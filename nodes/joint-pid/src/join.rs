@@ -7,11 +7,16 @@
 //! state (kit-clock time: the tracker died or froze), the state is answered with the newest
 //! setpoint there is, which the PID treats as stale once it is `setpoint_timeout_s` old in
 //! simulated time. Out of lockstep every state is answered at once.
+//!
+//! The proximity monitor's word answering state k is applied at the state after k
+//! (`beamflow_kit::Scheduled`: the monitor answers every state), and in lockstep that state
+//! waits for it as for its setpoint, so whether the arm is held does not depend on which
+//! process ran first (at the start, the first word's arrival decided how many states were held).
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use beamflow_kit::{Outbox, Step};
+use beamflow_kit::{Outbox, Scheduled, Step};
 use beamflow_messages::{JointEffort, JointSetpoint, JointState, Proximity};
 
 use crate::pid::JointPid;
@@ -47,6 +52,10 @@ pub struct PidJoin {
     proximity: Option<(u64, bool)>,
     proximity_wired: bool,
     proximity_stale_ns: u64,
+    /// The monitor's words, each applied at the state after the one it answers.
+    words: Scheduled<Proximity>,
+    /// The stamp of the last state answered.
+    answered_ns: Option<u64>,
 }
 
 impl PidJoin {
@@ -65,7 +74,14 @@ impl PidJoin {
             proximity: None,
             proximity_wired: false,
             proximity_stale_ns: 50_000_000,
+            words: Scheduled::unscheduled(),
+            answered_ns: None,
         }
+    }
+
+    /// Times a state stopped waiting for the monitor's word.
+    pub fn proximity_waits_given_up(&self) -> u64 {
+        self.words.given_up()
     }
 
     /// The proximity port is wired: its interlock, or its silence for `stale_s` of
@@ -73,6 +89,7 @@ impl PidJoin {
     pub fn expect_proximity(&mut self, stale_s: f64) {
         self.proximity_wired = true;
         self.proximity_stale_ns = (stale_s * 1e9) as u64;
+        self.words = Scheduled::new();
     }
 
     fn interlocked(&self, t: u64) -> bool {
@@ -96,7 +113,7 @@ impl PidJoin {
         self.last_state_stamp = Some(t);
         // Lockstep: the setpoint answering the previous tick must be in before this one is
         // answered (once the tracker runs at all).
-        if self.lockstep && self.waits_for_setpoint(t) {
+        if self.lockstep && self.waits(t) {
             self.pending = Some((state, now));
         } else {
             self.pending = None;
@@ -113,12 +130,24 @@ impl PidJoin {
             return;
         }
         self.latest = Some(setpoint);
+        self.answer_pending(out);
+    }
+
+    /// The pending state, if it waits no more.
+    fn answer_pending(&mut self, out: &mut Outbox<JointEffort>) {
         if let Some((state, _)) = &self.pending
-            && !self.waits_for_setpoint(state.header.stamp_ns)
+            && !self.waits(state.header.stamp_ns)
             && let Some((state, _)) = self.pending.take()
         {
             self.answer(&state, out);
         }
+    }
+
+    /// Whether state `t` must wait: for the setpoint of the tick before, or for the monitor's
+    /// word on the state answered before it.
+    fn waits(&self, t: u64) -> bool {
+        self.waits_for_setpoint(t)
+            || (self.answered_ns != Some(t) && self.words.owed(self.answered_ns))
     }
 
     fn waits_for_setpoint(&self, t: u64) -> bool {
@@ -128,6 +157,15 @@ impl PidJoin {
     }
 
     fn answer(&mut self, state: &JointState, out: &mut Outbox<JointEffort>) {
+        let t = state.header.stamp_ns;
+        if self.answered_ns.is_none_or(|a| t > a) {
+            for p in self.words.due(self.answered_ns) {
+                if self.proximity.is_none_or(|(s, _)| p.header.stamp_ns >= s) {
+                    self.proximity = Some((p.header.stamp_ns, p.interlock));
+                }
+            }
+            self.answered_ns = Some(t);
+        }
         let interlocked = self.interlocked(state.header.stamp_ns);
         self.pid.set_interlock(interlocked);
         if let Some((effort, _)) = self.pid.step(state, self.latest.as_ref()) {
@@ -144,11 +182,12 @@ impl Step for PidJoin {
         match input {
             PidIn::State(s) => self.on_state(now, s, out),
             PidIn::Setpoint(s) => self.on_setpoint(s, out),
+            // The monitor answers every state: its next word comes with the next state.
             PidIn::Proximity(p) => {
                 self.proximity_wired = true;
-                if self.proximity.is_none_or(|(t, _)| p.header.stamp_ns >= t) {
-                    self.proximity = Some((p.header.stamp_ns, p.interlock));
-                }
+                let t = p.header.stamp_ns;
+                self.words.push(p, Some(t), Some(t + 1), self.answered_ns);
+                self.answer_pending(out);
             }
         }
     }
@@ -165,6 +204,10 @@ impl Step for PidJoin {
             .is_some_and(|(_, at)| now >= *at + self.wait)
             && let Some((state, _)) = self.pending.take()
         {
+            if self.words.owed(self.answered_ns) {
+                tracing::warn!("no proximity word for the last state: going on without");
+                self.words.give_up();
+            }
             self.waits_timed_out += 1;
             self.answer(&state, out);
         }
@@ -298,7 +341,11 @@ mod tests {
             })
         };
         let torque0 = |out: Vec<JointEffort>| out[0].effort[0];
-        // Clear: a setpoint 0.01 rad ahead on joint 0 pulls the arm toward it.
+        // Before the monitor's first word (it answers state 0): held.
+        h.input(state(0));
+        assert_eq!(h.core.pid.interlock_ticks, 1);
+        // Clear (the word on state 0, applied at state 1): a setpoint 0.01 rad ahead on
+        // joint 0 pulls the arm toward it.
         h.input(clear(0, false));
         h.input(setpoint(0, 0.01));
         let free = torque0(h.input(state(1)));
@@ -307,13 +354,13 @@ mod tests {
         h.input(setpoint(1, 0.01));
         let held = torque0(h.input(state(2)));
         assert!(free > held + 1.0, "pulled {free} N·m, held {held} N·m");
-        assert_eq!(h.core.pid.interlock_ticks, 1);
+        assert_eq!(h.core.pid.interlock_ticks, 2);
         // Released: following again; then the monitor falls silent for 60 ms: held again.
         h.input(clear(2, false));
         h.input(setpoint(2, 0.01));
         assert!((torque0(h.input(state(3))) - free).abs() < 0.5 * free.abs());
         h.input(setpoint(62, 0.01));
         h.input(state(63));
-        assert_eq!(h.core.pid.interlock_ticks, 2, "silent monitor: held");
+        assert_eq!(h.core.pid.interlock_ticks, 3, "silent monitor: held");
     }
 }

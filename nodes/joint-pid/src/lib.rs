@@ -202,6 +202,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             "damping_scaled_ticks": join.pid.damping_scaled_ticks,
             "min_damping_scale": join.pid.min_damping_scale,
             "setpoint_waits_timed_out": join.waits_timed_out,
+            "proximity_waits_given_up": join.proximity_waits_given_up(),
             "interlock_ticks": join.pid.interlock_ticks,
         })
     );
