@@ -213,8 +213,15 @@ impl CouchModel {
     }
 
     /// The couch's rigid motion from `from` to `to` (joints): the motion of everything it
-    /// carries, `top(to) · top(from)⁻¹`.
+    /// carries, `top(to) · top(from)⁻¹`; exactly the identity when the joints are equal (the
+    /// product rounds to within 1e-16 of it, and a patient who has not moved must not move).
     pub fn motion(&self, from: &CouchQ, to: &CouchQ) -> TopPose {
+        if from == to {
+            return TopPose {
+                rotation: Matrix3::identity(),
+                translation: P3::zeros(),
+            };
+        }
         self.forward(to).compose(&self.forward(from).inverse())
     }
 

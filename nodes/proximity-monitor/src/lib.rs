@@ -240,7 +240,7 @@ impl Monitor {
         self.couch_unknown = false;
         self.summary.couch_states += 1;
         let m = CouchModel::default();
-        let delta = m.forward(&q).compose(&m.forward(&HOME).inverse());
+        let delta = m.motion(&HOME, &q);
         self.scene.move_couch(&delta);
     }
 }
