@@ -172,6 +172,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     }
     let _done_sub = {
         let (s, e) = (stop.clone(), ending.clone());
+        let rt = tokio::runtime::Handle::current();
         let prefix = format!("{}/@beamflow/", df.namespace);
         session
             .declare_subscriber(format!("{}/@beamflow/*/done", df.namespace))
@@ -189,7 +190,13 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
                 if let Ok(mut e) = e.lock()
                     && let Some(reason) = e.done(id, &from, &text)
                 {
-                    s.trigger(reason);
+                    // As at `--for`: what the done node sent before it said so (the last beam
+                    // states, the map) reaches its readers before the stop.
+                    let s = s.clone();
+                    rt.spawn(async move {
+                        tokio::time::sleep(DRAIN).await;
+                        s.trigger(reason);
+                    });
                 }
             })
             .await
