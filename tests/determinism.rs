@@ -4,7 +4,9 @@
 //!   processes, twice in one process (`--one-process`), and the one against the other: a
 //!   byte-identical trajectory and map;
 //! - the tracking loop, twice as processes, twice in one process, and the one against the
-//!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`).
+//!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`);
+//! - a treatment, twice as processes and once in one process: the same dose grid, record and
+//!   dose scores.
 //!
 //! Not deterministic yet, so not tested here (ARCHITECTURE.md, "Determinism"):
 //! - the house mapping, in any mode: the explorer drives on the mapper's latest map and pose,
@@ -162,7 +164,85 @@ fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
     .expect("json");
     assert_eq!(
         s["schedule_waits_given_up"],
-        serde_json::json!({"target": 0, "truth": 0}),
+        serde_json::json!({"target": 0, "truth": 0, "aim": 0, "proximity": 0}),
         "{s}"
     );
+}
+
+/// A treatment (issue 14): a 4-beam plan from `beamflow plan` delivered twice as processes and
+/// once in one process, each as in `dataflows/treatment.yaml` (the tracker, the PID and the
+/// sequencer take the monitor's words, the requests and the statuses at states their stamps
+/// fix). The dose grid is the same byte for byte, and so are the treatment record and the
+/// dose scores; the summaries that count states do not enter: how many states the plant steps
+/// between the plan's end and the stop is the wall clock's.
+#[test]
+fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
+    let plans = Scratch::new();
+    let (plan, nodes) = (plans.path("plan.yaml"), plans.path("nodes.yaml"));
+    let out = beamflow_cmd(&[
+        "plan",
+        "--dose-gy",
+        "3",
+        "--beams",
+        "4",
+        "--plan-out",
+        plan.to_str().expect("utf-8"),
+        "--out",
+        nodes.to_str().expect("utf-8"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let root = env!("CARGO_MANIFEST_DIR");
+    let run_plan = |args: &[&str]| {
+        let s = Scratch::new();
+        let text = shipped_dataflow_in(&s, "treatment.yaml").replace(
+            &format!("{root}/plans/cyberknife-example.yaml"),
+            plan.to_str().expect("utf-8"),
+        );
+        let file = s.write("treatment.yaml", &text);
+        let mut all = vec!["--timeout", "600s"];
+        all.extend_from_slice(args);
+        let mut run = Running::start(&file, &all);
+        assert_eq!(
+            run.wait(Duration::from_secs(600)),
+            Some(0),
+            "{}",
+            run.stderr()
+        );
+        s
+    };
+    let runs = [run_plan(&[]), run_plan(&[]), run_plan(&["--one-process"])];
+    let read = |s: &Scratch, f: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(s.path(f)).expect(f)).expect("json")
+    };
+    let record = read(&runs[0], "record.json");
+    assert_eq!(record["delivered"], true, "{record}");
+    for (what, other) in [
+        ("treatment as processes, twice", &runs[1]),
+        ("treatment as processes and in one process", &runs[2]),
+    ] {
+        the_same(what, &runs[0], other, &["dose.nrrd", "record.json"]);
+        assert_eq!(
+            read(&runs[0], "dose-summary.json")["delivered"],
+            read(other, "dose-summary.json")["delivered"],
+            "{what}: the dose scores differ"
+        );
+    }
+    // No state waited out its schedule: the sameness is the lockstep's, not luck.
+    for s in &runs {
+        let (r, t) = (read(s, "record.json"), read(s, "tracking-summary.json"));
+        assert_eq!(
+            r["schedule_waits_given_up"],
+            serde_json::json!({"tracking": 0, "proximity": 0}),
+            "{r}"
+        );
+        assert_eq!(
+            t["schedule_waits_given_up"],
+            serde_json::json!({"target": 0, "truth": 0, "aim": 0, "proximity": 0}),
+            "{t}"
+        );
+    }
 }
