@@ -9,7 +9,8 @@
 //!   (sampled every 0.01 rad of the joint that moves most) and records it; a move closer than
 //!   `transit_clearance_m` is not made and its node's beams are skipped. Two beams on one
 //!   node follow each other without a move.
-//! - **Gate.** The beam is on only while, on the newest arm state: the tracker has arrived (its
+//! - **Gate.** The beam is on only while, at each arm state (with the tracker's status and the
+//!   monitor's word answering the state before: [`SequencerCore`]): the tracker has arrived (its
 //!   status names this request and is neither `moving` nor `holding`), its status is fresh
 //!   (within `status_stale_ms` of simulation time) and `tracking` (not stale, decelerating,
 //!   halted or at a joint bound), its error to the predicted target is under `gate_mm`, and —
