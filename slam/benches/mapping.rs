@@ -33,8 +33,8 @@ fn lds_scan(world: &World, pose: &Pose2) -> ScanIn {
 
 fn aces() -> Vec<(ScanIn, Pose2)> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let (records, _) = read_log(&root.join("data/carmen/aces-corrected.log.gz")).expect("aces");
-    records
+    let log = read_log(&root.join("data/carmen/aces-corrected.log.gz")).expect("aces");
+    log.scans
         .iter()
         .map(|r| {
             let s = beamflow_slam::carmen::scan_of(r, 0, 50.0);

@@ -1,69 +1,282 @@
-//! CARMEN logs (Montemerlo, Roy & Thrun, CARMEN, `carmen/src/logger`; the Radish data sets use
-//! the format): `FLASER n r1 … rn x y theta odom_x odom_y odom_theta timestamp host
-//! logger_timestamp`. Beams are evenly spread over 180° from the robot's right to its left, so
-//! `angle_min = -π/2` and `angle_increment = π / n` (as GMapping's CARMEN reader and the SLAM
-//! benchmark of Kümmerle et al., "On measuring the accuracy of SLAM algorithms", 2009, read
-//! them). `x y theta` is the laser pose (in a corrected log such as ACES, the corrected pose).
-//! Other lines (ODOM, PARAM, ...) are skipped.
+//! CARMEN logs (Montemerlo, Roy & Thrun, CARMEN, `carmen/src/logger/writelog.c`, whose header
+//! lists the formats; the Radish data sets use them). Three line types are read:
+//!
+//! - `FLASER n r1 … rn x y theta odom_x odom_y odom_theta ipc_timestamp ipc_hostname
+//!   logger_timestamp`: beams evenly spread over 180° from the robot's right to its left, so
+//!   `angle_min = -π/2` and `angle_increment = π / n` (as GMapping's CARMEN reader and the SLAM
+//!   benchmark of Kümmerle et al., "On measuring the accuracy of SLAM algorithms", 2009, read
+//!   them); `x y theta` is the laser pose (in a corrected log such as ACES, the corrected pose).
+//! - `ROBOTLASER1 laser_type start_angle field_of_view angular_resolution maximum_range
+//!   accuracy remission_mode num_readings [range_readings] num_remissions [remission values]
+//!   laser_pose_x laser_pose_y laser_pose_theta robot_pose_x robot_pose_y robot_pose_theta
+//!   laser_tv laser_rv forward_safety_dist side_safty_dist turn_axis ipc_timestamp
+//!   ipc_hostname logger_timestamp`: the angles as given.
+//! - `ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp`.
+//!
+//! Other lines (PARAM, SYNC, NEFF, comments, ...) are counted and skipped. Each line carries two
+//! stamps: the IPC one (when the message was sent) and the logger's (when it was written). Some
+//! logs write them with six significant digits, so that many scans share one; [`read_log`]
+//! takes, per log, the clock with more distinct scan stamps, and then never gives two scans one
+//! stamp: a run of scans stamped alike (or behind the scan before) is spread evenly up to the
+//! next later stamp. Every oddity is one warning, with its first line number and a count.
 
 use std::io::{BufRead, Read};
 use std::path::Path;
 
 use beamflow_messages::{Header, LaserScan};
+use serde::Serialize;
 
-/// One FLASER record.
+/// One laser record: a FLASER or a ROBOTLASER1 line.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Flaser {
+pub struct LaserRecord {
     /// Ranges, m.
     pub ranges: Vec<f32>,
+    /// Angle of the first beam, rad (REP-103: counter-clockwise from the laser's x).
+    pub angle_min: f64,
+    /// Angle between beams, rad.
+    pub angle_increment: f64,
+    /// The laser's maximum range, m, where the line says it (ROBOTLASER1).
+    pub range_max: Option<f64>,
     /// Laser pose x, y, θ.
     pub pose: [f64; 3],
-    /// Odometry x, y, θ.
+    /// The robot's odometry x, y, θ (FLASER's `odom_*`, ROBOTLASER1's `robot_pose_*`).
     pub odom: [f64; 3],
-    /// Timestamp, s.
+    /// The stamp to publish, s: set by [`read_log`] (the IPC stamp after [`parse_line`]).
     pub t: f64,
+    /// The IPC stamp, s.
+    pub t_ipc: f64,
+    /// The logger's stamp, s, if the line has one.
+    pub t_logger: Option<f64>,
+    /// Line number in the log, from 1 (0 from [`parse_line`]).
+    pub line: usize,
 }
 
-/// Parses one FLASER line (`None` for other lines; `Err` for a broken FLASER line).
-pub fn parse_flaser(line: &str) -> Option<Result<Flaser, String>> {
-    let mut it = line.split_whitespace();
-    if it.next() != Some("FLASER") {
-        return None;
-    }
-    let f: Vec<&str> = it.collect();
-    let parse = |s: &str| {
-        s.parse::<f64>()
-            .map_err(|_| format!("{s:?} is not a number"))
+/// One ODOM record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdomRecord {
+    /// x, y, θ.
+    pub pose: [f64; 3],
+    /// Translational and rotational velocity, m/s and rad/s.
+    pub velocity: [f64; 2],
+    /// The stamp used, s (set by [`read_log`], as for the scans).
+    pub t: f64,
+    /// The IPC stamp, s.
+    pub t_ipc: f64,
+    /// The logger's stamp, s.
+    pub t_logger: Option<f64>,
+}
+
+/// A line of a type this reader reads.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    /// FLASER or ROBOTLASER1.
+    Laser(LaserRecord),
+    /// ODOM.
+    Odom(OdomRecord),
+}
+
+/// What reading a log found (in the replay's summary).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LogReport {
+    /// Lines read.
+    pub lines: usize,
+    /// FLASER lines.
+    pub flaser: usize,
+    /// ROBOTLASER1 lines.
+    pub robotlaser1: usize,
+    /// ODOM lines.
+    pub odom: usize,
+    /// Lines of other types, skipped.
+    pub other: usize,
+    /// Broken lines of a type read (too few fields, not a number), skipped.
+    pub broken: usize,
+    /// The clock the stamps come from: `ipc` or `logger`.
+    pub clock: String,
+    /// Scans stamped like the scan before them, spread up to the next later stamp.
+    pub stamps_spread: usize,
+    /// Scans stamped before the scan before them (replayed after it).
+    pub stamps_backwards: usize,
+    /// The warnings given, one per kind of oddity.
+    pub warnings: Vec<String>,
+}
+
+/// A log: its scans (stamps strictly increasing), its ODOM records and the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Log {
+    /// The laser records, in the log's order.
+    pub scans: Vec<LaserRecord>,
+    /// The ODOM records, in the log's order (stamps non-decreasing).
+    pub odoms: Vec<OdomRecord>,
+    /// What reading it found.
+    pub report: LogReport,
+}
+
+fn number(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .map_err(|_| format!("{s:?} is not a number"))
+}
+
+fn count(s: Option<&&str>, what: &str) -> Result<usize, String> {
+    s.ok_or(format!("no {what}"))?
+        .parse::<usize>()
+        .map_err(|_| format!("bad {what}"))
+}
+
+/// The stamps after the data: `ipc_timestamp [host logger_timestamp]`.
+fn stamps(rest: &[&str]) -> Result<(f64, Option<f64>), String> {
+    let ipc = number(rest.first().ok_or("no timestamp")?)?;
+    let logger = match rest.get(2) {
+        Some(s) => Some(number(s)?),
+        None => None,
     };
-    Some((|| {
-        let n = f
-            .first()
-            .ok_or("no beam count")?
-            .parse::<usize>()
-            .map_err(|_| "bad beam count")?;
-        if f.len() < 1 + n + 7 {
-            return Err(format!(
-                "{} fields for {n} beams, need {}",
-                f.len(),
-                1 + n + 7
-            ));
-        }
-        let ranges = f[1..=n]
-            .iter()
-            .map(|s| parse(s).map(|v| v as f32))
-            .collect::<Result<Vec<_>, _>>()?;
-        let v = |i: usize| parse(f[1 + n + i]);
-        Ok(Flaser {
-            ranges,
-            pose: [v(0)?, v(1)?, v(2)?],
-            odom: [v(3)?, v(4)?, v(5)?],
-            t: v(6)?,
-        })
-    })())
+    Ok((ipc, logger))
 }
 
-/// Reads every FLASER record of a log (gzip recognised by its magic bytes).
-pub fn read_log(path: &Path) -> anyhow::Result<(Vec<Flaser>, usize)> {
+fn need(f: &[&str], n: usize, what: &str) -> Result<(), String> {
+    if f.len() < n {
+        return Err(format!("{} fields for {what}, need {n}", f.len()));
+    }
+    Ok(())
+}
+
+fn flaser(f: &[&str]) -> Result<Record, String> {
+    let n = count(f.first(), "beam count")?;
+    need(f, 1 + n + 7, &format!("{n} beams"))?;
+    let ranges = f[1..=n]
+        .iter()
+        .map(|s| number(s).map(|v| v as f32))
+        .collect::<Result<Vec<_>, _>>()?;
+    let v = |i: usize| number(f[1 + n + i]);
+    let (t_ipc, t_logger) = stamps(&f[1 + n + 6..])?;
+    Ok(Record::Laser(LaserRecord {
+        angle_min: -std::f64::consts::FRAC_PI_2,
+        angle_increment: std::f64::consts::PI / n.max(1) as f64,
+        range_max: None,
+        ranges,
+        pose: [v(0)?, v(1)?, v(2)?],
+        odom: [v(3)?, v(4)?, v(5)?],
+        t: t_ipc,
+        t_ipc,
+        t_logger,
+        line: 0,
+    }))
+}
+
+fn robotlaser1(f: &[&str]) -> Result<Record, String> {
+    need(f, 8, "the header")?;
+    let head = f[1..5]
+        .iter()
+        .map(|s| number(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (start, fov, res, max_range) = (head[0], head[1], head[2], head[3]);
+    let n = count(f.get(7), "reading count")?;
+    need(f, 8 + n + 1, &format!("{n} readings"))?;
+    let ranges = f[8..8 + n]
+        .iter()
+        .map(|s| number(s).map(|v| v as f32))
+        .collect::<Result<Vec<_>, _>>()?;
+    let m = count(f.get(8 + n), "remission count")?;
+    let at = 8 + n + 1 + m;
+    need(
+        f,
+        at + 6 + 5 + 1,
+        &format!("{n} readings and {m} remissions"),
+    )?;
+    let v = |i: usize| number(f[at + i]);
+    let (t_ipc, t_logger) = stamps(&f[at + 11..])?;
+    let increment = if res > 0.0 {
+        res
+    } else {
+        fov / (n.max(2) - 1) as f64
+    };
+    Ok(Record::Laser(LaserRecord {
+        angle_min: start,
+        angle_increment: increment,
+        range_max: (max_range > 0.0).then_some(max_range),
+        ranges,
+        pose: [v(0)?, v(1)?, v(2)?],
+        odom: [v(3)?, v(4)?, v(5)?],
+        t: t_ipc,
+        t_ipc,
+        t_logger,
+        line: 0,
+    }))
+}
+
+fn odom(f: &[&str]) -> Result<Record, String> {
+    need(f, 7, "ODOM")?;
+    let v = |i: usize| number(f[i]);
+    let (t_ipc, t_logger) = stamps(&f[6..])?;
+    Ok(Record::Odom(OdomRecord {
+        pose: [v(0)?, v(1)?, v(2)?],
+        velocity: [v(3)?, v(4)?],
+        t: t_ipc,
+        t_ipc,
+        t_logger,
+    }))
+}
+
+/// Parses one line: `None` for a type this reader skips, `Err` for a broken line of a type it
+/// reads.
+pub fn parse_line(line: &str) -> Option<Result<Record, String>> {
+    let mut it = line.split_whitespace();
+    let kind = it.next()?;
+    let f: Vec<&str> = it.collect();
+    match kind {
+        "FLASER" => Some(flaser(&f)),
+        "ROBOTLASER1" => Some(robotlaser1(&f)),
+        "ODOM" => Some(odom(&f)),
+        _ => None,
+    }
+}
+
+/// Stamps strictly increasing from `raw` (in order): each behind the running maximum is moved
+/// up to it (counted in the second value), then each run of equal stamps is spread evenly up
+/// to the next later one (the last run by the median step, or 0.1 s); the third value counts
+/// the stamps the spreading moved.
+fn increasing(raw: &[f64]) -> (Vec<f64>, usize, usize) {
+    let mut m = Vec::with_capacity(raw.len());
+    let mut backwards = 0;
+    for &t in raw {
+        match m.last().copied() {
+            Some(p) if t < p => {
+                backwards += 1;
+                m.push(p);
+            }
+            _ => m.push(t),
+        }
+    }
+    let mut steps: Vec<f64> = m
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0.0)
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    let step = steps.get(steps.len() / 2).copied().unwrap_or(0.1);
+    let mut out = m.clone();
+    let mut spread = 0;
+    let mut i = 0;
+    while i < m.len() {
+        let mut j = i + 1;
+        while j < m.len() && m[j] == m[i] {
+            j += 1;
+        }
+        let k = j - i;
+        if k > 1 {
+            let next = m.get(j).copied().unwrap_or(m[i] + k as f64 * step);
+            for r in 1..k {
+                out[i + r] = m[i] + r as f64 * (next - m[i]) / k as f64;
+            }
+            spread += k - 1;
+        }
+        i = j;
+    }
+    (out, backwards, spread)
+}
+
+/// Reads a log (gzip recognised by its magic bytes): its laser and ODOM records, stamps from
+/// the better clock, scan stamps strictly increasing; each kind of oddity warned about once.
+pub fn read_log(path: &Path) -> anyhow::Result<Log> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
@@ -75,38 +288,135 @@ pub fn read_log(path: &Path) -> anyhow::Result<(Vec<Flaser>, usize)> {
     } else {
         Box::new(std::io::Cursor::new(bytes))
     };
-    let mut out = Vec::new();
-    let mut bad = 0;
-    for (i, line) in text.lines().enumerate() {
-        let line = line.map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), i + 1))?;
-        match parse_flaser(&line) {
-            Some(Ok(r)) => out.push(r),
-            Some(Err(e)) => {
-                bad += 1;
-                tracing::warn!(
-                    "{}: line {}: broken FLASER line skipped: {e}",
-                    path.display(),
-                    i + 1
-                );
+    let name = path.display().to_string();
+    let mut report = LogReport::default();
+    let (mut scans, mut odoms) = (Vec::new(), Vec::new());
+    let mut first_broken = None;
+    for (i, line) in text.split(b'\n').enumerate() {
+        let line = line.map_err(|e| anyhow::anyhow!("{name}: line {}: {e}", i + 1))?;
+        let line = String::from_utf8_lossy(&line);
+        report.lines += 1;
+        match parse_line(&line) {
+            Some(Ok(Record::Laser(mut r))) => {
+                if line.trim_start().starts_with("FLASER") {
+                    report.flaser += 1;
+                } else {
+                    report.robotlaser1 += 1;
+                }
+                r.line = i + 1;
+                scans.push(r);
             }
-            None => {}
+            Some(Ok(Record::Odom(o))) => {
+                report.odom += 1;
+                odoms.push(o);
+            }
+            Some(Err(e)) => {
+                report.broken += 1;
+                first_broken.get_or_insert(format!("line {}: {e}", i + 1));
+            }
+            None => report.other += 1,
         }
     }
-    anyhow::ensure!(!out.is_empty(), "{}: no FLASER line", path.display());
-    Ok((out, bad))
+    anyhow::ensure!(!scans.is_empty(), "{name}: no FLASER or ROBOTLASER1 line");
+    let mut warnings = Vec::new();
+    let mut warn = |w: String| {
+        tracing::warn!("{w}");
+        warnings.push(w);
+    };
+    if let Some(first) = first_broken {
+        warn(format!(
+            "{name}: {} broken line(s) skipped (the first, {first})",
+            report.broken
+        ));
+    }
+    // The clock: the logger's where it tells more scans apart than the IPC one.
+    let distinct = |v: Vec<f64>| {
+        let mut v = v;
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        v.len()
+    };
+    let logger: Option<Vec<f64>> = scans.iter().map(|s| s.t_logger).collect();
+    let ipc_n = distinct(scans.iter().map(|s| s.t_ipc).collect());
+    let use_logger = logger.is_some_and(|l| distinct(l) > ipc_n);
+    let clock = if use_logger { "logger" } else { "ipc" };
+    let pick = |ipc: f64, logger: Option<f64>| match (use_logger, logger) {
+        (true, Some(l)) => l,
+        _ => ipc,
+    };
+    let raw: Vec<f64> = scans.iter().map(|s| pick(s.t_ipc, s.t_logger)).collect();
+    let (t, backwards, spread) = increasing(&raw);
+    let first_line = |moved: &dyn Fn(usize) -> bool| {
+        (0..scans.len())
+            .find(|&k| moved(k))
+            .map_or(0, |k| scans[k].line)
+    };
+    if backwards > 0 {
+        let l =
+            first_line(&|k| k > 0 && raw[k] < raw[..k].iter().copied().fold(f64::MIN, f64::max));
+        warn(format!(
+            "{name}: {backwards} scan(s) stamped before the scan before them (the first at line \
+             {l}): replayed after it"
+        ));
+    }
+    if spread > 0 {
+        let l = first_line(&|k| k > 0 && t[k] != raw[k] && raw[k] >= raw[k - 1]);
+        warn(format!(
+            "{name}: {spread} scan(s) stamped like the scan before them (the first at line {l}): \
+             spread evenly up to the next stamp, so no two scans share one"
+        ));
+    }
+    report.clock = clock.into();
+    report.stamps_backwards = backwards;
+    report.stamps_spread = spread;
+    report.warnings = warnings;
+    for (s, t) in scans.iter_mut().zip(t) {
+        s.t = t;
+    }
+    let mut last = f64::MIN;
+    for o in &mut odoms {
+        o.t = pick(o.t_ipc, o.t_logger).max(last);
+        last = o.t;
+    }
+    Ok(Log {
+        scans,
+        odoms,
+        report,
+    })
 }
 
-/// The LaserScan of a record.
-pub fn scan_of(r: &Flaser, stamp_ns: u64, range_max: f64) -> LaserScan {
-    let n = r.ranges.len().max(1) as f64;
+/// The odometry at `t` from ODOM records (stamps non-decreasing): interpolated between the
+/// two around it (θ along the shorter way), the nearest one outside them; `None` without any.
+pub fn odom_at(odoms: &[OdomRecord], t: f64) -> Option<[f64; 3]> {
+    let i = odoms.partition_point(|o| o.t <= t);
+    match (i.checked_sub(1).map(|k| &odoms[k]), odoms.get(i)) {
+        (Some(a), Some(b)) if b.t > a.t => {
+            let w = (t - a.t) / (b.t - a.t);
+            let dth = (b.pose[2] - a.pose[2] + std::f64::consts::PI)
+                .rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            Some([
+                a.pose[0] + w * (b.pose[0] - a.pose[0]),
+                a.pose[1] + w * (b.pose[1] - a.pose[1]),
+                a.pose[2] + w * dth,
+            ])
+        }
+        (Some(a), _) => Some(a.pose),
+        (None, Some(b)) => Some(b.pose),
+        (None, None) => None,
+    }
+}
+
+/// The LaserScan of a record; `range_max` where the line does not say its own.
+pub fn scan_of(r: &LaserRecord, stamp_ns: u64, range_max: f64) -> LaserScan {
     LaserScan {
         header: Header::new(stamp_ns, "laser"),
-        angle_min: -std::f64::consts::FRAC_PI_2,
-        angle_increment: std::f64::consts::PI / n,
+        angle_min: r.angle_min,
+        angle_increment: r.angle_increment,
         time_increment: 0.0,
         scan_time: 0.0,
         range_min: 0.0,
-        range_max,
+        range_max: r.range_max.unwrap_or(range_max),
         ranges: r.ranges.clone(),
         intensities: Vec::new(),
     }
@@ -116,15 +426,20 @@ pub fn scan_of(r: &Flaser, stamp_ns: u64, range_max: f64) -> LaserScan {
 mod tests {
     use super::*;
 
+    fn laser(line: &str) -> LaserRecord {
+        match parse_line(line) {
+            Some(Ok(Record::Laser(r))) => r,
+            other => panic!("not a laser record: {other:?}"),
+        }
+    }
+
     #[test]
-    fn a_flaser_line_gives_its_ranges_poses_and_time() {
-        let r = parse_flaser("FLASER 3 1.5 2.0 50.0 1 2 0.5 10 20 0.25 1234.5 host 1234.6")
-            .expect("a FLASER line")
-            .expect("parses");
+    fn a_flaser_line_gives_its_ranges_poses_and_both_stamps() {
+        let r = laser("FLASER 3 1.5 2.0 50.0 1 2 0.5 10 20 0.25 1234.5 host 1234.6");
         assert_eq!(r.ranges, vec![1.5, 2.0, 50.0]);
         assert_eq!(r.pose, [1.0, 2.0, 0.5]);
         assert_eq!(r.odom, [10.0, 20.0, 0.25]);
-        assert_eq!(r.t, 1234.5);
+        assert_eq!((r.t_ipc, r.t_logger), (1234.5, Some(1234.6)));
         // Three beams over 180° from the right: -90°, -30°, +30° (the last ends at +90°).
         let scan = scan_of(&r, 7, 50.0);
         assert_eq!(scan.angle_min, -std::f64::consts::FRAC_PI_2);
@@ -134,26 +449,120 @@ mod tests {
     }
 
     #[test]
+    fn a_robotlaser1_line_gives_its_angles_range_and_the_robots_odometry() {
+        // 4 readings from -1.5 rad by 1 rad, 2 remissions, max 30 m.
+        let r = laser(
+            "ROBOTLASER1 0 -1.5 3.0 1.0 30.0 0.01 0 4 1.0 2.0 3.0 4.0 2 7 8 \
+             1.1 2.2 0.3 1.0 2.0 0.3 0.5 0.1 0.2 0.3 0.4 99.25 host 99.5",
+        );
+        assert_eq!(r.ranges, vec![1.0, 2.0, 3.0, 4.0]);
+        assert_eq!((r.angle_min, r.angle_increment), (-1.5, 1.0));
+        assert_eq!(r.range_max, Some(30.0));
+        assert_eq!(r.pose, [1.1, 2.2, 0.3]);
+        assert_eq!(r.odom, [1.0, 2.0, 0.3]);
+        assert_eq!((r.t_ipc, r.t_logger), (99.25, Some(99.5)));
+        assert_eq!(scan_of(&r, 0, 50.0).range_max, 30.0);
+    }
+
+    #[test]
+    fn an_odom_line_gives_its_pose_and_velocities() {
+        let Some(Ok(Record::Odom(o))) =
+            parse_line("ODOM 0.5 -0.25 0.1 0.3 0.02 0 19.35 pippo 19.4")
+        else {
+            panic!("an ODOM record");
+        };
+        assert_eq!(o.pose, [0.5, -0.25, 0.1]);
+        assert_eq!(o.velocity, [0.3, 0.02]);
+        assert_eq!((o.t_ipc, o.t_logger), (19.35, Some(19.4)));
+        // Interpolated between two, θ the short way round through ±π.
+        let a = OdomRecord {
+            pose: [0.0, 0.0, 3.1],
+            t: 1.0,
+            ..o
+        };
+        let b = OdomRecord {
+            pose: [1.0, 2.0, -3.1],
+            t: 2.0,
+            ..o
+        };
+        let m = odom_at(&[a, b], 1.5).expect("between");
+        assert!((m[0] - 0.5).abs() < 1e-12 && (m[1] - 1.0).abs() < 1e-12);
+        assert!((m[2] - (3.1 + 0.5 * (std::f64::consts::TAU - 6.2))).abs() < 1e-12);
+        assert_eq!(odom_at(&[a, b], 9.0), Some(b.pose));
+        assert_eq!(odom_at(&[], 1.0), None);
+    }
+
+    #[test]
     fn other_lines_are_skipped_and_broken_ones_are_errors() {
-        assert!(parse_flaser("ODOM 1 2 3 0 0 0 1.0 host 1.0").is_none());
-        assert!(parse_flaser("").is_none());
-        let short = parse_flaser("FLASER 3 1.5 2.0").expect("a FLASER line");
-        assert!(short.expect_err("too few fields").contains("need 11"));
-        let not_a_number =
-            parse_flaser("FLASER 1 x 1 2 0.5 10 20 0.25 1.0 host 1.0").expect("FLASER");
-        assert!(not_a_number.expect_err("not a number").contains("\"x\""));
+        assert!(parse_line("PARAM robot_use_laser on nohost 0").is_none());
+        assert!(parse_line("NEFF 30").is_none());
+        assert!(parse_line("").is_none());
+        let err = |l: &str| match parse_line(l) {
+            Some(Err(e)) => e,
+            other => panic!("{l}: not an error: {other:?}"),
+        };
+        assert!(err("FLASER 3 1.5 2.0").contains("need 11"));
+        assert!(err("FLASER 1 x 1 2 0.5 10 20 0.25 1.0 host 1.0").contains("\"x\""));
+        assert!(err("FLASER").contains("beam count"));
+        assert!(err("ROBOTLASER1 0 -1.5 3.0 1.0 30 0.01 0 4 1 2").contains("4 readings"));
+        assert!(err("ROBOTLASER1 0 -1.5 3.0 1.0 30 0.01 0 1 1 0 1 2").contains("remissions"));
+        assert!(err("ODOM 1 2 3 0 0").contains("need 7"));
+        assert!(err("ODOM 1 2 3 0 0 0 soon host 1").contains("\"soon\""));
+    }
+
+    #[test]
+    fn equal_and_backward_stamps_are_spread_so_no_two_scans_share_one() {
+        let (t, back, spread) = increasing(&[1.0, 1.0, 1.0, 1.0, 2.0, 1.5, 3.0]);
+        assert_eq!((back, spread), (1, 4));
+        assert_eq!(t, vec![1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0]);
+        // Every stamp equal: spread by 0.1 s (there is no step to take).
+        let (t, back, spread) = increasing(&[5.0; 4]);
+        assert_eq!((back, spread), (0, 3));
+        assert!(t.windows(2).all(|w| w[1] > w[0]), "{t:?}");
+        assert!((t[3] - 5.3).abs() < 1e-12, "{t:?}");
+    }
+
+    #[test]
+    fn a_log_with_coarse_ipc_stamps_is_read_on_the_loggers_clock_and_odd_lines_are_warned_once() {
+        let dir = std::env::temp_dir().join(format!("beamflow-carmen-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("coarse.log");
+        std::fs::write(
+            &path,
+            "# a comment\nPARAM x 1 host 0\n\
+             FLASER 1 1.0 0 0 0 0 0 0 10.0 h 10.01\n\
+             FLASER 1 1.0 0 0 0 0 0 0 10.0 h 10.02\n\
+             FLASER 2 1.0\n\
+             ODOM 0 0 0 0 0 0 10.0 h 10.015\n\
+             FLASER 1 1.0 0 0 0 0 0 0 10.0 h 10.03\n\
+             FLASER 1 1.0 0 0 0 0 0 0 banana h 10.04\n",
+        )
+        .expect("write");
+        let log = read_log(&path).expect("read");
+        let r = &log.report;
+        assert_eq!((r.flaser, r.odom, r.broken, r.other), (3, 1, 2, 2), "{r:?}");
+        assert_eq!(r.clock, "logger");
+        let t: Vec<f64> = log.scans.iter().map(|s| s.t).collect();
+        assert_eq!(t, vec![10.01, 10.02, 10.03]);
+        assert_eq!(log.odoms[0].t, 10.015);
+        assert_eq!(r.warnings.len(), 1, "{:?}", r.warnings);
+        assert!(r.warnings[0].contains("2 broken line(s)") && r.warnings[0].contains("line 5"));
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
     fn the_aces_log_has_440_scans_of_180_beams() {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/carmen/aces-corrected.log.gz");
-        let (records, bad) = read_log(&path).expect("the ACES log");
-        assert_eq!((records.len(), bad), (440, 0));
-        assert!(records.iter().all(|r| r.ranges.len() == 180));
+        let log = read_log(&path).expect("the ACES log");
+        let r = &log.report;
+        assert_eq!((log.scans.len(), r.broken), (440, 0));
+        assert_eq!((r.flaser, r.odom), (440, 7814));
+        assert!(log.scans.iter().all(|s| s.ranges.len() == 180));
         assert!(
-            records.windows(2).all(|w| w[1].t >= w[0].t),
-            "time runs forward"
+            log.scans.windows(2).all(|w| w[1].t > w[0].t),
+            "time runs forward, no stamp twice"
         );
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
     }
 }

@@ -1,14 +1,14 @@
 //! `carmen-replay`: replays a CARMEN log (plain or gzipped) as `LaserScan` and `Odometry`.
 //!
-//! CARMEN log format (Montemerlo, Roy & Thrun, CARMEN, `carmen/src/logger`; the Radish data
-//! sets use it): `FLASER n r1 … rn x y theta odom_x odom_y odom_theta timestamp host
-//! logger_timestamp`. Beams are evenly spread over 180° from the robot's right to its left,
-//! so `angle_min = -π/2` and `angle_increment = π / n` (as GMapping's CARMEN reader and the SLAM
-//! benchmark of Kümmerle et al., "On measuring the accuracy of SLAM algorithms", 2009, read
-//! them). Readings at or beyond `range_max_m` (the logs use their maximum, e.g. 50 m or 81.9 m)
-//! are no return. `x y theta` is the laser pose (in a corrected log such as ACES, the
-//! corrected pose); the odometry published is `odom_x odom_y odom_theta`, stamped like the scan,
-//! one per FLASER line. Other lines (ODOM, PARAM, ...) are skipped.
+//! The log's FLASER and ROBOTLASER1 lines are the scans and its ODOM lines the raw odometry
+//! ([`beamflow_slam::carmen`] has the formats). Readings at or beyond `range_max_m` (the logs
+//! use their maximum, e.g. 50 m or 81.9 m), or a ROBOTLASER1 line's own maximum range, are no
+//! return. One odometry sample goes out with each scan, stamped like it: the laser line's own
+//! (`odometry: laser`, FLASER's `odom_*`, ROBOTLASER1's `robot_pose_*`; in a corrected log such
+//! as ACES, the corrected pose), or the ODOM lines interpolated at the scan's stamp
+//! (`odometry: odom`, the robot's raw wheel odometry). Stamps come from the log's better clock
+//! and never repeat (`read_log`); each oddity of the log is one warning with its line, and the
+//! counts go in the summary (`summary_path`).
 //!
 //! Pacing: `speed` × recorded time; `speed: 0` publishes as fast as the mapper answers — each
 //! scan waits for the `pose` stamped with it (lockstep, the run does not depend on machine
@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, LaserScan, Message, Odometry, Pose2D};
-use beamflow_slam::carmen::{read_log, scan_of};
+use beamflow_slam::carmen::{LogReport, odom_at, read_log, scan_of};
 use serde::Deserialize;
 
 /// Parameters.
@@ -43,6 +43,24 @@ pub struct Params {
     /// Tell the launcher when the log is over.
     #[serde(default = "default_true")]
     pub announce_done: bool,
+    /// Where each scan's odometry comes from: `laser` (the laser line's) or `odom` (the ODOM
+    /// lines, interpolated at the scan's stamp).
+    #[serde(default)]
+    pub odometry: OdometrySource,
+    /// Where to write the summary (JSON): the log's counts and warnings, what was replayed.
+    #[serde(default)]
+    pub summary_path: Option<String>,
+}
+
+/// Where a scan's odometry comes from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OdometrySource {
+    /// The laser line's own odometry.
+    #[default]
+    Laser,
+    /// The ODOM lines, interpolated at the scan's stamp.
+    Odom,
 }
 
 fn default_speed() -> f64 {
@@ -119,12 +137,32 @@ beamflow_kit::kind_entry_points!(Params, run_node);
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let path = node.env().resolve_path(&p.log);
-    let (records, bad) = read_log(&path)?;
+    let log = read_log(&path)?;
+    let records = &log.scans;
+    let r = &log.report;
     println!(
-        "carmen-replay: {} scans from {} ({bad} broken lines skipped)",
+        "carmen-replay: {} scans from {} ({} FLASER, {} ROBOTLASER1, {} ODOM, {} broken lines \
+         skipped; {} clock; {} stamps spread, {} behind)",
         records.len(),
-        path.display()
+        path.display(),
+        r.flaser,
+        r.robotlaser1,
+        r.odom,
+        r.broken,
+        r.clock,
+        r.stamps_spread,
+        r.stamps_backwards
     );
+    for w in &r.warnings {
+        println!("carmen-replay: warning: {w}");
+    }
+    if p.odometry == OdometrySource::Odom {
+        anyhow::ensure!(
+            !log.odoms.is_empty(),
+            "{}: no ODOM line, and `odometry: odom` was asked for",
+            path.display()
+        );
+    }
     let mut pose_in = node.input_opt::<Pose2D>("pose").await?;
     let mut scan_out = node.output::<LaserScan>("scan").await?;
     let mut odom_out = node.output::<Odometry>("odom").await?;
@@ -136,12 +174,16 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     // scan is also offered again until it is answered).
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut sent = 0usize;
+    let mut last_stamp_ns: Option<u64> = None;
     let mut missed = 0usize;
-    for r in &records {
+    for r in records {
         if stop.is_set() {
             break;
         }
-        let stamp_ns = ((r.t - t0).max(0.0) * 1e9).round() as u64;
+        // Strictly increasing in ns too (stamps a few ns apart in f64 could round together).
+        let stamp_ns =
+            (((r.t - t0).max(0.0) * 1e9).round() as u64).max(last_stamp_ns.map_or(0, |l| l + 1));
+        last_stamp_ns = Some(stamp_ns);
         if p.speed > 0.0 {
             let due = started + Duration::from_secs_f64((r.t - t0).max(0.0) / p.speed);
             tokio::select! {
@@ -149,11 +191,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 _ = tokio::time::sleep_until(due) => {}
             }
         }
+        let o = match p.odometry {
+            OdometrySource::Laser => r.odom,
+            OdometrySource::Odom => odom_at(&log.odoms, r.t).unwrap_or(r.odom),
+        };
         let mut odom = Odometry {
             header: Header::new(stamp_ns, "odom"),
-            x: r.odom[0],
-            y: r.odom[1],
-            theta: r.odom[2],
+            x: o[0],
+            y: o[1],
+            theta: o[2],
             v: 0.0,
             omega: 0.0,
         };
@@ -195,6 +241,24 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         records.len()
     );
     println!("carmen-replay: {msg}");
+    if let Some(path) = &p.summary_path {
+        #[derive(serde::Serialize)]
+        struct Summary<'a> {
+            log: &'a LogReport,
+            odometry: OdometrySource,
+            scans: usize,
+            sent: usize,
+            unanswered: usize,
+        }
+        let summary = Summary {
+            log: &log.report,
+            odometry: p.odometry,
+            scans: records.len(),
+            sent,
+            unanswered: missed,
+        };
+        node.write_summary(path, &summary)?;
+    }
     if p.announce_done {
         node.announce_done(&msg).await;
     }
@@ -211,6 +275,12 @@ mod tests {
         let ok = serde_json::json!({ "log": "a.log" });
         let p = Params::parse(&ok).expect("defaults");
         assert_eq!((p.answer_timeout_s, p.startup_timeout_s), (5.0, 30.0));
+        assert_eq!(p.odometry, OdometrySource::Laser);
+        let odom = Params::parse(&serde_json::json!({ "log": "a.log", "odometry": "odom" }));
+        assert_eq!(odom.expect("odom").odometry, OdometrySource::Odom);
+        assert!(
+            Params::parse(&serde_json::json!({ "log": "a.log", "odometry": "wheels" })).is_err()
+        );
         for (key, v) in [
             ("startup_timeout_s", 0.0),
             ("answer_timeout_s", -1.0),
