@@ -214,6 +214,102 @@ fn the_aces_log_gives_thin_walls() {
     );
 }
 
+/// The ACES replay (`dataflows/replay-carmen.yaml`) of `log`, its outputs in `s`; returns the
+/// run's standard output.
+fn replay_aces(s: &Scratch, log: &Path) -> String {
+    let text = std::fs::read_to_string(root().join("dataflows/replay-carmen.yaml")).expect("yaml");
+    let text = text
+        .replace(
+            "      log: ../data/carmen/aces-corrected.log.gz\n",
+            &format!(
+                "      log: {}\n      summary_path: {}\n",
+                log.display(),
+                s.path("replay-summary.json").display()
+            ),
+        )
+        .replace("../out/replay/", &format!("{}/", s.path("").display()));
+    let file = s.write("replay.yaml", &text);
+    let mut run = Running::start(&file, &["--timeout", "300s"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(300)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    run.stdout()
+}
+
+/// A log whose every scan has one stamp (as a logger writing six significant digits gives many
+/// scans): before, the mapper dropped all but the first as out of order while the replay
+/// waited 5 s for each. Now the replay spreads them and says so once; the whole log is mapped,
+/// into the same map as from the log's own stamps.
+#[test]
+fn a_log_with_every_stamp_equal_replays_whole_with_one_warning_and_the_same_map() {
+    let s = Scratch::new();
+    let gz = root().join("data/carmen/aces-corrected.log.gz");
+    let out = std::process::Command::new("gzip")
+        .arg("-dc")
+        .arg(&gz)
+        .output()
+        .expect("gzip");
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let mut flat = String::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.first() == Some(&"FLASER") && f.len() > 3 {
+            flat.push_str(&f[..f.len() - 3].join(" "));
+            flat.push_str(" 100.0 pippo 100.0\n");
+        } else {
+            flat.push_str(line);
+            flat.push('\n');
+        }
+    }
+    let flat_log = s.write("flat.log", &flat);
+    let (a, b) = (Scratch::new(), Scratch::new());
+    let stdout = replay_aces(&a, &flat_log);
+    replay_aces(&b, &gz);
+    assert!(
+        stdout.contains("replayed 440 of 440 scans (0 unanswered)"),
+        "{stdout}"
+    );
+    let read = |s: &Scratch, f: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(s.path(f)).expect(f)).expect("json")
+    };
+    let replay = read(&a, "replay-summary.json");
+    assert_eq!(replay["log"]["stamps_spread"], 439, "{replay}");
+    assert_eq!(replay["log"]["flaser"], 440, "{replay}");
+    let warnings = replay["log"]["warnings"].as_array().expect("warnings");
+    assert_eq!(warnings.len(), 1, "{replay}");
+    assert!(
+        warnings[0]
+            .as_str()
+            .is_some_and(|w| w.contains("439 scan(s) stamped like")),
+        "{replay}"
+    );
+    assert_eq!(
+        stdout.matches("carmen-replay: warning:").count(),
+        1,
+        "{stdout}"
+    );
+    let mapper = read(&a, "aces-mapper-summary.json");
+    assert_eq!(mapper["counts"]["scans"], 440, "{mapper}");
+    assert_eq!(mapper["scans_out_of_order"], 0, "{mapper}");
+    // The map does not depend on the stamps, only on the scans and their odometry.
+    let (ma, mb) = (
+        load_map(&a.path("aces-map.yaml")).expect("map"),
+        load_map(&b.path("aces-map.yaml")).expect("map"),
+    );
+    assert_eq!((ma.width, ma.height), (mb.width, mb.height));
+    let same = ma.data.iter().zip(&mb.data).filter(|(x, y)| x == y).count();
+    assert_eq!(
+        same,
+        ma.data.len(),
+        "cells that differ: {}",
+        ma.data.len() - same
+    );
+}
+
 #[test]
 fn a_zenoh_query_saves_the_map_and_shutdown_saves_it_again() {
     let s = Scratch::new();
