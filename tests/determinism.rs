@@ -58,8 +58,13 @@ fn differences(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &m
 
 /// Runs the shipped `name` in a new scratch folder with `args`; returns the folder.
 fn run(name: &str, args: &[&str]) -> Scratch {
+    run_edited(name, args, |t| t)
+}
+
+/// [`run`] with `edit` applied to the dataflow's text.
+fn run_edited(name: &str, args: &[&str], edit: impl Fn(String) -> String) -> Scratch {
     let s = Scratch::new();
-    let file = s.write(name, &shipped_dataflow_in(&s, name));
+    let file = s.write(name, &edit(shipped_dataflow_in(&s, name)));
     let mut all = vec!["--timeout", "600s"];
     all.extend_from_slice(args);
     let mut run = Running::start(&file, &all);
@@ -197,22 +202,12 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     );
     let root = env!("CARGO_MANIFEST_DIR");
     let run_plan = |args: &[&str]| {
-        let s = Scratch::new();
-        let text = shipped_dataflow_in(&s, "treatment.yaml").replace(
-            &format!("{root}/plans/cyberknife-example.yaml"),
-            plan.to_str().expect("utf-8"),
-        );
-        let file = s.write("treatment.yaml", &text);
-        let mut all = vec!["--timeout", "600s"];
-        all.extend_from_slice(args);
-        let mut run = Running::start(&file, &all);
-        assert_eq!(
-            run.wait(Duration::from_secs(600)),
-            Some(0),
-            "{}",
-            run.stderr()
-        );
-        s
+        run_edited("treatment.yaml", args, |text| {
+            text.replace(
+                &format!("{root}/plans/cyberknife-example.yaml"),
+                plan.to_str().expect("utf-8"),
+            )
+        })
     };
     let runs = [run_plan(&[]), run_plan(&[]), run_plan(&["--one-process"])];
     let read = |s: &Scratch, f: &str| -> serde_json::Value {

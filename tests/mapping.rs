@@ -163,23 +163,10 @@ fn with_drifting_odometry_the_mapper_keeps_the_pose_and_the_map() {
 #[test]
 fn the_aces_log_gives_thin_walls() {
     let s = Scratch::new();
-    let text = std::fs::read_to_string(root().join("dataflows/replay-carmen.yaml")).expect("yaml");
-    let text = text
-        .replace("../data/", &format!("{}/data/", root().display()))
-        .replace("../out/replay/", &format!("{}/", s.path("").display()));
-    let file = s.write("replay.yaml", &text);
-    let mut run = Running::start(&file, &["--timeout", "300s"]);
-    assert_eq!(
-        run.wait(Duration::from_secs(300)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    let stdout = replay_aces(&s, &root().join("data/carmen/aces-corrected.log.gz"));
     assert!(
-        run.stdout()
-            .contains("replayed 440 of 440 scans (0 unanswered)"),
-        "{}",
-        run.stdout()
+        stdout.contains("replayed 440 of 440 scans (0 unanswered)"),
+        "{stdout}"
     );
     // Every scan of the log reached the mapper once: the first is offered until answered, and
     // the mapper drops an offer it has already processed.

@@ -146,12 +146,29 @@ fn flaser(f: &[&str]) -> Result<Record, String> {
         .iter()
         .map(|s| number(s).map(|v| v as f32))
         .collect::<Result<Vec<_>, _>>()?;
-    let v = |i: usize| number(f[1 + n + i]);
-    let (t_ipc, t_logger) = stamps(&f[1 + n + 6..])?;
+    let angles = (
+        -std::f64::consts::FRAC_PI_2,
+        std::f64::consts::PI / n.max(1) as f64,
+        None,
+    );
+    laser_record(ranges, angles, &f[1 + n..], 6)
+}
+
+/// A laser record from its ranges, (first angle, increment, maximum range), and the fields
+/// after its readings: the laser pose, the robot's pose, and from `stamp_at` the stamps (the
+/// caller has checked there are that many).
+fn laser_record(
+    ranges: Vec<f32>,
+    (angle_min, angle_increment, range_max): (f64, f64, Option<f64>),
+    after: &[&str],
+    stamp_at: usize,
+) -> Result<Record, String> {
+    let v = |i: usize| number(after[i]);
+    let (t_ipc, t_logger) = stamps(&after[stamp_at..])?;
     Ok(Record::Laser(LaserRecord {
-        angle_min: -std::f64::consts::FRAC_PI_2,
-        angle_increment: std::f64::consts::PI / n.max(1) as f64,
-        range_max: None,
+        angle_min,
+        angle_increment,
+        range_max,
         ranges,
         pose: [v(0)?, v(1)?, v(2)?],
         odom: [v(3)?, v(4)?, v(5)?],
@@ -182,25 +199,13 @@ fn robotlaser1(f: &[&str]) -> Result<Record, String> {
         at + 6 + 5 + 1,
         &format!("{n} readings and {m} remissions"),
     )?;
-    let v = |i: usize| number(f[at + i]);
-    let (t_ipc, t_logger) = stamps(&f[at + 11..])?;
     let increment = if res > 0.0 {
         res
     } else {
         fov / (n.max(2) - 1) as f64
     };
-    Ok(Record::Laser(LaserRecord {
-        angle_min: start,
-        angle_increment: increment,
-        range_max: (max_range > 0.0).then_some(max_range),
-        ranges,
-        pose: [v(0)?, v(1)?, v(2)?],
-        odom: [v(3)?, v(4)?, v(5)?],
-        t: t_ipc,
-        t_ipc,
-        t_logger,
-        line: 0,
-    }))
+    let angles = (start, increment, (max_range > 0.0).then_some(max_range));
+    laser_record(ranges, angles, &f[at..], 11)
 }
 
 fn odom(f: &[&str]) -> Result<Record, String> {
