@@ -181,9 +181,9 @@ fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
 /// dose scores; the summaries that count states do not enter: how many states the plant steps
 /// between the plan's end and the stop is the wall clock's.
 ///
-/// Not in CI: on a loaded machine it is not yet reliable. Unloaded, 8 of 8 runs of a 6-beam
-/// plan gave one grid; with two or three runs at once and a CPU burner, 2 of 9 differed in the
-/// ninth digit (the arm's states by about 1e-11 m), and one CI run failed on it. Run it with
+/// Not in CI: on a loaded machine it is not yet reliable. Alone, 3 of 3 runs of a 6-beam plan
+/// gave one grid; of 9 made two or three at a time, 2 differed in the ninth digit (the arm's
+/// states by about 1e-11 m), and one CI run failed on it. Run it with
 /// `cargo test --release --test determinism -- --ignored` (ARCHITECTURE.md, "Determinism").
 #[test]
 #[ignore = "not yet reliable under load: cargo test --release --test determinism -- --ignored"]
