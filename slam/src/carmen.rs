@@ -235,17 +235,28 @@ pub fn parse_line(line: &str) -> Option<Result<Record, String>> {
     }
 }
 
+/// Stamps made strictly increasing by [`increasing`].
+#[derive(Debug, Clone, PartialEq)]
+struct Increasing {
+    /// The stamps.
+    t: Vec<f64>,
+    /// How many were behind the running maximum, and the index of the first.
+    backwards: (usize, Option<usize>),
+    /// How many the spreading moved, and the index of the first.
+    spread: (usize, Option<usize>),
+}
+
 /// Stamps strictly increasing from `raw` (in order): each behind the running maximum is moved
-/// up to it (counted in the second value), then each run of equal stamps is spread evenly up
-/// to the next later one (the last run by the median step, or 0.1 s); the third value counts
-/// the stamps the spreading moved.
-fn increasing(raw: &[f64]) -> (Vec<f64>, usize, usize) {
-    let mut m = Vec::with_capacity(raw.len());
-    let mut backwards = 0;
-    for &t in raw {
+/// up to it, then each run of equal stamps is spread evenly up to the next later one (the
+/// last run by the median step, or 0.1 s); both counted, with the first index of each.
+fn increasing(raw: &[f64]) -> Increasing {
+    let mut m: Vec<f64> = Vec::with_capacity(raw.len());
+    let mut backwards = (0, None);
+    for (k, &t) in raw.iter().enumerate() {
         match m.last().copied() {
             Some(p) if t < p => {
-                backwards += 1;
+                backwards.0 += 1;
+                backwards.1.get_or_insert(k);
                 m.push(p);
             }
             _ => m.push(t),
@@ -259,7 +270,7 @@ fn increasing(raw: &[f64]) -> (Vec<f64>, usize, usize) {
     steps.sort_by(f64::total_cmp);
     let step = steps.get(steps.len() / 2).copied().unwrap_or(0.1);
     let mut out = m.clone();
-    let mut spread = 0;
+    let mut spread = (0, None);
     let mut i = 0;
     while i < m.len() {
         let mut j = i + 1;
@@ -272,11 +283,16 @@ fn increasing(raw: &[f64]) -> (Vec<f64>, usize, usize) {
             for r in 1..k {
                 out[i + r] = m[i] + r as f64 * (next - m[i]) / k as f64;
             }
-            spread += k - 1;
+            spread.0 += k - 1;
+            spread.1.get_or_insert(i + 1);
         }
         i = j;
     }
-    (out, backwards, spread)
+    Increasing {
+        t: out,
+        backwards,
+        spread,
+    }
 }
 
 /// Reads a log (gzip recognised by its magic bytes): its laser and ODOM records, stamps from
@@ -350,22 +366,21 @@ pub fn read_log(path: &Path) -> anyhow::Result<Log> {
         _ => ipc,
     };
     let raw: Vec<f64> = scans.iter().map(|s| pick(s.t_ipc, s.t_logger)).collect();
-    let (t, backwards, spread) = increasing(&raw);
-    let first_line = |moved: &dyn Fn(usize) -> bool| {
-        (0..scans.len())
-            .find(|&k| moved(k))
-            .map_or(0, |k| scans[k].line)
-    };
+    let Increasing {
+        t,
+        backwards: (backwards, first_back),
+        spread: (spread, first_spread),
+    } = increasing(&raw);
+    let line = |k: Option<usize>| k.map_or(0, |k| scans[k].line);
     if backwards > 0 {
-        let l =
-            first_line(&|k| k > 0 && raw[k] < raw[..k].iter().copied().fold(f64::MIN, f64::max));
+        let l = line(first_back);
         warn(format!(
             "{name}: {backwards} scan(s) stamped before the scan before them (the first at line \
              {l}): replayed after it"
         ));
     }
     if spread > 0 {
-        let l = first_line(&|k| k > 0 && t[k] != raw[k] && raw[k] >= raw[k - 1]);
+        let l = line(first_spread);
         warn(format!(
             "{name}: {spread} scan(s) stamped like the scan before them (the first at line {l}): \
              spread evenly up to the next stamp, so no two scans share one"
@@ -517,12 +532,16 @@ mod tests {
 
     #[test]
     fn equal_and_backward_stamps_are_spread_so_no_two_scans_share_one() {
-        let (t, back, spread) = increasing(&[1.0, 1.0, 1.0, 1.0, 2.0, 1.5, 3.0]);
-        assert_eq!((back, spread), (1, 4));
-        assert_eq!(t, vec![1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0]);
+        let r = increasing(&[1.0, 1.0, 1.0, 1.0, 2.0, 1.5, 3.0]);
+        assert_eq!((r.backwards, r.spread), ((1, Some(5)), (4, Some(1))));
+        assert_eq!(r.t, vec![1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0]);
         // Every stamp equal: spread by 0.1 s (there is no step to take).
-        let (t, back, spread) = increasing(&[5.0; 4]);
-        assert_eq!((back, spread), (0, 3));
+        let Increasing {
+            t,
+            backwards,
+            spread,
+        } = increasing(&[5.0; 4]);
+        assert_eq!((backwards, spread), ((0, None), (3, Some(1))));
         assert!(t.windows(2).all(|w| w[1] > w[0]), "{t:?}");
         assert!((t[3] - 5.3).abs() < 1e-12, "{t:?}");
     }
