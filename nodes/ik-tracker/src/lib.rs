@@ -407,8 +407,7 @@ impl Step for TrackerCore {
             // The monitor answers every state: its next word comes with the next state.
             TrackerIn::Proximity(p) => {
                 let t = p.header.stamp_ns;
-                self.proximity
-                    .push(p, Some(t), Some(t + 1), self.last_state_ns);
+                self.proximity.push_answer(p, t, self.last_state_ns);
             }
         }
         self.drain(now, out);
@@ -421,22 +420,22 @@ impl Step for TrackerCore {
     /// The wait ran out: the streams still owing are given up, and the states go on without.
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<TrackerOut>) {
         let prev = self.last_state_ns;
-        if self.observed.owed(prev) {
-            tracing::warn!("no observed target sample by its schedule: going on without");
-            self.observed.give_up();
-        }
-        if self.truth.owed(prev) {
-            tracing::warn!("no true target sample by its schedule: going on without");
-            self.truth.give_up();
-        }
-        if self.aim.owed(prev) {
-            tracing::warn!("no request from the treatment for the last state: going on without");
-            self.aim.give_up();
-        }
-        if self.proximity.owed(prev) {
-            tracing::warn!("no proximity word for the last state: going on without");
-            self.proximity.give_up();
-        }
+        self.observed.give_up_if_owed(
+            prev,
+            "no observed target sample by its schedule: going on without",
+        );
+        self.truth.give_up_if_owed(
+            prev,
+            "no true target sample by its schedule: going on without",
+        );
+        self.aim.give_up_if_owed(
+            prev,
+            "no request from the treatment for the last state: going on without",
+        );
+        self.proximity.give_up_if_owed(
+            prev,
+            "no proximity word for the last state: going on without",
+        );
         self.states.expire();
         self.drain(now, out);
     }

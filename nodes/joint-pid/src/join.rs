@@ -186,7 +186,7 @@ impl Step for PidJoin {
             PidIn::Proximity(p) => {
                 self.proximity_wired = true;
                 let t = p.header.stamp_ns;
-                self.words.push(p, Some(t), Some(t + 1), self.answered_ns);
+                self.words.push_answer(p, t, self.answered_ns);
                 self.answer_pending(out);
             }
         }
@@ -204,10 +204,10 @@ impl Step for PidJoin {
             .is_some_and(|(_, at)| now >= *at + self.wait)
             && let Some((state, _)) = self.pending.take()
         {
-            if self.words.owed(self.answered_ns) {
-                tracing::warn!("no proximity word for the last state: going on without");
-                self.words.give_up();
-            }
+            self.words.give_up_if_owed(
+                self.answered_ns,
+                "no proximity word for the last state: going on without",
+            );
             self.waits_timed_out += 1;
             self.answer(&state, out);
         }

@@ -69,6 +69,24 @@ impl<T> Scheduled<T> {
         self.next_ns = next_ns;
     }
 
+    /// A sample answering the clock state stamped `stamp_ns`, from a writer that answers every
+    /// state (a tracker's status, a monitor's word): usable from that state on, and the next
+    /// one goes out with the next state.
+    pub fn push_answer(&mut self, item: T, stamp_ns: u64, prev_ns: Option<u64>) {
+        self.push(item, Some(stamp_ns), Some(stamp_ns + 1), prev_ns);
+    }
+
+    /// On a wait that ran out: gives the stream up if it still owes a sample by `prev_ns`,
+    /// saying `why` in the log; whether it did.
+    pub fn give_up_if_owed(&mut self, prev_ns: Option<u64>, why: &str) -> bool {
+        let owed = self.owed(prev_ns);
+        if owed {
+            tracing::warn!("{why}");
+            self.give_up();
+        }
+        owed
+    }
+
     /// Whether, before handling the state after `prev_ns`, the reader must wait for this
     /// stream: its next sample was due to go out at or before `prev_ns` and has not come.
     pub fn owed(&self, prev_ns: Option<u64>) -> bool {
@@ -231,5 +249,19 @@ mod tests {
         s.push(8, None, None, Some(10));
         assert!(!s.owed(Some(u64::MAX)));
         assert!(!Scheduled::<u8>::unscheduled().owed(Some(0)));
+    }
+
+    #[test]
+    fn an_answer_to_each_state_is_owed_by_the_next_and_given_up_only_when_owed() {
+        let mut s: Scheduled<u8> = Scheduled::new();
+        s.push_answer(1, 5, Some(4));
+        assert!(!s.owed(Some(5)), "the answer to 5 is in");
+        assert!(s.owed(Some(6)), "the answer to 6 is owed before 7");
+        assert_eq!(s.due(Some(4)), Vec::<u8>::new());
+        assert_eq!(s.due(Some(5)), vec![1]);
+        assert!(!s.give_up_if_owed(Some(5), "not owed"));
+        assert_eq!(s.given_up(), 0);
+        assert!(s.give_up_if_owed(Some(6), "owed"));
+        assert_eq!(s.given_up(), 1);
     }
 }

@@ -85,11 +85,11 @@ impl Step for SequencerCore {
             // Both answer every state: the next one comes with the next state.
             SeqIn::Tracking(st) => {
                 let t = st.header.stamp_ns;
-                self.tracking.push(st, Some(t), Some(t + 1), last);
+                self.tracking.push_answer(st, t, last);
             }
             SeqIn::Proximity(p) => {
                 let t = p.header.stamp_ns;
-                self.proximity.push(p, Some(t), Some(t + 1), last);
+                self.proximity.push_answer(p, t, last);
             }
             other => self.seq.on_input(now, other, out),
         }
@@ -103,14 +103,14 @@ impl Step for SequencerCore {
     /// The wait ran out: the streams still owing are given up, and the states go on without.
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<SeqOut>) {
         let prev = self.last_state_ns;
-        if self.tracking.owed(prev) {
-            tracing::warn!("treatment: no tracking status for the last state: going on without");
-            self.tracking.give_up();
-        }
-        if self.proximity.owed(prev) {
-            tracing::warn!("treatment: no proximity word for the last state: going on without");
-            self.proximity.give_up();
-        }
+        self.tracking.give_up_if_owed(
+            prev,
+            "treatment: no tracking status for the last state: going on without",
+        );
+        self.proximity.give_up_if_owed(
+            prev,
+            "treatment: no proximity word for the last state: going on without",
+        );
         self.states.expire();
         self.drain(now, out);
     }
