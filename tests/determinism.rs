@@ -6,7 +6,7 @@
 //! - the tracking loop, twice as processes, twice in one process, and the one against the
 //!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`);
 //! - a treatment, twice as processes and once in one process: the same dose grid, record and
-//!   dose scores (ignored in CI: not yet reliable under load).
+//!   dose scores, with no lockstep wait run out.
 //!
 //! Not deterministic yet, so not tested here (ARCHITECTURE.md, "Determinism"):
 //! - the house mapping, in any mode: the explorer drives on the mapper's latest map and pose,
@@ -74,6 +74,7 @@ fn run_edited(name: &str, args: &[&str], edit: impl Fn(String) -> String) -> Scr
         "{}",
         run.stderr()
     );
+    s.write("stdout.log", &run.stdout());
     s
 }
 
@@ -181,12 +182,10 @@ fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
 /// dose scores; the summaries that count states do not enter: how many states the plant steps
 /// between the plan's end and the stop is the wall clock's.
 ///
-/// Not in CI: on a loaded machine it is not yet reliable. Alone, 3 of 3 runs of a 6-beam plan
-/// gave one grid; of 9 made two or three at a time, 2 differed in the ninth digit (the arm's
-/// states by about 1e-11 m), and one CI run failed on it. Run it with
-/// `cargo test --release --test determinism -- --ignored` (ARCHITECTURE.md, "Determinism").
+/// Until the PID waited for the tracker's first setpoint, a tracker slow to start under load
+/// decided how many states were held without one, and 2 of 9 loaded runs differed in the
+/// ninth digit (ARCHITECTURE.md, "Determinism").
 #[test]
-#[ignore = "not yet reliable under load: cargo test --release --test determinism -- --ignored"]
 fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     let plans = Scratch::new();
     let (plan, nodes) = (plans.path("plan.yaml"), plans.path("nodes.yaml"));
@@ -207,31 +206,28 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
         String::from_utf8_lossy(&out.stderr)
     );
     let root = env!("CARGO_MANIFEST_DIR");
-    let run_plan = |args: &[&str]| {
-        run_edited("treatment.yaml", args, |text| {
-            text.replace(
-                &format!("{root}/plans/cyberknife-example.yaml"),
-                plan.to_str().expect("utf-8"),
-            )
-        })
+    // The lockstep waits are fault detection on the wall clock (a node dead or frozen): 1 s
+    // each instead of 100 ms, so that a loaded CI machine does not look like a fault. That
+    // none ran out is asserted below: the sameness is the schedule's, not luck.
+    let longer_waits = |text: String| -> String {
+        let mut text = text.replace(
+            &format!("{root}/plans/cyberknife-example.yaml"),
+            plan.to_str().expect("utf-8"),
+        );
+        for anchor in ["omega_rad_s: 100", "position_gain: 30", "gate_mm: 1.0"] {
+            let at = text.find(anchor).unwrap_or_else(|| panic!("no `{anchor}`"));
+            let indent = text[..at].rsplit('\n').next().unwrap_or("").to_owned();
+            text.insert_str(at, &format!("lockstep_wait_ms: 1000\n{indent}"));
+        }
+        text
     };
+    let run_plan = |args: &[&str]| run_edited("treatment.yaml", args, longer_waits);
     let runs = [run_plan(&[]), run_plan(&[]), run_plan(&["--one-process"])];
     let read = |s: &Scratch, f: &str| -> serde_json::Value {
         serde_json::from_slice(&std::fs::read(s.path(f)).expect(f)).expect("json")
     };
     let record = read(&runs[0], "record.json");
     assert_eq!(record["delivered"], true, "{record}");
-    for (what, other) in [
-        ("treatment as processes, twice", &runs[1]),
-        ("treatment as processes and in one process", &runs[2]),
-    ] {
-        the_same(what, &runs[0], other, &["dose.nrrd", "record.json"]);
-        assert_eq!(
-            read(&runs[0], "dose-summary.json")["delivered"],
-            read(other, "dose-summary.json")["delivered"],
-            "{what}: the dose scores differ"
-        );
-    }
     // No state waited out its schedule: the sameness is the lockstep's, not luck.
     for s in &runs {
         let (r, t) = (read(s, "record.json"), read(s, "tracking-summary.json"));
@@ -244,6 +240,26 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
             t["schedule_waits_given_up"],
             serde_json::json!({"target": 0, "truth": 0, "aim": 0, "proximity": 0}),
             "{t}"
+        );
+        let log = std::fs::read_to_string(s.path("stdout.log")).expect("stdout");
+        let pid = log
+            .lines()
+            .find_map(|l| l.split_once("joint-pid summary: ").map(|(_, j)| j))
+            .unwrap_or_else(|| panic!("no joint-pid summary in\n{log}"));
+        let pid: serde_json::Value = serde_json::from_str(pid).expect("json");
+        for k in ["setpoint_waits_timed_out", "proximity_waits_given_up"] {
+            assert_eq!(pid[k], 0, "{pid}");
+        }
+    }
+    for (what, other) in [
+        ("treatment as processes, twice", &runs[1]),
+        ("treatment as processes and in one process", &runs[2]),
+    ] {
+        the_same(what, &runs[0], other, &["dose.nrrd", "record.json"]);
+        assert_eq!(
+            read(&runs[0], "dose-summary.json")["delivered"],
+            read(other, "dose-summary.json")["delivered"],
+            "{what}: the dose scores differ"
         );
     }
 }

@@ -8,6 +8,12 @@
 //! setpoint there is, which the PID treats as stale once it is `setpoint_timeout_s` old in
 //! simulated time. Out of lockstep every state is answered at once.
 //!
+//! Only the first state has no setpoint before it. The second waits for the tracker's first
+//! setpoint like any other (at most [`FIRST_SETPOINT_WAIT`], or `wait` if longer: a tracker
+//! slow to start under load otherwise decided how many states were held without one, and the
+//! run's last digits with it). A tracker that has sent nothing by then is not waited for
+//! again until it does (one warning, counted as a timed-out wait).
+//!
 //! The proximity monitor's word answering state k is applied at the state after k
 //! (`beamflow_kit::Scheduled`: the monitor answers every state), and in lockstep that state
 //! waits for it as for its setpoint, so whether the arm is held does not depend on which
@@ -20,6 +26,9 @@ use beamflow_kit::{Outbox, Scheduled, Step};
 use beamflow_messages::{JointEffort, JointSetpoint, JointState, Proximity};
 
 use crate::pid::JointPid;
+
+/// How long, at least, the second state waits for the tracker's first setpoint in lockstep.
+pub const FIRST_SETPOINT_WAIT: Duration = Duration::from_secs(2);
 
 /// An input of the PID node.
 #[derive(Debug, Clone)]
@@ -47,6 +56,11 @@ pub struct PidJoin {
     step_ns: u64,
     /// States answered after waiting `wait` for their setpoint in vain.
     pub waits_timed_out: u64,
+    /// The first state's stamp.
+    first_state_stamp: Option<u64>,
+    /// No setpoint had come when the wait for the first ran out: states are answered without
+    /// one until it comes.
+    first_setpoint_given_up: bool,
     /// With the proximity port wired: the monitor's newest (stamp, interlock), and how long
     /// (simulation time) its silence may last before it holds the arm.
     proximity: Option<(u64, bool)>,
@@ -71,6 +85,8 @@ impl PidJoin {
             last_state_stamp: None,
             step_ns: 1_000_000,
             waits_timed_out: 0,
+            first_state_stamp: None,
+            first_setpoint_given_up: false,
             proximity: None,
             proximity_wired: false,
             proximity_stale_ns: 50_000_000,
@@ -111,8 +127,9 @@ impl PidJoin {
             self.step_ns = t - l;
         }
         self.last_state_stamp = Some(t);
+        self.first_state_stamp.get_or_insert(t);
         // Lockstep: the setpoint answering the previous tick must be in before this one is
-        // answered (once the tracker runs at all).
+        // answered.
         if self.lockstep && self.waits(t) {
             self.pending = Some((state, now));
         } else {
@@ -151,9 +168,19 @@ impl PidJoin {
     }
 
     fn waits_for_setpoint(&self, t: u64) -> bool {
-        self.latest
-            .as_ref()
-            .is_some_and(|s| s.header.stamp_ns + self.step_ns < t)
+        match &self.latest {
+            Some(s) => s.header.stamp_ns + self.step_ns < t,
+            None => !self.first_setpoint_given_up && self.first_state_stamp.is_some_and(|f| t > f),
+        }
+    }
+
+    /// How long the pending state waits: longer for the first setpoint.
+    fn wait_for(&self) -> Duration {
+        if self.latest.is_none() {
+            self.wait.max(FIRST_SETPOINT_WAIT)
+        } else {
+            self.wait
+        }
     }
 
     fn answer(&mut self, state: &JointState, out: &mut Outbox<JointEffort>) {
@@ -193,17 +220,25 @@ impl Step for PidJoin {
     }
 
     fn next_timer(&self) -> Option<Duration> {
-        self.pending.as_ref().map(|(_, at)| *at + self.wait)
+        self.pending.as_ref().map(|(_, at)| *at + self.wait_for())
     }
 
     /// The setpoint did not come in time: the state is answered with the newest one.
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<JointEffort>) {
+        let wait = self.wait_for();
         if self
             .pending
             .as_ref()
-            .is_some_and(|(_, at)| now >= *at + self.wait)
+            .is_some_and(|(_, at)| now >= *at + wait)
             && let Some((state, _)) = self.pending.take()
         {
+            if self.latest.is_none() && !self.first_setpoint_given_up {
+                self.first_setpoint_given_up = true;
+                tracing::warn!(
+                    "no setpoint within {} s of the second state: answering without one until the first comes",
+                    wait.as_secs_f64()
+                );
+            }
             self.words.give_up_if_owed(
                 self.answered_ns,
                 "no proximity word for the last state: going on without",
@@ -302,6 +337,40 @@ mod tests {
         assert_eq!(h.core.waits_timed_out, 1);
         // A setpoint for it arriving late changes nothing.
         assert!(h.input(setpoint(1, 0.002)).is_empty());
+    }
+
+    #[test]
+    fn the_second_state_waits_for_the_first_setpoint_however_late_the_tracker_starts() {
+        let mut h = join(true);
+        assert_eq!(stamps(&h.input(state(0))), [0]);
+        // The tracker is slow to start: state 1 waits past the usual 100 ms.
+        assert!(h.input(state(1)).is_empty());
+        assert!(h.advance(FIRST_SETPOINT_WAIT - MS).is_empty());
+        let e1 = h.input(setpoint(0, 0.001));
+        assert_eq!(stamps(&e1), [1], "released by setpoint 0");
+        assert_eq!(h.core.waits_timed_out, 0);
+        // The same as with the setpoint in before state 1.
+        let mut g = join(true);
+        g.input(state(0));
+        g.input(setpoint(0, 0.001));
+        assert_eq!(g.input(state(1))[0].effort, e1[0].effort);
+    }
+
+    #[test]
+    fn a_tracker_that_never_starts_stalls_the_run_once_then_not_until_it_does() {
+        let mut h = join(true);
+        h.input(state(0));
+        assert!(h.input(state(1)).is_empty());
+        assert_eq!(stamps(&h.advance(FIRST_SETPOINT_WAIT)), [1]);
+        assert_eq!(h.core.waits_timed_out, 1);
+        for k in 2..5 {
+            assert_eq!(stamps(&h.input(state(k))), [k], "not waited for again");
+        }
+        // It starts: from then on each state waits for the setpoint of the tick before.
+        h.input(setpoint(4, 0.001));
+        assert_eq!(stamps(&h.input(state(5))), [5]);
+        assert!(h.input(state(6)).is_empty(), "waits for setpoint 5");
+        assert_eq!(stamps(&h.input(setpoint(5, 0.001))), [6]);
     }
 
     #[test]
