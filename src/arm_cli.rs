@@ -26,7 +26,7 @@ pub struct ModelArgs {
 #[derive(Args, Debug, Clone)]
 pub struct JointArgs {
     /// Joint angles in degrees, comma separated, one per moving joint.
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     q_deg: Vec<f64>,
 }
 
@@ -54,7 +54,7 @@ pub enum ArmCmd {
         #[command(flatten)]
         q: JointArgs,
         /// Wrench applied by the environment on the tool: fx,fy,fz,mx,my,mz (N, N·m, world).
-        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         wrench: Option<Vec<f64>>,
     },
     /// Position IK: joint angles that put the tool at a pose, from the seed `--q-deg`.
@@ -64,10 +64,10 @@ pub enum ArmCmd {
         #[command(flatten)]
         q: JointArgs,
         /// Tool position x,y,z in m (world frame).
-        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         xyz: Vec<f64>,
         /// Tool orientation as roll,pitch,yaw in degrees (URDF convention); default: the seed's.
-        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         rpy_deg: Option<Vec<f64>>,
     },
     /// Reproduce the report's validation: draw the 100 mm circle in the XZ plane in 5 s (N
@@ -79,7 +79,7 @@ pub enum ArmCmd {
         #[arg(
             long,
             value_delimiter = ',',
-            allow_negative_numbers = true,
+            allow_hyphen_values = true,
             default_value = "0,30,-45,0,75,0"
         )]
         q_deg: Vec<f64>,
@@ -90,7 +90,7 @@ pub enum ArmCmd {
         #[arg(
             long,
             value_delimiter = ',',
-            allow_negative_numbers = true,
+            allow_hyphen_values = true,
             default_value = "0,-5,0,0,0,0"
         )]
         wrench: Vec<f64>,

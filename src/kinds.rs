@@ -19,6 +19,8 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_treatment::SPEC,
     &beamflow_node_couch_plant::SPEC,
     &beamflow_node_dose::SPEC,
+    &beamflow_node_lds01_driver::SPEC,
+    &beamflow_node_lds01_emulator::SPEC,
 ];
 
 /// Every built-in kind.

@@ -23,7 +23,7 @@ pub struct PlanArgs {
     room: PathBuf,
     /// Target x,y,z in the robot world frame, m (default: the arm's beam point at its home
     /// pose, SAD along the beam).
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     target_m: Option<Vec<f64>>,
     /// Source-to-axis distance, m.
     #[arg(long, default_value_t = 0.8)]

@@ -187,3 +187,31 @@ fn circle_reproduces_the_report_and_measures_both_methods() {
     let png = std::fs::read(dir.path().join("circle.png")).expect("png");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
+
+/// Issue 17, "what users trip on": a number list that starts with a minus sign is a value, not
+/// an option (`--q-deg -10,30,…` failed with "unexpected argument '-1'"). The first joint at
+/// −10° turns the tool the other way from +10°: y mirrored, x the same.
+#[test]
+fn a_number_list_may_start_with_a_minus_sign() {
+    let m = model("lbr-iiwa-report.yaml");
+    let tool =
+        |q: &str| f64s(&json(&["arm", "fk", "--model", &m, "--q-deg", q])["tool"]["position_m"]);
+    let (minus, plus) = (tool("-10,30,0,-60,0,90"), tool("10,30,0,-60,0,90"));
+    assert!(minus[1].abs() > 0.01, "{minus:?}");
+    assert!((minus[0] - plus[0]).abs() < 1e-12 && (minus[1] + plus[1]).abs() < 1e-12);
+    // A wrench list too: pushing down (−z) on the tool adds to gravity's load.
+    let g = |w: &str| {
+        json(&[
+            "arm",
+            "gravity",
+            "--model",
+            &m,
+            "--q-deg",
+            "-10,30,0,-60,0,90",
+            "--wrench",
+            w,
+        ])
+    };
+    let (down, up) = (g("0,0,-50,0,0,0"), g("0,0,50,0,0,0"));
+    assert_ne!(down, up, "{down}");
+}

@@ -36,11 +36,25 @@ fn run_mapping_with(
     extra: &[&str],
     edit: impl Fn(String) -> String,
 ) -> serde_json::Value {
-    let text =
-        std::fs::read_to_string(root().join("dataflows/mapping.yaml")).expect("mapping.yaml");
+    run_mapping_file(s, "mapping", extra, edit)
+}
+
+/// [`run_mapping_with`] on the shipped `dataflows/<name>.yaml`, whose outputs go to
+/// `../out/<name>/`.
+fn run_mapping_file(
+    s: &Scratch,
+    name: &str,
+    extra: &[&str],
+    edit: impl Fn(String) -> String,
+) -> serde_json::Value {
+    let text = std::fs::read_to_string(root().join(format!("dataflows/{name}.yaml")))
+        .expect("mapping dataflow");
     let text = text
         .replace("../worlds/", &format!("{}/worlds/", root().display()))
-        .replace("../out/mapping/", &format!("{}/", s.path("").display()));
+        .replace(
+            &format!("../out/{name}/"),
+            &format!("{}/", s.path("").display()),
+        );
     let file = s.write("mapping.yaml", &edit(text));
     let mut args = vec!["--timeout", "600s"];
     args.extend_from_slice(extra);
@@ -158,6 +172,104 @@ fn with_drifting_odometry_the_mapper_keeps_the_pose_and_the_map() {
     let (pos, _, _) = pose_rms(&tum(&s, "truth.tum"), &tum(&s, "odom.tum"));
     assert!(pos > 0.2, "odometry RMS {pos}");
     check_house_run(&s, &sums, "house, drifting odometry");
+}
+
+/// Issue 17: the lidar swapped for the real device's driver (`dataflows/mapping-lds01.yaml`):
+/// lds01-driver reads the LDS-01's byte stream from a pseudo-terminal, written by lds01-emulator
+/// from lidar-sim's model. The same bar as the simulated lidar's, and nothing lost on the wire.
+#[test]
+fn the_lds01_driver_on_an_emulated_device_meets_the_mapping_bar() {
+    let s = Scratch::new();
+    let sums = run_mapping_file(&s, "mapping-lds01", &[], |t| t);
+    check_house_run(
+        &s,
+        &sums,
+        "house, drifting odometry, LDS-01 driver on a pseudo-terminal",
+    );
+    let read = |n: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(s.path(n)).expect(n)).expect("json")
+    };
+    let (lidar, device) = (read("lidar-summary.json"), read("device-summary.json"));
+    println!("driver {lidar}\nemulator {device}");
+    assert_eq!(
+        device["starts"], 1,
+        "the driver started the motor once: {device}"
+    );
+    assert_eq!(device["dropped_packets"], 0, "{device}");
+    let (sent, got) = (
+        device["packets"].as_u64().expect("packets"),
+        lidar["decode"]["packets"].as_u64().expect("packets"),
+    );
+    // All but the packets in flight at the stop (at most a revolution's).
+    assert!(
+        got <= sent && sent - got <= 60,
+        "sent {sent}, decoded {got}"
+    );
+    assert_eq!(lidar["decode"]["bad_packets"], 0, "{lidar}");
+    assert_eq!(lidar["decode"]["skipped_bytes"], 0, "{lidar}");
+    assert_eq!(lidar["incomplete_revolutions"], 0, "{lidar}");
+    assert_eq!(lidar["rpm"], 300.0, "{lidar}");
+    let revolutions = device["revolutions"].as_u64().expect("revolutions");
+    let scans = lidar["scans"].as_u64().expect("scans");
+    assert!(
+        revolutions - scans <= 1,
+        "{revolutions} revolutions, {scans} scans"
+    );
+}
+
+/// The device vanishes (its emulator killed): the driver fails with the port's name and the
+/// reason, the launcher restarts it, and it says clearly that the port is not there.
+#[test]
+fn a_vanished_lds01_is_a_clear_error_and_the_driver_is_restarted() {
+    if one_process_suite() {
+        return; // a node killed alone needs its own process
+    }
+    let s = Scratch::new();
+    let text = std::fs::read_to_string(root().join("dataflows/mapping-lds01.yaml"))
+        .expect("mapping-lds01.yaml")
+        .replace("../worlds/", &format!("{}/worlds/", root().display()))
+        .replace(
+            "../out/mapping-lds01/",
+            &format!("{}/", s.path("").display()),
+        )
+        .replace("      port: ", "      open_wait_s: 1\n      port: ")
+        .replace("time: lockstep", "time: realtime");
+    let file = s.write("mapping.yaml", &text);
+    let mut run = Running::start(&file, &["--timeout", "120s", "--for", "60s"]);
+    let pids = run.wait_started(5);
+    // Scans flow: the mapper has published a pose (its stats say so on stdout later; here
+    // the driver's link to the device is enough, and a second of the device at 5 Hz).
+    let link = s.path("lds01.tty");
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !link.exists() && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    // SAFETY: kill has no memory-safety preconditions.
+    unsafe {
+        libc::kill(pids["device"], libc::SIGKILL);
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !run.stderr().contains("restart 1/3") && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // The restarted driver waits `open_wait_s` (1 s) for the port, then says it is not there.
+    std::thread::sleep(Duration::from_secs(3));
+    run.signal(libc::SIGINT);
+    run.wait(Duration::from_secs(60));
+    let err = run.stderr();
+    assert!(
+        err.contains("the LDS-01 on") && err.contains("is gone"),
+        "the driver says the device is gone:\n{err}"
+    );
+    assert!(
+        err.contains("node `lidar` exited (exit status: 1); restart 1/3"),
+        "restarted:\n{err}"
+    );
+    assert!(
+        err.contains("opening the LDS-01 on") && err.contains("lds01.tty"),
+        "the restarted driver says the port is not there:\n{err}"
+    );
 }
 
 #[test]

@@ -8,6 +8,7 @@
 
 pub mod arm;
 pub mod base;
+pub mod lds01_wire;
 pub mod lidar;
 pub mod mapfile;
 pub mod motion;

@@ -36,7 +36,7 @@ pub use schedule::{Scheduled, StateQueue};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
-pub use step::{CoreHandle, Driver, Harness, Offer, OfferDue, Outbox, Step};
+pub use step::{CoreHandle, Driver, Feeder, Harness, Offer, OfferDue, Outbox, Step};
 
 /// How a plant paces its ticks (design, "Time"): the plant of each system is its clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]

@@ -339,10 +339,49 @@ impl<S: Step> Driver<S> {
         }
     }
 
+    /// A feed of inputs from outside the node's ports (a device read on its own thread): each
+    /// [`Feeder::push`] is an `on_input`, serialised with the ports' and the timers' calls.
+    pub fn feeder(&self) -> Feeder<S> {
+        Feeder {
+            driven: Arc::downgrade(&self.driven),
+        }
+    }
+
     fn lock(&self) -> anyhow::Result<std::sync::MutexGuard<'_, Driven<S>>> {
         self.driven
             .lock()
             .map_err(|_| anyhow::anyhow!("node `{}`: poisoned by a panic", self.node.id()))
+    }
+}
+
+/// Inputs from outside the node's ports (see [`Driver::feeder`]).
+pub struct Feeder<S: Step> {
+    driven: std::sync::Weak<Mutex<Driven<S>>>,
+}
+
+impl<S: Step> Clone for Feeder<S> {
+    fn clone(&self) -> Self {
+        Self {
+            driven: self.driven.clone(),
+        }
+    }
+}
+
+impl<S: Step> Feeder<S> {
+    /// Calls `on_input(input)` on the core; false once the driver has returned (or a panic
+    /// poisoned the core): the feeding thread can end.
+    pub fn push(&self, input: S::In) -> bool {
+        let Some(driven) = self.driven.upgrade() else {
+            return false;
+        };
+        let Ok(mut d) = driven.lock() else {
+            return false;
+        };
+        if d.core.is_none() {
+            return false;
+        }
+        d.call(|core, now, out| core.on_input(now, input, out));
+        true
     }
 }
 
