@@ -21,6 +21,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_dose::SPEC,
     &beamflow_node_lds01_driver::SPEC,
     &beamflow_node_lds01_emulator::SPEC,
+    &beamflow_node_ros2_bridge::SPEC,
 ];
 
 /// Every built-in kind.
