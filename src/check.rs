@@ -196,6 +196,8 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
                 "it is not a built-in kind (a `command:` or external node is its own process)"
             } else if n.is_recorder() {
                 "it is a recorder (it starts first and stops last)"
+            } else if n.is_hardware() {
+                "it talks to a device (hardware-facing nodes are their own processes)"
             } else {
                 "it has the keyboard (the standard input of its own process)"
             };
@@ -501,6 +503,10 @@ mod tests {
                 "recorder",
             ),
             ("  - id: c\n    node: teleop\n    group: g\n", "keyboard"),
+            (
+                "  - id: c\n    node: lds01-driver\n    group: g\n",
+                "talks to a device",
+            ),
             (
                 "  - id: c\n    node: teleop\n    terminal: false\n    group: a\n",
                 "name of a node",

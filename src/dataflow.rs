@@ -94,7 +94,7 @@ pub struct NodeDecl {
     pub recorder: Option<bool>,
     /// Runs this node in one process with the other nodes of the same group name (one Zenoh
     /// session between them); unset: its own process. Only built-in kinds that are neither
-    /// recorders nor keyboard nodes can share (`beamflow check` says so).
+    /// recorders, keyboard nodes nor hardware-facing can share (`beamflow check` says so).
     #[serde(default)]
     pub group: Option<String>,
 }
@@ -167,11 +167,18 @@ impl NodeDecl {
     }
 
     /// Whether this node may share a process: a built-in kind, not a recorder (it starts first
-    /// and stops last) and not the keyboard node (it owns the process's standard input).
+    /// and stops last), not the keyboard node (it owns the process's standard input) and not a
+    /// hardware-facing kind (a device that blocks or vanishes takes only its own process).
     pub fn can_share_a_process(&self) -> bool {
         matches!(self.start(), Some(Start::Builtin(_)))
             && !self.is_recorder()
             && !self.wants_terminal()
+            && !self.is_hardware()
+    }
+
+    /// Whether its kind talks to a device (`KindSpec::hardware`).
+    pub fn is_hardware(&self) -> bool {
+        self.spec().is_some_and(|s| s.hardware)
     }
 
     /// Whether this node is a recorder (its own `recorder:`, else its kind's): started first,

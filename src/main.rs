@@ -56,7 +56,8 @@ enum Cmd {
         #[arg(long, value_parser = rerun_mode::parse)]
         rerun: Option<rerun_mode::RerunMode>,
         /// Run every built-in node that can share a process (not recorders, not the keyboard
-        /// node) in one process with one Zenoh session: same keys, schemas and stats.
+        /// node, not hardware-facing ones) in one process with one Zenoh session: same keys,
+        /// schemas and stats.
         #[arg(long)]
         one_process: bool,
     },

@@ -207,17 +207,23 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     );
     let root = env!("CARGO_MANIFEST_DIR");
     // The lockstep waits are fault detection on the wall clock (a node dead or frozen): 1 s
-    // each instead of 100 ms, so that a loaded CI machine does not look like a fault. That
-    // none ran out is asserted below: the sameness is the schedule's, not luck.
+    // each instead of 100 ms (and the plant's 5 s instead of 200 ms, longer than any of them),
+    // so that a loaded CI machine does not look like a fault. That none ran out is asserted
+    // below: the sameness is the schedule's, not luck.
     let longer_waits = |text: String| -> String {
         let mut text = text.replace(
             &format!("{root}/plans/cyberknife-example.yaml"),
             plan.to_str().expect("utf-8"),
         );
-        for anchor in ["omega_rad_s: 100", "position_gain: 30", "gate_mm: 1.0"] {
+        for (anchor, wait) in [
+            ("time: lockstep", "effort_timeout_ms: 5000"),
+            ("omega_rad_s: 100", "lockstep_wait_ms: 1000"),
+            ("position_gain: 30", "lockstep_wait_ms: 1000"),
+            ("gate_mm: 1.0", "lockstep_wait_ms: 1000"),
+        ] {
             let at = text.find(anchor).unwrap_or_else(|| panic!("no `{anchor}`"));
             let indent = text[..at].rsplit('\n').next().unwrap_or("").to_owned();
-            text.insert_str(at, &format!("lockstep_wait_ms: 1000\n{indent}"));
+            text.insert_str(at, &format!("{wait}\n{indent}"));
         }
         text
     };
@@ -250,6 +256,8 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
         for k in ["setpoint_waits_timed_out", "proximity_waits_given_up"] {
             assert_eq!(pid[k], 0, "{pid}");
         }
+        let plant = read(s, "plant-summary.json");
+        assert_eq!(plant["counters"]["missed"], 0, "{plant}");
     }
     for (what, other) in [
         ("treatment as processes, twice", &runs[1]),

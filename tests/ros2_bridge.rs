@@ -87,6 +87,7 @@ fn a_ros2_program_reads_the_bridged_topics_and_drives_the_base_through_cmd_vel()
     let m = &r["mismatches"];
     assert_eq!(m["differences"], serde_json::json!([]), "{m}");
     for (topic, at_least) in [("scan", 10), ("odom", 100), ("map", 1)] {
+        // (/tf carries the odometry's transforms and the mapper's: compared below.)
         let (got, compared) = (
             r["counts"][topic].as_u64().expect("count"),
             m["compared"][topic].as_u64().expect("compared"),
@@ -105,6 +106,10 @@ fn a_ros2_program_reads_the_bridged_topics_and_drives_the_base_through_cmd_vel()
         "{m}"
     );
     assert!(m["tf_frames"]["map->odom"].as_u64() >= Some(10), "{m}");
+    assert!(
+        m["compared"]["tf"].as_u64() > Some(100),
+        "odom → base_footprint against the odometry: {m}"
+    );
     // Keys: <domain>/<topic>/<dds type>/<the type hash rosbags computes>.
     for (topic, dds) in [
         ("scan", "sensor_msgs::msg::dds_::LaserScan_"),

@@ -7,6 +7,7 @@ usage: python ros2_bridge_check.py ENDPOINT NAMESPACE SECONDS VECTORS.json
 """
 
 import json
+import math
 import struct
 import sys
 import threading
@@ -140,10 +141,10 @@ def compare(ros, orig):
             continue
         n += 1
         p = m.pose.pose
-        yaw = 2.0 * __import__("math").atan2(p.orientation.z, p.orientation.w)
+        yaw = 2.0 * math.atan2(p.orientation.z, p.orientation.w)
         if abs(p.position.x - o["x"]) > 1e-12 or abs(p.position.y - o["y"]) > 1e-12:
             diff(f"odom {stamp_ns(m.header)}: position")
-        if abs(__import__("math").remainder(yaw - o["theta"], 2 * 3.141592653589793)) > 1e-9:
+        if abs(math.remainder(yaw - o["theta"], 2 * math.pi)) > 1e-9:
             diff(f"odom {stamp_ns(m.header)}: yaw")
         if abs(m.twist.twist.linear.x - o["v"]) > 1e-12 or m.child_frame_id != "base_footprint":
             diff(f"odom {stamp_ns(m.header)}: twist or child frame")
@@ -162,9 +163,24 @@ def compare(ros, orig):
             diff(f"map {stamp_ns(m.header)}: geometry")
     out["compared"]["map"] = n
     frames = {}
+    n = 0
     for m in ros["tf"]:
         for t in m.transforms:
-            frames[f"{t.header.frame_id}->{t.child_frame_id}"] = frames.get(f"{t.header.frame_id}->{t.child_frame_id}", 0) + 1
+            name = f"{t.header.frame_id}->{t.child_frame_id}"
+            frames[name] = frames.get(name, 0) + 1
+            if name != "odom->base_footprint":
+                continue
+            o = odoms.get(stamp_ns(t.header))
+            if o is None:
+                continue
+            n += 1
+            tr, q = t.transform.translation, t.transform.rotation
+            yaw = 2.0 * math.atan2(q.z, q.w)
+            if abs(tr.x - o["x"]) > 1e-12 or abs(tr.y - o["y"]) > 1e-12 or tr.z != 0.0:
+                diff(f"tf {stamp_ns(t.header)}: translation")
+            if abs(math.remainder(yaw - o["theta"], 2 * math.pi)) > 1e-9:
+                diff(f"tf {stamp_ns(t.header)}: rotation")
+    out["compared"]["tf"] = n
     out["tf_frames"] = frames
     return out
 

@@ -237,6 +237,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: Some("state"),
     recorder: false,
     terminal: false,
+    hardware: false,
     check_params,
     run,
 };

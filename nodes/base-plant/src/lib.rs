@@ -154,6 +154,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: Some("odom"),
     recorder: false,
     terminal: false,
+    hardware: false,
     check_params,
     run,
 };

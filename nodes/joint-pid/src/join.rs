@@ -9,10 +9,10 @@
 //! simulated time. Out of lockstep every state is answered at once.
 //!
 //! Only the first state has no setpoint before it. The second waits for the tracker's first
-//! setpoint like any other (at most [`FIRST_SETPOINT_WAIT`], or `wait` if longer: a tracker
-//! slow to start under load otherwise decided how many states were held without one, and the
-//! run's last digits with it). A tracker that has sent nothing by then is not waited for
-//! again until it does (one warning, counted as a timed-out wait).
+//! setpoint like any other, up to `wait` (a tracker slow to start under load otherwise decided
+//! how many states were held without one, and the run's last digits with it). A tracker that
+//! has sent nothing by then is not waited for again until it does (one warning, counted as a
+//! timed-out wait), so a run without one goes on at full speed.
 //!
 //! The proximity monitor's word answering state k is applied at the state after k
 //! (`beamflow_kit::Scheduled`: the monitor answers every state), and in lockstep that state
@@ -26,9 +26,6 @@ use beamflow_kit::{Outbox, Scheduled, Step};
 use beamflow_messages::{JointEffort, JointSetpoint, JointState, Proximity};
 
 use crate::pid::JointPid;
-
-/// How long, at least, the second state waits for the tracker's first setpoint in lockstep.
-pub const FIRST_SETPOINT_WAIT: Duration = Duration::from_secs(2);
 
 /// An input of the PID node.
 #[derive(Debug, Clone)]
@@ -174,15 +171,6 @@ impl PidJoin {
         }
     }
 
-    /// How long the pending state waits: longer for the first setpoint.
-    fn wait_for(&self) -> Duration {
-        if self.latest.is_none() {
-            self.wait.max(FIRST_SETPOINT_WAIT)
-        } else {
-            self.wait
-        }
-    }
-
     fn answer(&mut self, state: &JointState, out: &mut Outbox<JointEffort>) {
         let t = state.header.stamp_ns;
         if self.answered_ns.is_none_or(|a| t > a) {
@@ -220,23 +208,22 @@ impl Step for PidJoin {
     }
 
     fn next_timer(&self) -> Option<Duration> {
-        self.pending.as_ref().map(|(_, at)| *at + self.wait_for())
+        self.pending.as_ref().map(|(_, at)| *at + self.wait)
     }
 
     /// The setpoint did not come in time: the state is answered with the newest one.
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<JointEffort>) {
-        let wait = self.wait_for();
         if self
             .pending
             .as_ref()
-            .is_some_and(|(_, at)| now >= *at + wait)
+            .is_some_and(|(_, at)| now >= *at + self.wait)
             && let Some((state, _)) = self.pending.take()
         {
             if self.latest.is_none() && !self.first_setpoint_given_up {
                 self.first_setpoint_given_up = true;
                 tracing::warn!(
                     "no setpoint within {} s of the second state: answering without one until the first comes",
-                    wait.as_secs_f64()
+                    self.wait.as_secs_f64()
                 );
             }
             self.words.give_up_if_owed(
@@ -340,12 +327,12 @@ mod tests {
     }
 
     #[test]
-    fn the_second_state_waits_for_the_first_setpoint_however_late_the_tracker_starts() {
+    fn the_second_state_waits_for_the_first_setpoint_as_any_state_for_its_own() {
         let mut h = join(true);
         assert_eq!(stamps(&h.input(state(0))), [0]);
-        // The tracker is slow to start: state 1 waits past the usual 100 ms.
+        // The tracker is slow to start: state 1 waits (up to the 100 ms wait).
         assert!(h.input(state(1)).is_empty());
-        assert!(h.advance(FIRST_SETPOINT_WAIT - MS).is_empty());
+        assert!(h.advance(99 * MS).is_empty());
         let e1 = h.input(setpoint(0, 0.001));
         assert_eq!(stamps(&e1), [1], "released by setpoint 0");
         assert_eq!(h.core.waits_timed_out, 0);
@@ -361,7 +348,7 @@ mod tests {
         let mut h = join(true);
         h.input(state(0));
         assert!(h.input(state(1)).is_empty());
-        assert_eq!(stamps(&h.advance(FIRST_SETPOINT_WAIT)), [1]);
+        assert_eq!(stamps(&h.advance(100 * MS)), [1]);
         assert_eq!(h.core.waits_timed_out, 1);
         for k in 2..5 {
             assert_eq!(stamps(&h.input(state(k))), [k], "not waited for again");

@@ -61,6 +61,9 @@ pub struct KindSpec {
     /// and the terminal's foreground process group) and takes it back when the node ends. At
     /// most one such node per run; a node of any kind can ask with `terminal: true`.
     pub terminal: bool,
+    /// Talks to a device (a serial port, a pseudo-terminal): always its own process, as the
+    /// design has it, so a device that blocks or vanishes takes nothing else with it.
+    pub hardware: bool,
     /// Checks the node's `params` without starting it.
     pub check_params: fn(&serde_json::Value) -> Result<(), ParamError>,
     /// Runs the node until it finishes or its shutdown is triggered.

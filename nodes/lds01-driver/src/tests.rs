@@ -57,13 +57,10 @@ fn the_recorded_revolution_decodes_to_the_millimetre_with_its_geometry() {
 fn hand_broken_streams_are_counted_resynchronised_and_never_panic() {
     let (good, mm) = fixture();
     // Garbage before, a packet (index 20) cut short by 15 bytes, a stray byte between
-    // packets 40 and 41, and the same revolution again after it, whole.
-    let mut bytes = vec![0x55, 0xFA, 0x00, 0xFA, 0xFA, 0xA7, 0x01];
-    bytes.extend_from_slice(&good[..20 * 42 + 10]);
-    bytes.extend_from_slice(&good[20 * 42 + 25..41 * 42]);
-    bytes.push(0x99);
-    bytes.extend_from_slice(&good[41 * 42..]);
-    bytes.extend_from_slice(&good);
+    // packets 40 and 41, and the same revolution again after it, whole (tests/fixtures/README.md).
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let bytes = std::fs::read(dir.join("house-start-broken.bin")).expect("broken fixture");
+    assert_eq!(bytes.len(), 7 + 2520 - 15 + 1 + 2520);
     let mut h = driver();
     let mut scans = Vec::new();
     for c in bytes.chunks(33) {

@@ -87,6 +87,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: None,
     recorder: false,
     terminal: false,
+    hardware: true,
     check_params,
     run,
 };

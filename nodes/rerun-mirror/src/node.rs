@@ -19,6 +19,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: None,
     recorder: true,
     terminal: false,
+    hardware: false,
     check_params,
     run,
 };

@@ -123,6 +123,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: None,
     recorder: false,
     terminal: false,
+    hardware: false,
     check_params,
     run,
 };

@@ -82,6 +82,7 @@ pub static SPEC: KindSpec = KindSpec {
     clock: None,
     recorder: false,
     terminal: true,
+    hardware: false,
     check_params,
     run,
 };
