@@ -5,8 +5,12 @@
 #
 #   cargo run --release -- run dataflows/mapping-lds01.yaml
 #
-# On the robot, delete `device` and point the driver's `port` at the LDS-01 (/dev/ttyUSB0 on
-# a TurtleBot3, 230400 baud), and run the base and the lidar in realtime. It leaves in
+# On the robot, delete `device`, point the driver's `port` at the LDS-01 (/dev/ttyUSB0 on a
+# TurtleBot3, 230400 baud) and run the base in realtime (`time: realtime`, `speed: 1`). Here the
+# base runs in lockstep with the explorer, as in mapping.yaml, but nothing makes it wait for a
+# scan through the terminal: on a loaded machine (two CPU burners beside it on 2 cores) it
+# outran the driver and the explorer did not finish; realtime × 4 fared no better there (the
+# mapper lost its pose). Unloaded, both meet the mapping bar. It leaves in
 # out/mapping-lds01/ what mapping.yaml leaves in out/mapping/, plus lidar-summary.json (bytes,
 # packets, what was thrown away) and device-summary.json.
 namespace: mapping-lds01
@@ -16,7 +20,7 @@ nodes:
     node: base-plant
     params:
       world: &world ../worlds/house.yaml
-      time: lockstep
+      time: lockstep                # as mapping.yaml: see the note above
       dt_s: 0.02
       odom_noise: { sigma: 0.02, left_bias: 0.01, right_bias: -0.01 }
       seed: 7

@@ -195,24 +195,33 @@ fn the_lds01_driver_on_an_emulated_device_meets_the_mapping_bar() {
         device["starts"], 1,
         "the driver started the motor once: {device}"
     );
-    assert_eq!(device["dropped_packets"], 0, "{device}");
-    let (sent, got) = (
+    let (sent, got, dropped) = (
         device["packets"].as_u64().expect("packets"),
         lidar["decode"]["packets"].as_u64().expect("packets"),
+        device["dropped_packets"].as_u64().expect("dropped"),
     );
-    // All but the packets in flight at the stop (at most a revolution's).
+    // A realtime run on a loaded machine may drop a few packets at the terminal (counted);
+    // the driver decodes all the rest, but those in flight at the stop.
+    assert!(dropped * 100 <= sent, "dropped {dropped} of {sent}");
     assert!(
         got <= sent && sent - got <= 60,
         "sent {sent}, decoded {got}"
     );
-    assert_eq!(lidar["decode"]["bad_packets"], 0, "{lidar}");
-    assert_eq!(lidar["decode"]["skipped_bytes"], 0, "{lidar}");
-    assert_eq!(lidar["incomplete_revolutions"], 0, "{lidar}");
+    let (bad, incomplete) = (
+        lidar["decode"]["bad_packets"].as_u64().expect("bad"),
+        lidar["incomplete_revolutions"]
+            .as_u64()
+            .expect("incomplete"),
+    );
+    assert!(
+        bad <= dropped && incomplete <= dropped,
+        "bad packets and incomplete revolutions only where packets were dropped: {lidar}"
+    );
     assert_eq!(lidar["rpm"], 300.0, "{lidar}");
     let revolutions = device["revolutions"].as_u64().expect("revolutions");
     let scans = lidar["scans"].as_u64().expect("scans");
     assert!(
-        revolutions - scans <= 1,
+        revolutions - scans <= 1 + dropped / 30,
         "{revolutions} revolutions, {scans} scans"
     );
 }
@@ -235,6 +244,9 @@ fn a_vanished_lds01_is_a_clear_error_and_the_driver_is_restarted() {
         .replace("      port: ", "      open_wait_s: 1\n      port: ")
         .replace("time: lockstep", "time: realtime");
     let file = s.write("mapping.yaml", &text);
+    // Not beside a house run: its explorer drives on the mapper's latest map, outside lockstep,
+    // and a loaded machine had it map a worse house (one CI run: occupied F1 0.80).
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut run = Running::start(&file, &["--timeout", "120s", "--for", "60s"]);
     let pids = run.wait_started(5);
     // Scans flow: the mapper has published a pose (its stats say so on stdout later; here

@@ -13,9 +13,12 @@
 //!   device's no return); reading i counter-clockwise is device reading 359 − i; the speed
 //!   field is 60 × `rate_hz` rpm × 10. Intensity is not modelled: 0 with no return, else
 //!   [`INTENSITY`].
-//! - **Back-pressure.** A writer thread owns the terminal; when the driver does not read and
-//!   the terminal's buffer and the writer's queue are full, packets are dropped and counted,
-//!   as a serial line loses what nobody reads.
+//! - **Back-pressure.** A writer thread owns the terminal. When the driver does not keep up and
+//!   the terminal's buffer and the writer's queue are full: in a lockstep run (nothing is
+//!   dropped there, `BEAMFLOW_RELIABLE`) the emulator waits up to [`LOCKSTEP_WAIT`], as
+//!   hardware flow control would; in realtime up to [`REALTIME_WAIT`]; past that (the driver
+//!   is gone or starved), packets are dropped and counted, as a serial line loses what nobody
+//!   reads.
 
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -93,6 +96,11 @@ pub static SPEC: KindSpec = KindSpec {
 };
 
 beamflow_kit::kind_entry_points!(Params, run_node);
+
+/// In lockstep, how long a full writer's queue is waited on before packets are dropped.
+pub const LOCKSTEP_WAIT: Duration = Duration::from_secs(2);
+/// In realtime, the same (a device keeps its pace: it waits briefly, then drops).
+pub const REALTIME_WAIT: Duration = Duration::from_millis(50);
 
 /// The intensity written for a return (not modelled).
 pub const INTENSITY: u16 = 1000;
@@ -271,20 +279,57 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("pseudo-terminal: {e}"))?;
     // The writer: about 4 revolutions of packets in its queue.
     let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(4 * PACKETS);
+    // The pair's master end does not block: a full terminal answers "would block", and the
+    // writer waits for the driver to read (the first version gave up there, and under load
+    // dropped 87 % of the packets).
     let writer = std::thread::spawn(move || {
         while let Ok(chunk) = rx.recv() {
-            if master.write_all(&chunk).is_err() {
-                return;
+            let mut rest = &chunk[..];
+            while !rest.is_empty() {
+                match master.write(rest) {
+                    Ok(0) => return,
+                    Ok(n) => rest = &rest[n..],
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::WouldBlock
+                                | std::io::ErrorKind::TimedOut
+                                | std::io::ErrorKind::Interrupted
+                        ) =>
+                    {
+                        std::thread::sleep(Duration::from_micros(200));
+                    }
+                    Err(_) => return,
+                }
             }
         }
     });
     let core = Emulator::new(p.lidar, world, p.seed);
     let dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let dropped_in = dropped.clone();
+    let wait = if node.env().reliable {
+        LOCKSTEP_WAIT
+    } else {
+        REALTIME_WAIT
+    };
     let mut driver = node.driver(core, move |chunk: Vec<u8>| {
         let n = (chunk.len() / PACKET_LEN) as u64;
-        if tx.try_send(chunk).is_err() {
-            dropped_in.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        let deadline = std::time::Instant::now() + wait;
+        let mut chunk = chunk;
+        loop {
+            match tx.try_send(chunk) {
+                Ok(()) => break,
+                Err(std::sync::mpsc::TrySendError::Full(c))
+                    if std::time::Instant::now() < deadline =>
+                {
+                    chunk = c;
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                Err(_) => {
+                    dropped_in.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+                    break;
+                }
+            }
         }
         Ok(())
     });
