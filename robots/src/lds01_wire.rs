@@ -192,7 +192,8 @@ impl Decoder {
         if self.head_taken || self.buf.len() < PACKET_LEN || !is_header(&self.buf) {
             return None;
         }
-        // Whatever follows must not itself be the start of a header that contradicts it.
+        // Taken once: when more bytes come, `push` checks it against its successor again but
+        // neither takes it twice nor counts it as bad.
         self.head_taken = true;
         self.counts.packets += 1;
         Some(Packet::parse(&self.buf[..PACKET_LEN], self.base))
