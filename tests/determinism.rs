@@ -6,12 +6,10 @@
 //! - the tracking loop, twice as processes, twice in one process, and the one against the
 //!   other (the tracker applies target samples at ticks their stamps fix, `Scheduled`);
 //! - a treatment, twice as processes and once in one process: the same dose grid, record and
-//!   dose scores, with no lockstep wait run out.
-//!
-//! Not deterministic yet, so not tested here (ARCHITECTURE.md, "Determinism"):
-//! - the house mapping, in any mode: the explorer drives on the mapper's latest map and pose,
-//!   which are not part of the base's lockstep (one process: explored in 132.8 s and 134.2 s
-//!   of simulated time in two runs).
+//!   dose scores, with no lockstep wait run out;
+//! - the house mapping, twice as processes, twice in one process, and the one against the
+//!   other: trajectories, map and summaries byte for byte (the explorer applies scans, poses
+//!   and maps at ticks their stamps fix, `ExplorerCore`).
 
 mod common;
 
@@ -23,6 +21,7 @@ use common::*;
 const WALL: &[&str] = &[
     "wall_s",
     "real_time_factor",
+    "realtime_factor",
     "tick_latency_us",
     "elapsed_s",
     "wall_time_s",
@@ -138,6 +137,52 @@ fn the_aces_replay_is_the_same_twice_as_processes_and_in_one_process() {
         &procs[0],
         &one[0],
         &files,
+    );
+}
+
+/// The house mapping (`dataflows/mapping.yaml`): the explorer applies the lidar's scans and
+/// the mapper's poses and maps at ticks their stamps fix, and waits for what their schedules
+/// owe (`ExplorerCore`), so the trajectory, the map and the summaries are the same byte for
+/// byte twice as processes, twice in one process, and the one against the other. Before, the
+/// explorer drove on whatever map and pose had come by each tick: one CI run explored the
+/// house in 316.6 s of simulated time where others took 130 s.
+#[test]
+fn the_house_mapping_is_the_same_twice_as_processes_and_in_one_process() {
+    let files = [
+        "truth.tum",
+        "odom.tum",
+        "estimate.tum",
+        "map.pgm",
+        "map.yaml",
+        "base-summary.json",
+        "mapper-summary.json",
+        "explorer-summary.json",
+    ];
+    let procs = [run("mapping.yaml", &[]), run("mapping.yaml", &[])];
+    let one = [
+        run("mapping.yaml", &["--one-process"]),
+        run("mapping.yaml", &["--one-process"]),
+    ];
+    let n = the_same("mapping as processes, twice", &procs[0], &procs[1], &files);
+    assert_eq!(n, files.len());
+    the_same("mapping in one process, twice", &one[0], &one[1], &files);
+    the_same(
+        "mapping as processes and in one process",
+        &procs[0],
+        &one[0],
+        &files,
+    );
+    // No tick waited out a schedule, and the explorer finished: the sameness is the
+    // lockstep's, not luck.
+    let e: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(procs[0].path("explorer-summary.json")).expect("summary"),
+    )
+    .expect("json");
+    assert_eq!(e["done"], true, "{e}");
+    assert_eq!(
+        e["schedule_waits_given_up"],
+        serde_json::json!({"scan": 0, "pose": 0, "map": 0}),
+        "{e}"
     );
 }
 

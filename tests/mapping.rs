@@ -542,6 +542,7 @@ fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
             let t = scan.header.stamp_ns;
             stamps.push(t);
             let pose = Pose2D {
+                next_ns: None,
                 header: Header::new(t, "map"),
                 x: 0.0,
                 y: 0.0,

@@ -23,6 +23,7 @@ fn joint_state() -> JointState {
 
 fn laser_scan() -> LaserScan {
     LaserScan {
+        next_ns: None,
         header: Header::new(12_000_000_000, "laser"),
         angle_min: 0.0,
         angle_increment: std::f64::consts::TAU / 360.0,

@@ -259,6 +259,12 @@ pub struct Pose2D {
     pub y: f64,
     /// Heading, rad.
     pub theta: f64,
+    /// The clock time at which the writer publishes its next pose (it goes out with the first
+    /// clock state at or after it), ns: a lockstep reader waits for it before the state after
+    /// that one (`beamflow_kit::Scheduled`). The mapper sets its lidar's next revolution;
+    /// absent (a goal, a real localiser), the stream keeps no schedule. Older readers skip it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_ns: Option<u64>,
 }
 message!(Pose2D, "beamflow/Pose2D/v1");
 
@@ -291,6 +297,11 @@ pub struct LaserScan {
     pub ranges: Vec<f32>,
     /// Intensities (device units), empty or one per range.
     pub intensities: Vec<f32>,
+    /// The clock time at which the next scan goes out (with the first clock state at or after
+    /// it: the next revolution), ns, as `Pose2D::next_ns`. A simulated lidar sets it; a device
+    /// driver does not. Not part of `sensor_msgs/LaserScan`; older readers skip it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_ns: Option<u64>,
 }
 message!(LaserScan, "beamflow/LaserScan/v1");
 
@@ -338,6 +349,11 @@ pub struct OccupancyGrid {
     /// Cells as a CBOR byte string: each byte is an `i8` (`0xFF` = -1 unknown).
     #[serde(with = "serde_bytes")]
     pub data: Vec<u8>,
+    /// The writer's next map goes out with its first pose stamped at or after this, ns (the
+    /// mapper maps every `map_period` of simulated time, on a scan): a lockstep reader of both
+    /// that has that pose waits for the map too. Absent: no schedule. Older readers skip it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_ns: Option<u64>,
 }
 message!(OccupancyGrid, "beamflow/OccupancyGrid/v1");
 

@@ -62,12 +62,14 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             omega: 0.1,
         }),
         enc(&Pose2D {
+            next_ns: None,
             header: header("map"),
             x: 1.0,
             y: 2.0,
             theta: -3.0,
         }),
         enc(&LaserScan {
+            next_ns: None,
             header: header("laser"),
             angle_min: 0.0,
             angle_increment: std::f64::consts::PI / 180.0,
@@ -79,6 +81,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
             intensities: vec![],
         }),
         enc(&OccupancyGrid {
+            next_ns: None,
             header: header("map"),
             resolution: 0.05,
             width: 3,

@@ -430,6 +430,7 @@ pub fn odom_at(odoms: &[OdomRecord], t: f64) -> Option<[f64; 3]> {
 /// The LaserScan of a record; `range_max` where the line does not say its own.
 pub fn scan_of(r: &LaserRecord, stamp_ns: u64, range_max: f64) -> LaserScan {
     LaserScan {
+        next_ns: None,
         header: Header::new(stamp_ns, "laser"),
         angle_min: r.angle_min,
         angle_increment: r.angle_increment,

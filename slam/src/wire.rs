@@ -21,6 +21,7 @@ pub fn scan_in(s: &LaserScan) -> ScanIn {
 pub fn grid_message(mapper: &Mapper, stamp_ns: u64) -> OccupancyGrid {
     let g = mapper.map();
     OccupancyGrid {
+        next_ns: None,
         header: Header::new(stamp_ns, "map"),
         resolution: g.resolution,
         width: g.width as u32,

@@ -119,6 +119,8 @@ pub struct BaseCore<R> {
     k: u64,
     cmd: Command,
     offer: Offer,
+    /// Its controller is done: no more steps.
+    released: bool,
     /// When the current tick went out (kit-clock time).
     sent: Duration,
     /// Counters.
@@ -137,6 +139,7 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
             k: 0,
             cmd: Command::default(),
             offer: Offer::new(Duration::ZERO, OFFER_EVERY, Duration::ZERO),
+            released: false,
             sent: Duration::ZERO,
             counters: BaseCounters::default(),
         }
@@ -148,7 +151,7 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
     }
 
     fn at_end(&self) -> bool {
-        self.config.until_ns.is_some_and(|u| self.t_ns() >= u)
+        self.released || self.config.until_ns.is_some_and(|u| self.t_ns() >= u)
     }
 
     fn odom(&self) -> Odometry {
@@ -164,6 +167,7 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
 
     fn truth(&self) -> Pose2D {
         Pose2D {
+            next_ns: None,
             header: Header::new(self.t_ns(), "map"),
             x: self.base.truth.x,
             y: self.base.truth.y,
@@ -216,8 +220,19 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
     }
 }
 
+/// An input of the base.
+#[derive(Debug, Clone)]
+pub enum BaseIn {
+    /// A velocity command.
+    Cmd(Twist),
+    /// The node that commands the base is done (its `done` announcement): the base stops
+    /// stepping at the tick it has sent. A controller that stops answering once it is done
+    /// (the explorer) so ends every run at the same tick.
+    Released,
+}
+
 impl<R: rand::Rng + Send + 'static> Step for BaseCore<R> {
-    type In = Twist;
+    type In = BaseIn;
     type Out = BaseOut;
 
     fn start(&mut self, now: Duration, out: &mut Outbox<BaseOut>) {
@@ -230,7 +245,18 @@ impl<R: rand::Rng + Send + 'static> Step for BaseCore<R> {
         self.send_tick(now, out);
     }
 
-    fn on_input(&mut self, now: Duration, c: Twist, out: &mut Outbox<BaseOut>) {
+    fn on_input(&mut self, now: Duration, input: BaseIn, out: &mut Outbox<BaseOut>) {
+        let c = match input {
+            BaseIn::Cmd(c) => c,
+            BaseIn::Released => {
+                if !self.released {
+                    self.released = true;
+                    // The last tick's clock, so the run's end reads its time.
+                    out.emit(BaseOut::Clock(self.t_ns()));
+                }
+                return;
+            }
+        };
         let t = self.t_ns();
         match self.config.pacing {
             Pacing::Lockstep { .. } => {
@@ -380,19 +406,48 @@ mod tests {
                 .any(|o| matches!(o, BaseOut::Clock(_) | BaseOut::TruthTum(_)))
         );
         for k in 0..5 {
-            assert_eq!(odom_stamps(&h.input(cmd(k * DT, 0.2))), [k + 1]);
+            assert_eq!(
+                odom_stamps(&h.input(BaseIn::Cmd(cmd(k * DT, 0.2)))),
+                [k + 1]
+            );
         }
         // A command for an older tick updates nothing and steps nothing.
-        assert!(h.input(cmd(DT, 0.0)).is_empty());
+        assert!(h.input(BaseIn::Cmd(cmd(DT, 0.0))).is_empty());
         assert_eq!(h.core.counters.ticks, 5);
         assert!(h.core.base.v > 0.0, "driving at the newest command");
+    }
+
+    #[test]
+    fn released_by_its_controller_the_base_stops_at_the_tick_it_sent_and_counts_no_miss() {
+        let mut h = core(lockstep(), None);
+        h.start();
+        for k in 0..3 {
+            h.input(BaseIn::Cmd(cmd(k * DT, 0.2)));
+        }
+        // The controller answered tick 2 and is done: tick 3 is never answered.
+        let out = h.input(BaseIn::Released);
+        assert!(
+            matches!(out.as_slice(), [BaseOut::Clock(t)] if *t == 3 * DT),
+            "the last tick's clock: {out:?}"
+        );
+        assert_eq!(h.core.next_timer(), None, "no answer is waited for");
+        assert!(h.advance(10_000 * MS).is_empty());
+        assert!(
+            h.input(BaseIn::Cmd(cmd(3 * DT, 0.2))).is_empty(),
+            "no more steps"
+        );
+        assert!(h.input(BaseIn::Released).is_empty(), "released once");
+        assert_eq!(
+            (h.core.counters.ticks, h.core.counters.missed_answers),
+            (3, 0)
+        );
     }
 
     #[test]
     fn in_lockstep_a_missing_answer_is_counted_after_its_timeout() {
         let mut h = core(lockstep(), None);
         h.start();
-        h.input(cmd(0, 0.2));
+        h.input(BaseIn::Cmd(cmd(0, 0.2)));
         assert!(h.advance(49 * MS).is_empty());
         assert_eq!(odom_stamps(&h.advance(MS)), [2]);
         assert_eq!(h.core.counters.missed_answers, 1);
@@ -416,7 +471,7 @@ mod tests {
         let mut h = core(Pacing::Paced(10 * MS), Some(20 * DT));
         h.start();
         assert_eq!(odom_stamps(&h.advance(35 * MS)), [1, 2, 3]);
-        h.input(cmd(0, 0.2));
+        h.input(BaseIn::Cmd(cmd(0, 0.2)));
         let rest = h.advance(Duration::from_secs(1));
         assert_eq!(odom_stamps(&rest), (4..=20).collect::<Vec<_>>());
         assert!(rest.contains(&BaseOut::Clock(20 * DT)), "the end's clock");
@@ -432,7 +487,7 @@ mod tests {
         let mut stopped_at = None;
         for k in 0..200u64 {
             if k * DT < 2_000_000_000 && k.is_multiple_of(5) {
-                h.input(cmd(0, 0.2));
+                h.input(BaseIn::Cmd(cmd(0, 0.2)));
             }
             h.advance(10 * MS);
             let t = h.core.t_ns();

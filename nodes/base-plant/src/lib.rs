@@ -26,7 +26,7 @@ pub use beamflow_kit::TimeMode;
 
 mod core;
 
-pub use core::{BaseConfig, BaseCore, BaseCounters, BaseOut, OFFER_EVERY, Pacing};
+pub use core::{BaseConfig, BaseCore, BaseCounters, BaseIn, BaseOut, OFFER_EVERY, Pacing};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -250,7 +250,20 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         }
         Ok(())
     });
-    driver.input_opt("cmd_vel", |c: Twist| c).await?;
+    driver.input_opt("cmd_vel", BaseIn::Cmd).await?;
+    // A controller that is done (the explorer's map is complete) releases the clock.
+    driver.input_done("cmd_vel", || BaseIn::Released).await?;
+    if lockstep {
+        // Every node the dataflow wires to the odometry and the truth has subscribed before
+        // tick 0 (and the lidar and the mapper wait for theirs before they subscribe), so no
+        // reader misses the start and the run does not depend on who came up first.
+        let missing = node
+            .wait_for_all_readers(Duration::from_secs_f64(p.startup_timeout_s))
+            .await;
+        if !missing.is_empty() {
+            tracing::warn!("starting without {}: not subscribed", missing.join(", "));
+        }
+    }
     let core = driver.run().await?;
     for file in [&truth_tum, &odom_tum] {
         if let Ok(mut guard) = file.lock()

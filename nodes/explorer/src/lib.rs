@@ -11,10 +11,12 @@
 //! the map is complete, and tells the launcher it is done (the run ends once every clock is
 //! released or at its duration).
 
+mod core;
 mod node;
 pub mod plan;
 pub mod sim;
 
+pub use core::{ExplorerCore, ExplorerIn, ExplorerOut, WaitsGivenUp};
 pub use node::{Params, SPEC};
 
 use std::collections::VecDeque;
@@ -114,6 +116,7 @@ pub struct Explorer {
     grid: Option<PlanGrid>,
     map_odom: Pose2,
     odoms: VecDeque<(u64, Pose2)>,
+    /// The newest scan's returns, odometry frame.
     scan_pts: Vec<[f64; 2]>,
     path: Vec<[f64; 2]>,
     path_idx: usize,
@@ -128,6 +131,8 @@ pub struct Explorer {
     no_frontier_maps: u32,
     progress: (u64, f64),
     blocked_since: Option<u64>,
+    /// Where a guard stop's turn ended: drive straight on from there before pursuing.
+    escape: Option<Pose2>,
     /// Counters.
     pub counts: ExplorerCounts,
     /// Newest pose estimate (map frame).
@@ -154,6 +159,7 @@ impl Explorer {
             no_frontier_maps: 0,
             progress: (0, f64::INFINITY),
             blocked_since: None,
+            escape: None,
             counts: ExplorerCounts::default(),
             pose: Pose2::from_array(cfg.initial_pose),
         }
@@ -177,9 +183,19 @@ impl Explorer {
         }
     }
 
-    /// The newest scan (laser frame).
+    /// The newest scan (laser frame). Its points are kept in the odometry frame, at the
+    /// odometry of the scan's stamp, so that the guard sees them where they are after the
+    /// base has moved or turned since (a scan is 0.2 s old when the next comes).
     pub fn on_scan(&mut self, scan: &LaserScan) {
         let laser = Pose2::from_array(self.cfg.laser_pose);
+        let at = self
+            .odoms
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= scan.header.stamp_ns)
+            .map(|(_, p)| *p)
+            .unwrap_or_default();
+        let to_odom = at.compose(&laser);
         self.scan_pts.clear();
         for (i, &r) in scan.ranges.iter().enumerate() {
             let r = r as f64;
@@ -187,7 +203,8 @@ impl Explorer {
                 continue;
             }
             let a = scan.angle(i);
-            self.scan_pts.push(laser.apply([r * a.cos(), r * a.sin()]));
+            self.scan_pts
+                .push(to_odom.apply([r * a.cos(), r * a.sin()]));
         }
     }
 
@@ -368,20 +385,36 @@ impl Explorer {
         let local = self.pose.inverse().apply(target);
         let alpha = local[1].atan2(local[0]);
         let c = self.cfg;
-        if alpha.abs() > c.turn_in_place_rad {
+        // The scan guard: the nearest return in the corridor ahead, and its side, from the
+        // newest scan's points seen from where the base is now.
+        let r = self.plan_cfg.robot_radius_m;
+        let from_odom = self
+            .odoms
+            .back()
+            .map(|(_, o)| o.inverse())
+            .unwrap_or_default();
+        let pts: Vec<[f64; 2]> = self.scan_pts.iter().map(|q| from_odom.apply(*q)).collect();
+        let (gap, side) = pts
+            .iter()
+            .filter(|q| q[0] > 0.0 && q[1].abs() < r + 0.03)
+            .map(|q| (q[0] - r, q[1]))
+            .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+        if gap >= c.stop_gap_m
+            && let Some(from) = self.escape
+        {
+            // Escaping a stop: straight ahead, away from what blocked, before pursuing again
+            // (pursuit would curve straight back onto a door jamb).
+            if (self.pose.x - from.x).hypot(self.pose.y - from.y) < 0.12 {
+                return (0.5 * c.max_v, 0.0);
+            }
+            self.escape = None;
+        }
+        if gap >= c.stop_gap_m && alpha.abs() > c.turn_in_place_rad {
             self.blocked_since = None;
             return (0.0, (2.0 * alpha).clamp(-c.max_omega, c.max_omega));
         }
         let l = local[0].hypot(local[1]).max(1e-3);
         let mut v = c.max_v * (1.0 - 0.5 * alpha.abs() / c.turn_in_place_rad);
-        // The scan guard: the nearest return in the corridor ahead.
-        let r = self.plan_cfg.robot_radius_m;
-        let gap = self
-            .scan_pts
-            .iter()
-            .filter(|q| q[0] > 0.0 && q[1].abs() < r + 0.03)
-            .map(|q| q[0] - r)
-            .fold(f64::INFINITY, f64::min);
         if gap < c.slow_gap_m {
             v *= ((gap - c.stop_gap_m) / (c.slow_gap_m - c.stop_gap_m))
                 .clamp(0.0, 1.0)
@@ -393,23 +426,29 @@ impl Explorer {
             let blocked_s = (t - since) as f64 * 1e-9;
             if blocked_s > 4.0 {
                 self.blocked_since = None;
+                self.escape = None;
                 self.give_up(end);
                 return (0.0, 0.0);
             }
-            // Recovery, as move_base's: first turn toward the path; after a second, back off
-            // slowly if nothing is behind, then plan again from there.
-            let behind_clear = self
-                .scan_pts
+            // Recovery, as move_base's: first turn in place (the footprint is round) away
+            // from the side the blocking return is on, then, once the way ahead is clear,
+            // drive straight on for 12 cm (`escape`). (Turning toward the path, as this did,
+            // left the base pressed against a door jamb for good.) After 2 s, back off slowly
+            // if nothing is behind, and plan again from there.
+            let behind_clear = pts
                 .iter()
                 .filter(|q| q[0] < 0.0 && q[1].abs() < r + 0.03)
                 .all(|q| -q[0] - r > 0.1);
-            if blocked_s > 1.0 && behind_clear {
-                if blocked_s > 2.5 {
+            if blocked_s > 2.0 && behind_clear {
+                self.escape = None;
+                if blocked_s > 3.0 {
                     self.replan();
                 }
                 return (-0.05, 0.0);
             }
-            return (0.0, (2.0 * alpha).clamp(-c.max_omega, c.max_omega));
+            self.escape = Some(self.pose);
+            let away = if side > 0.0 { -1.0 } else { 1.0 };
+            return (0.0, away * 0.8f64.min(c.max_omega));
         }
         self.blocked_since = None;
         let omega = (2.0 * v * alpha.sin() / l).clamp(-c.max_omega, c.max_omega);
@@ -473,6 +512,7 @@ mod tests {
             }
         }
         OccupancyGrid {
+            next_ns: None,
             header: Header::new(0, "map"),
             resolution: 0.05,
             width: w,

@@ -1,11 +1,13 @@
 //! The node around [`Explorer`]: its parameters, its kind and the loop that feeds it the
 //! base's ticks, the mapper's maps and poses, scans and goals, and publishes its commands.
 
+use std::time::Duration;
+
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Header, LaserScan, Message, OccupancyGrid, Odometry, Pose2D, Twist};
-use beamflow_robots::base::Pose2;
+use beamflow_messages::{LaserScan, Message, OccupancyGrid, Odometry, Pose2D, Twist};
 use serde::Deserialize;
 
+use crate::core::{ExplorerCore, ExplorerIn, ExplorerOut, WaitsGivenUp};
 use crate::plan::PlanConfig;
 use crate::{Explorer, ExplorerConfig, ExplorerCounts};
 
@@ -22,6 +24,11 @@ pub struct Params {
     /// Tell the launcher when the map is complete.
     #[serde(default = "default_true")]
     pub announce_done: bool,
+    /// Lockstep runs: how long a tick waits for a scan, pose or map its writer has scheduled
+    /// by the tick before (wall time, ms), before giving that stream up (counted; no more
+    /// waits until it is back). Realtime runs never wait.
+    #[serde(default = "default_wait_ms")]
+    pub lockstep_wait_ms: f64,
     /// Run summary (JSON), if anywhere.
     #[serde(default)]
     pub summary_path: Option<String>,
@@ -31,6 +38,10 @@ fn default_true() -> bool {
     true
 }
 
+fn default_wait_ms() -> f64 {
+    100.0
+}
+
 impl Params {
     /// Parses and range-checks.
     pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
@@ -38,6 +49,9 @@ impl Params {
         let e = &p.explorer;
         if !(e.max_v > 0.0 && e.max_v <= 1.0) {
             return Err(ParamError::at("max_v", "must be in (0, 1] m/s"));
+        }
+        if !(p.lockstep_wait_ms > 0.0 && p.lockstep_wait_ms.is_finite()) {
+            return Err(ParamError::at("lockstep_wait_ms", "must be > 0"));
         }
         if !(e.lookahead_m > 0.0) {
             return Err(ParamError::at("lookahead_m", "must be > 0"));
@@ -104,68 +118,58 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-async fn pending_or<M: Message>(i: &mut Option<beamflow_kit::Input<M>>) -> Option<M> {
-    match i.as_mut() {
-        Some(i) => i.recv().await,
-        None => std::future::pending().await,
-    }
-}
-
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut ex = Explorer::new(p.explorer, p.planner);
-    let mut odom_in = node.input::<Odometry>("odom").await?;
-    let mut map_in = node.input::<OccupancyGrid>("map").await?;
-    let mut pose_in = node.input_opt::<Pose2D>("pose").await?;
-    let mut scan_in = node.input_opt::<LaserScan>("scan").await?;
-    let mut goal_in = node.input_opt::<Pose2D>("goal").await?;
-    let mut cmd_out = node.output::<Twist>("cmd_vel").await?;
-    let stop = node.shutdown().clone();
-    let mut announced = false;
-    let mut last_t = 0u64;
-    loop {
-        tokio::select! {
-            biased;
-            _ = stop.wait() => break,
-            Some(m) = pending_or(&mut pose_in) => ex.on_pose(m.header.stamp_ns, Pose2::new(m.x, m.y, m.theta)),
-            Some(m) = pending_or(&mut scan_in) => ex.on_scan(&m),
-            Some(m) = map_in.recv() => ex.on_map(&m),
-            Some(g) = pending_or(&mut goal_in) => {
-                println!("explorer: goal ({:.2}, {:.2}, {:.2} rad)", g.x, g.y, g.theta);
-                ex.on_goal(Pose2::new(g.x, g.y, g.theta));
-            }
-            m = odom_in.recv() => {
-                let Some(o) = m else { break };
-                last_t = o.header.stamp_ns;
-                let (v, w) = ex.on_odom(o.header.stamp_ns, Pose2::new(o.x, o.y, o.theta));
-                let mut cmd = Twist { header: Header::new(o.header.stamp_ns, "base"), linear: [v, 0.0, 0.0], angular: [0.0, 0.0, w] };
-                cmd_out.publish(&mut cmd).await?;
-            }
-        }
-        if ex.done() && !announced {
-            announced = true;
-            let msg = format!(
-                "map complete after {:.1} s of simulated time: no reachable frontier left ({} places visited, {} given up)",
-                last_t as f64 * 1e-9,
-                ex.counts.reached,
-                ex.counts.given_up
-            );
-            println!("explorer: {msg}");
-            if p.announce_done {
-                node.announce_done(&msg).await;
-            }
-        }
+    let env = node.env();
+    // Waits only in a lockstep run: in realtime the base does not wait for the answer.
+    let wait = env
+        .reliable
+        .then(|| Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3));
+    let mut core = ExplorerCore::new(
+        Explorer::new(p.explorer, p.planner),
+        env.inputs.contains_key("scan"),
+        wait,
+    );
+    if env.inputs.contains_key("pose") {
+        core = core.expect_pose();
     }
+    let mut cmd_out = node.output::<Twist>("cmd_vel").await?;
+    let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
+    let announcer = node.clone();
+    let announce = p.announce_done;
+    tokio::spawn(async move {
+        if let Some(why) = done_rx.recv().await {
+            println!("explorer: {why}");
+            if announce {
+                announcer.announce_done(&why).await;
+            }
+        }
+    });
+    let mut driver = node.driver(core, move |o| match o {
+        ExplorerOut::CmdVel(mut m) => cmd_out.publish_now(&mut m),
+        ExplorerOut::Done(why) => {
+            let _ = done_tx.send(why);
+            Ok(())
+        }
+    });
+    driver.input("map", ExplorerIn::Map).await?;
+    driver.input_opt("pose", ExplorerIn::Pose).await?;
+    driver.input_opt("scan", ExplorerIn::Scan).await?;
+    driver.input_opt("goal", ExplorerIn::Goal).await?;
+    driver.input("odom", ExplorerIn::Odom).await?;
+    let core = driver.run().await?;
     #[derive(serde::Serialize)]
     struct Summary {
         done: bool,
         counts: ExplorerCounts,
+        schedule_waits_given_up: WaitsGivenUp,
         sim_time_s: f64,
     }
     let summary = Summary {
-        done: ex.done(),
-        counts: ex.counts,
-        sim_time_s: last_t as f64 * 1e-9,
+        done: core.explorer.done(),
+        counts: core.explorer.counts,
+        schedule_waits_given_up: core.waits_given_up(),
+        sim_time_s: core.last_tick_ns().unwrap_or(0) as f64 * 1e-9,
     };
     println!(
         "explorer summary: {}",

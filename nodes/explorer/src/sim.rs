@@ -1,6 +1,6 @@
 //! The whole mapping loop in one process, deterministic: base, lidar, mapper and explorer
 //! stepped in the order the lockstep dataflow runs them (base tick → lidar every 1/5 s →
-//! mapper → explorer answers the tick). For tests and tuning; the dataflow runs the same
+//! mapper; the explorer answers the tick, and applies the scan, pose and map at the next). For tests and tuning; the dataflow runs the same
 //! pieces as separate processes over Zenoh.
 
 use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
@@ -78,8 +78,17 @@ fn run(
     let mut k = 0u64;
     let mut done_at = None;
     let mut at_rest = 0;
+    let mut pending = None;
     while (k as f64) * dt < max_s {
         let t = k * (dt * 1e9) as u64;
+        // Applied at the tick after their own, as the explorer node does (`ExplorerCore`).
+        if let Some((t0, pose, scan, map)) = pending.take() {
+            ex.on_scan(&scan);
+            ex.on_pose(t0, pose);
+            if let Some(m) = map {
+                ex.on_map(&m);
+            }
+        }
         if k.is_multiple_of(scan_every) {
             let ranges = lidar.scan(world, &base.truth, &mut rng_lidar);
             let scan = beamflow_messages::LaserScan {
@@ -94,11 +103,10 @@ fn run(
             truth.push(base.truth);
             estimate.push(out.pose);
             odom.push(start.compose(&base.odom));
-            ex.on_pose(t, out.pose);
-            ex.on_scan(&scan);
-            if k.is_multiple_of(map_every) {
-                ex.on_map(&grid_message(&mapper, t));
-            }
+            let map = k
+                .is_multiple_of(map_every)
+                .then(|| grid_message(&mapper, t));
+            pending = Some((t, out.pose, scan, map));
         }
         if std::env::var_os("BEAMFLOW_SIM_TRACE").is_some() && k.is_multiple_of(500) {
             eprintln!(
@@ -137,7 +145,17 @@ fn run(
                 at_rest = 0;
             }
         }
+        let c0 = base.contacts;
         base.step(v, w, dt, world, &mut rng_base);
+        if base.contacts > c0 && std::env::var_os("BEAMFLOW_SIM_TRACE").is_some() {
+            eprintln!(
+                "contact t {:.2} truth ({:.3}, {:.3}, {:.2}) cmd ({v:.3}, {w:.3})",
+                k as f64 * dt,
+                base.truth.x,
+                base.truth.y,
+                base.truth.theta
+            );
+        }
         k += 1;
     }
     SimRun {

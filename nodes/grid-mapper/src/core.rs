@@ -6,8 +6,12 @@
 //!   Without an odometry input the increment is taken as zero.
 //! - A scan stamped at or before one already mapped (out of order, or offered again) is
 //!   dropped, and counted.
-//! - The map goes out with the first scan, then every `map_period` of simulated time while
-//!   it changes, every 10 periods when it does not, and once more when the node stops.
+//! - The map goes out with the first scan, then with the first scan `map_period` of simulated
+//!   time after the last map, and once more when the node stops. Each map says when the next
+//!   goes out (`next_ns`) and each pose when the next pose does (the scan's `next_ns`), and a
+//!   map goes out before the pose of its scan: a lockstep reader (the explorer) can tell what
+//!   it is owed. (Maps were skipped while the map did not change; a reader could not tell a
+//!   skipped map from a late one.)
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -58,7 +62,6 @@ pub struct MapperCore {
     odom: OdomBuffer,
     pending: VecDeque<(LaserScan, Duration)>,
     last_map_ns: Option<u64>,
-    changed: bool,
     last_stamp: Option<u64>,
     /// Known cells of the first map sent.
     pub first_map_known_cells: Option<usize>,
@@ -82,7 +85,6 @@ impl MapperCore {
             odom: OdomBuffer::default(),
             pending: VecDeque::new(),
             last_map_ns: None,
-            changed: false,
             last_stamp: None,
             first_map_known_cells: None,
             counts: PairingCounts::default(),
@@ -127,32 +129,31 @@ impl MapperCore {
         self.last_stamp = Some(t);
         let r = self.mapper.on_scan(&scan_in(scan), odom);
         self.odom.trim(t);
+        // The map before the pose it goes with: a reader that has the pose expects the map.
+        if self.last_map_ns.is_none_or(|m| t >= m + self.map_period_ns) {
+            if self.last_map_ns.is_none() {
+                self.first_map_known_cells = Some(known_cells(&self.mapper));
+            }
+            let next = t + self.map_period_ns;
+            self.send_map(t, Some(next), out);
+        }
         out.emit(MapperOut::Pose(Pose2D {
+            // The next pose goes out with the lidar's next scan.
+            next_ns: scan.next_ns,
             header: Header::new(t, "map"),
             x: r.pose.x,
             y: r.pose.y,
             theta: r.pose.theta,
         }));
         out.emit(MapperOut::Tum(tum_line(t as f64 * 1e-9, &r.pose)));
-        self.changed |= r.integrated;
-        let period = self.map_period_ns;
-        let due = match self.last_map_ns {
-            None => true,
-            Some(m) => (self.changed && t >= m + period) || t >= m + 10 * period,
-        };
-        if due {
-            if self.last_map_ns.is_none() {
-                self.first_map_known_cells = Some(known_cells(&self.mapper));
-            }
-            self.send_map(t, out);
-        }
     }
 
-    fn send_map(&mut self, t: u64, out: &mut Outbox<MapperOut>) {
-        out.emit(MapperOut::Map(grid_message(&self.mapper, t)));
+    fn send_map(&mut self, t: u64, next_ns: Option<u64>, out: &mut Outbox<MapperOut>) {
+        let mut map = grid_message(&self.mapper, t);
+        map.next_ns = next_ns;
+        out.emit(MapperOut::Map(map));
         self.counts.maps += 1;
         self.last_map_ns = Some(t);
-        self.changed = false;
     }
 }
 
@@ -183,7 +184,7 @@ impl Step for MapperCore {
     /// The final map: every mapped scan went through it.
     fn stop(&mut self, _now: Duration, out: &mut Outbox<MapperOut>) {
         if let Some(t) = self.last_stamp {
-            self.send_map(t, out);
+            self.send_map(t, None, out);
         }
     }
 }
@@ -271,6 +272,7 @@ mod tests {
             })
             .collect();
         MapperIn::Scan(LaserScan {
+            next_ns: None,
             header: Header::new(t_ns, "laser"),
             angle_min: 0.0,
             angle_increment: inc,
@@ -350,36 +352,40 @@ mod tests {
     }
 
     #[test]
-    fn the_map_goes_out_every_period_while_it_changes_and_every_ten_when_it_does_not() {
+    fn the_map_goes_out_every_period_before_its_pose_and_each_says_when_the_next_goes() {
         let mut h = core(true);
         let mut sent = Vec::new();
-        // Standing still for 12 s at 5 Hz: the first scan, then one at 10 s (unchanged).
-        for k in 0..60u64 {
-            let t = k * S / 5;
-            h.input(odom(t, 0.0));
-            if maps(&h.input(scan(t, 0.0))) > 0 {
-                sent.push(t / 1_000_000);
-            }
-        }
-        assert_eq!(sent, [0, 10_000]);
-        // Driving 0.1 m/s: scans integrate as the base moves, and the map follows every 1 s.
-        sent.clear();
-        for k in 60..110u64 {
-            let (t, x) = (k * S / 5, (k - 59) as f64 * 0.02);
+        // Standing still for 3 s, then driving 0.1 m/s for 2 s, at 5 Hz with the lidar's
+        // schedule: a map each second whether it changed or not (a reader cannot tell a
+        // skipped map from a late one), always before the pose of its scan.
+        for k in 0..25u64 {
+            let (t, x) = (k * S / 5, k.saturating_sub(15) as f64 * 0.02);
             h.input(odom(t, x));
-            if maps(&h.input(scan(t, x))) > 0 {
-                sent.push(t / 1_000_000);
+            let MapperIn::Scan(mut sc) = scan(t, x) else {
+                unreachable!()
+            };
+            sc.next_ns = Some(t + S / 5);
+            let out = h.input(MapperIn::Scan(sc));
+            let pose = out
+                .iter()
+                .position(|o| matches!(o, MapperOut::Pose(_)))
+                .expect("a pose per scan");
+            match &out[pose] {
+                MapperOut::Pose(p) => assert_eq!(p.next_ns, Some(t + S / 5), "the lidar's next"),
+                _ => unreachable!(),
+            }
+            for (i, o) in out.iter().enumerate() {
+                if let MapperOut::Map(m) = o {
+                    assert!(i < pose, "the map goes out before its pose");
+                    assert_eq!(m.next_ns, Some(t + S));
+                    sent.push(t / 1_000_000);
+                }
             }
         }
-        let gaps: Vec<u64> = sent.windows(2).map(|w| w[1] - w[0]).collect();
-        assert!(sent.len() >= 5, "maps while moving: {sent:?}");
-        assert!(
-            gaps.iter().all(|&g| g >= 1_000),
-            "never faster than the period: {sent:?}"
-        );
-        // Stopping sends the last map, stamped at the last scan.
+        assert_eq!(sent, [0, 1_000, 2_000, 3_000, 4_000]);
+        // Stopping sends the last map, stamped at the last scan, with no next.
         let last = h.stop();
         assert_eq!(maps(&last), 1);
-        assert_eq!(h.core.last_stamp(), Some(109 * S / 5));
+        assert_eq!(h.core.last_stamp(), Some(24 * S / 5));
     }
 }

@@ -6,8 +6,9 @@
 //! grid that grows as the robot explores (the library crate `beamflow-slam`, `slam/`, has the
 //! models and their sources; this crate is its I/O). It
 //! publishes its estimated base `pose` (Pose2, frame `map`) for every scan and the `map`
-//! (OccupancyGrid, ROS semantics) every `map_period_s` of simulated time while it changes (every
-//! 10 periods when it does not).
+//! (OccupancyGrid, ROS semantics) every `map_period_s` of simulated time, on a scan, before that
+//! scan's pose. Each pose carries its lidar's `next_ns` and each map the time the next map goes
+//! out with the first pose at or after, so a lockstep reader knows what it is owed.
 //!
 //! The map is saved as map_server files (`<save_path>.pgm` + `.yaml`) on shutdown and whenever a
 //! Zenoh query arrives on `<ns>/<id>/save` (an optional payload is another path stem); the reply
@@ -203,6 +204,16 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         }
         Ok(())
     });
+    if node.env().reliable {
+        // Its readers first (the explorer waits for pose 0 and map 0), then the scans: the
+        // lidar waits for this subscription before it reads the clock.
+        let missing = node
+            .wait_for_all_readers(std::time::Duration::from_secs(30))
+            .await;
+        if !missing.is_empty() {
+            tracing::warn!("mapping without {}: not subscribed", missing.join(", "));
+        }
+    }
     driver.input("scan", MapperIn::Scan).await?;
     driver.input_opt("odom", MapperIn::Odom).await?;
     // Save requests: the map as it stands between two scans.

@@ -17,6 +17,7 @@ mod clock;
 mod env;
 mod inline;
 mod node;
+mod offer;
 mod params;
 mod ports;
 mod run;

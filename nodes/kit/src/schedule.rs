@@ -76,6 +76,12 @@ impl<T> Scheduled<T> {
         self.push(item, Some(stamp_ns), Some(stamp_ns + 1), prev_ns);
     }
 
+    /// The writer's next sample goes out at `next_ns`, as learned from another of its streams
+    /// (a mapper's map goes out with one of its poses).
+    pub fn expect(&mut self, next_ns: u64) {
+        self.next_ns = Some(next_ns);
+    }
+
     /// On a wait that ran out: gives the stream up if it still owes a sample by `prev_ns`,
     /// saying `why` in the log; whether it did.
     pub fn give_up_if_owed(&mut self, prev_ns: Option<u64>, why: &str) -> bool {

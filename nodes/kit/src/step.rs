@@ -20,6 +20,7 @@ use beamflow_messages::Message;
 
 use crate::clock::{Clock, MockClock};
 use crate::node::Node;
+pub use crate::offer::{Offer, OfferDue};
 use crate::ports::CallbackInput;
 
 /// A node's core.
@@ -94,69 +95,6 @@ impl<O> Outbox<O> {
     }
 }
 
-/// Keeps a first sample on offer until it is answered, as a lockstep clock does with its
-/// tick 0 (a reader that came up late, or missed the put, gets it again): a timer every
-/// `every`, and a failure once `limit` has passed unanswered.
-#[derive(Debug, Clone, Copy)]
-pub struct Offer {
-    every: Duration,
-    deadline: Duration,
-    next: Duration,
-    answered: bool,
-}
-
-/// What an [`Offer`] says when its timer fires.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum OfferDue {
-    /// Publish the sample (again).
-    Send,
-    /// Not yet (the timer fired early, or the offer was answered).
-    Wait,
-    /// Nobody answered within the limit.
-    GiveUp,
-}
-
-impl Offer {
-    /// An offer made at `now`, repeated every `every`, given up after `limit`.
-    pub fn new(now: Duration, every: Duration, limit: Duration) -> Self {
-        Self {
-            every,
-            deadline: now + limit,
-            next: now,
-            answered: false,
-        }
-    }
-
-    /// The answer came: no more offers.
-    pub fn answered(&mut self) {
-        self.answered = true;
-    }
-
-    /// Whether the answer came.
-    pub fn is_answered(&self) -> bool {
-        self.answered
-    }
-
-    /// When the offer next wants its timer.
-    pub fn next_timer(&self) -> Option<Duration> {
-        (!self.answered).then(|| self.next.min(self.deadline))
-    }
-
-    /// The timer fired at `now`.
-    pub fn due(&mut self, now: Duration) -> OfferDue {
-        if self.answered {
-            OfferDue::Wait
-        } else if now >= self.deadline {
-            OfferDue::GiveUp
-        } else if now >= self.next {
-            self.next = now + self.every;
-            OfferDue::Send
-        } else {
-            OfferDue::Wait
-        }
-    }
-}
-
 type Route<O> = Box<dyn FnMut(O) -> anyhow::Result<()> + Send>;
 
 /// A core and its routing, behind the driver's lock.
@@ -215,6 +153,7 @@ pub struct Driver<S: Step> {
     wake: Arc<tokio::sync::Notify>,
     clock: Arc<dyn Clock>,
     inputs: Vec<CallbackInput>,
+    dones: Vec<zenoh::pubsub::Subscriber<()>>,
 }
 
 impl Node {
@@ -243,6 +182,7 @@ impl Node {
             wake,
             clock,
             inputs: Vec::new(),
+            dones: Vec::new(),
         }
     }
 }
@@ -281,6 +221,40 @@ impl<S: Step> Driver<S> {
         let wired = input.is_some();
         self.inputs.extend(input);
         Ok(wired)
+    }
+
+    /// When the node that writes input `port` announces it is done ([`Node::announce_done`]),
+    /// `on_input(make())`, delivered in order with the ports' samples: a clock whose
+    /// controller is done stops stepping (base-plant). False when `port` is not wired.
+    pub async fn input_done(&mut self, port: &str, make: fn() -> S::In) -> anyhow::Result<bool> {
+        let env = self.node.env();
+        let writer = env
+            .inputs
+            .get(port)
+            .and_then(|k| k.strip_prefix(&format!("{}/", env.namespace)))
+            .and_then(|k| k.split('/').next())
+            .map(str::to_owned);
+        let Some(writer) = writer else {
+            return Ok(false);
+        };
+        let key = format!("{}/@beamflow/{writer}/done", env.namespace);
+        let driven = self.driven.clone();
+        let sub = self
+            .node
+            .session()
+            .declare_subscriber(key.clone())
+            .callback(move |_| {
+                let driven = driven.clone();
+                crate::inline::deliver(move || {
+                    if let Ok(mut d) = driven.lock() {
+                        d.call(|core, now, out| core.on_input(now, make(), out));
+                    }
+                });
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+        self.dones.push(sub);
+        Ok(true)
     }
 
     /// Calls [`Step::start`], then fires the core's timers until the node is stopped, the core
@@ -328,6 +302,7 @@ impl<S: Step> Driver<S> {
         }
         let core = self.lock()?.core.take();
         drop(self.inputs);
+        drop(self.dones);
         core.ok_or_else(|| anyhow::anyhow!("node `{}`: the core was taken twice", self.node.id()))
     }
 

@@ -225,6 +225,7 @@ impl Lds01 {
         self.summary.rpm = rev.rpm;
         self.summary.scans += 1;
         out.emit(LaserScan {
+            next_ns: None,
             header: Header::new(self.stamp_at(rev.offset), &self.frame_id),
             angle_min: 0.0,
             angle_increment: std::f64::consts::TAU / READINGS as f64,

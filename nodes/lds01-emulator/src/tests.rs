@@ -17,6 +17,7 @@ fn emulator() -> Harness<Emulator> {
 /// The house's start pose, at `t_ms`.
 fn pose(t_ms: u64) -> Pose2D {
     Pose2D {
+        next_ns: None,
         header: Header::new(t_ms * MS, "map"),
         x: 0.7,
         y: 3.1,

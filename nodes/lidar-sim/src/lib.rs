@@ -88,6 +88,7 @@ pub fn scan_message(
 ) -> LaserScan {
     let scan_time = 1.0 / lidar.rate_hz;
     LaserScan {
+        next_ns: None,
         header: Header::new(stamp_ns, "laser"),
         angle_min: 0.0,
         angle_increment: lidar.increment(),
@@ -138,12 +139,18 @@ impl Step for Revolutions {
             return;
         }
         let p = Pose2::new(pose.x, pose.y, pose.theta);
-        out.emit(scan_message(&self.lidar, &self.world, &p, t, &mut self.rng));
-        self.scans += 1;
+        let mut scan = scan_message(&self.lidar, &self.world, &p, t, &mut self.rng);
         let n = self.next.unwrap_or(t);
         self.next = Some(n + self.period_ns * (1 + (t - n) / self.period_ns));
+        // A lockstep reader waits for the next scan after the first pose at or after this.
+        scan.next_ns = self.next;
+        out.emit(scan);
+        self.scans += 1;
     }
 }
+
+/// How long a lockstep lidar waits for its readers to subscribe before it reads the clock.
+const STARTUP_WAIT: Duration = Duration::from_secs(30);
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -153,6 +160,14 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut driver = node.driver(Revolutions::new(p.lidar, world, p.seed), move |mut s| {
         scan_out.publish_now(&mut s)
     });
+    if node.env().reliable {
+        // Its readers first, then the clock's poses: the base waits for this subscription
+        // before tick 0, so no reader (the mapper, the explorer) misses scan 0.
+        let missing = node.wait_for_all_readers(STARTUP_WAIT).await;
+        if !missing.is_empty() {
+            tracing::warn!("scanning without {}: not subscribed", missing.join(", "));
+        }
+    }
     driver.input("pose", |m: Pose2D| m).await?;
     driver.run().await?;
     Ok(())
@@ -180,11 +195,15 @@ mod tests {
     fn a_scan_per_revolution_stamped_at_the_pose_that_starts_it() {
         let mut h = lidar();
         // Poses every 20 ms (the Burger's tick) for 1 s: the LDS-01 at 5 Hz scans 5 times.
-        let stamps: Vec<u64> = (0..50)
-            .flat_map(|k| h.input(pose(k * 20 * MS)))
-            .map(|s| s.header.stamp_ns / MS)
-            .collect();
+        let scans: Vec<LaserScan> = (0..50).flat_map(|k| h.input(pose(k * 20 * MS))).collect();
+        let stamps: Vec<u64> = scans.iter().map(|s| s.header.stamp_ns / MS).collect();
         assert_eq!(stamps, [0, 200, 400, 600, 800]);
+        // Each says when the next goes out: a lockstep reader waits for it from then on.
+        let next: Vec<Option<u64>> = scans.iter().map(|s| s.next_ns.map(|n| n / MS)).collect();
+        assert_eq!(
+            next,
+            [Some(200), Some(400), Some(600), Some(800), Some(1000)]
+        );
         let s = h.input(pose(1000 * MS));
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].ranges.len(), Lds01::default().beams);
@@ -197,7 +216,9 @@ mod tests {
         let mut h = lidar();
         h.input(pose(0));
         // Poses stop, and resume at 730 ms: a scan there, the next one at 800 ms.
-        assert_eq!(h.input(pose(730 * MS)).len(), 1);
+        let s = h.input(pose(730 * MS));
+        assert_eq!(s.len(), 1);
+        assert_eq!(s[0].next_ns, Some(800 * MS));
         assert!(h.input(pose(780 * MS)).is_empty());
         assert_eq!(h.input(pose(800 * MS)).len(), 1);
         // A pose from the past (before the next revolution) gives nothing.

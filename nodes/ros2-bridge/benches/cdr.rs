@@ -15,6 +15,7 @@ fn cbor<M: Message>(m: &M) -> Vec<u8> {
 
 fn bench(c: &mut Criterion) {
     let scan = LaserScan {
+        next_ns: None,
         header: Header::new(1_000_000_000, "laser"),
         angle_min: 0.0,
         angle_increment: std::f64::consts::TAU / 360.0,
@@ -26,6 +27,7 @@ fn bench(c: &mut Criterion) {
         intensities: vec![1000.0; 360],
     };
     let grid = OccupancyGrid {
+        next_ns: None,
         header: Header::new(1_000_000_000, "map"),
         resolution: 0.05,
         width: 400,

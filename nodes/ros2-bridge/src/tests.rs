@@ -60,6 +60,7 @@ fn map_to_odom_composes_the_mapper_pose_with_the_odometry_at_its_stamp() {
     h.input(odom(100, 1.0, 0.0, std::f64::consts::FRAC_PI_2));
     h.input(odom(120, 9.0, 9.0, 0.0)); // later than the pose: not used
     let out = h.input(BridgeIn::Pose(Pose2D {
+        next_ns: None,
         header: Header::new(110_000_000, "map"),
         x: 2.0,
         y: 3.0,
@@ -69,6 +70,7 @@ fn map_to_odom_composes_the_mapper_pose_with_the_odometry_at_its_stamp() {
         panic!("{out:?}");
     };
     let tf = h.core.map_to_odom(&Pose2D {
+        next_ns: None,
         header: Header::new(110_000_000, "map"),
         x: 2.0,
         y: 3.0,
@@ -89,6 +91,7 @@ fn map_to_odom_composes_the_mapper_pose_with_the_odometry_at_its_stamp() {
 #[test]
 fn a_scan_keeps_its_values_and_gets_angle_max() {
     let s = LaserScan {
+        next_ns: None,
         header: Header::new(1_500_000_000, "laser"),
         angle_min: 0.0,
         angle_increment: std::f64::consts::TAU / 360.0,
