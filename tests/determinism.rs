@@ -108,6 +108,39 @@ fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize {
     compared
 }
 
+/// Runs the shipped `name` twice as processes and twice in one process, and compares `files`
+/// ([`the_same`]) between the two of each kind and between the kinds; returns the first run.
+fn the_same_each_way(what: &str, name: &str, files: &[&str]) -> Scratch {
+    let procs = [run(name, &[]), run(name, &[])];
+    let one = [run(name, &["--one-process"]), run(name, &["--one-process"])];
+    let n = the_same(
+        &format!("{what} as processes, twice"),
+        &procs[0],
+        &procs[1],
+        files,
+    );
+    assert_eq!(n, files.len());
+    the_same(
+        &format!("{what} in one process, twice"),
+        &one[0],
+        &one[1],
+        files,
+    );
+    the_same(
+        &format!("{what} as processes and in one process"),
+        &procs[0],
+        &one[0],
+        files,
+    );
+    let [first, _] = procs;
+    first
+}
+
+/// The JSON file `f` of run `s`.
+fn json(s: &Scratch, f: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(s.path(f)).expect(f)).expect("json")
+}
+
 #[test]
 fn the_aces_replay_is_the_same_twice_as_processes_and_in_one_process() {
     let files = [
@@ -116,28 +149,7 @@ fn the_aces_replay_is_the_same_twice_as_processes_and_in_one_process() {
         "aces-map.yaml",
         "aces-mapper-summary.json",
     ];
-    let procs = [
-        run("replay-carmen.yaml", &[]),
-        run("replay-carmen.yaml", &[]),
-    ];
-    let one = [
-        run("replay-carmen.yaml", &["--one-process"]),
-        run("replay-carmen.yaml", &["--one-process"]),
-    ];
-    let what = "ACES replay as processes, twice";
-    assert_eq!(the_same(what, &procs[0], &procs[1], &files), 4);
-    the_same(
-        "ACES replay in one process, twice",
-        &one[0],
-        &one[1],
-        &files,
-    );
-    the_same(
-        "ACES replay as processes and in one process",
-        &procs[0],
-        &one[0],
-        &files,
-    );
+    the_same_each_way("ACES replay", "replay-carmen.yaml", &files);
 }
 
 /// The house mapping (`dataflows/mapping.yaml`): the explorer applies the lidar's scans and
@@ -158,26 +170,10 @@ fn the_house_mapping_is_the_same_twice_as_processes_and_in_one_process() {
         "mapper-summary.json",
         "explorer-summary.json",
     ];
-    let procs = [run("mapping.yaml", &[]), run("mapping.yaml", &[])];
-    let one = [
-        run("mapping.yaml", &["--one-process"]),
-        run("mapping.yaml", &["--one-process"]),
-    ];
-    let n = the_same("mapping as processes, twice", &procs[0], &procs[1], &files);
-    assert_eq!(n, files.len());
-    the_same("mapping in one process, twice", &one[0], &one[1], &files);
-    the_same(
-        "mapping as processes and in one process",
-        &procs[0],
-        &one[0],
-        &files,
-    );
+    let first = the_same_each_way("mapping", "mapping.yaml", &files);
     // No tick waited out a schedule, and the explorer finished: the sameness is the
     // lockstep's, not luck.
-    let e: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(procs[0].path("explorer-summary.json")).expect("summary"),
-    )
-    .expect("json");
+    let e = json(&first, "explorer-summary.json");
     assert_eq!(e["done"], true, "{e}");
     assert_eq!(
         e["schedule_waits_given_up"],
@@ -195,24 +191,9 @@ fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
         "evaluation.json",
         "plant-summary.json",
     ];
-    let procs = [run("tracking.yaml", &[]), run("tracking.yaml", &[])];
-    let one = [
-        run("tracking.yaml", &["--one-process"]),
-        run("tracking.yaml", &["--one-process"]),
-    ];
-    the_same("tracking as processes, twice", &procs[0], &procs[1], &files);
-    the_same("tracking in one process, twice", &one[0], &one[1], &files);
-    the_same(
-        "tracking as processes and in one process",
-        &procs[0],
-        &one[0],
-        &files,
-    );
+    let first = the_same_each_way("tracking", "tracking.yaml", &files);
     // No state waited out its schedule: the sameness is the lockstep's, not luck.
-    let s: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(procs[0].path("tracking-summary.json")).expect("summary"),
-    )
-    .expect("json");
+    let s = json(&first, "tracking-summary.json");
     assert_eq!(
         s["schedule_waits_given_up"],
         serde_json::json!({"target": 0, "truth": 0, "aim": 0, "proximity": 0}),
@@ -274,14 +255,11 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     };
     let run_plan = |args: &[&str]| run_edited("treatment.yaml", args, longer_waits);
     let runs = [run_plan(&[]), run_plan(&[]), run_plan(&["--one-process"])];
-    let read = |s: &Scratch, f: &str| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(s.path(f)).expect(f)).expect("json")
-    };
-    let record = read(&runs[0], "record.json");
+    let record = json(&runs[0], "record.json");
     assert_eq!(record["delivered"], true, "{record}");
     // No state waited out its schedule: the sameness is the lockstep's, not luck.
     for s in &runs {
-        let (r, t) = (read(s, "record.json"), read(s, "tracking-summary.json"));
+        let (r, t) = (json(s, "record.json"), json(s, "tracking-summary.json"));
         assert_eq!(
             r["schedule_waits_given_up"],
             serde_json::json!({"tracking": 0, "proximity": 0}),
@@ -301,7 +279,7 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
         for k in ["setpoint_waits_timed_out", "proximity_waits_given_up"] {
             assert_eq!(pid[k], 0, "{pid}");
         }
-        let plant = read(s, "plant-summary.json");
+        let plant = json(s, "plant-summary.json");
         assert_eq!(plant["counters"]["missed"], 0, "{plant}");
     }
     for (what, other) in [
@@ -310,8 +288,8 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     ] {
         the_same(what, &runs[0], other, &["dose.nrrd", "record.json"]);
         assert_eq!(
-            read(&runs[0], "dose-summary.json")["delivered"],
-            read(other, "dose-summary.json")["delivered"],
+            json(&runs[0], "dose-summary.json")["delivered"],
+            json(other, "dose-summary.json")["delivered"],
             "{what}: the dose scores differ"
         );
     }

@@ -134,17 +134,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         core = core.expect_pose();
     }
     let mut cmd_out = node.output::<Twist>("cmd_vel").await?;
-    let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
-    let announcer = node.clone();
-    let announce = p.announce_done;
-    tokio::spawn(async move {
-        if let Some(why) = done_rx.recv().await {
-            println!("explorer: {why}");
-            if announce {
-                announcer.announce_done(&why).await;
-            }
-        }
-    });
+    let done_tx = node.done_sender(p.announce_done);
     let mut driver = node.driver(core, move |o| match o {
         ExplorerOut::CmdVel(mut m) => cmd_out.publish_now(&mut m),
         ExplorerOut::Done(why) => {

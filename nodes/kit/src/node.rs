@@ -357,6 +357,22 @@ impl Node {
         }
     }
 
+    /// [`Node::announce_done`] from where no `.await` is possible (a core's route): the first
+    /// reason sent is printed as `<kind>: <reason>` and, if `announce`, announced.
+    pub fn done_sender(&self, announce: bool) -> tokio::sync::mpsc::UnboundedSender<String> {
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<String>();
+        let node = self.clone();
+        tokio::spawn(async move {
+            if let Some(why) = rx.recv().await {
+                println!("{}: {why}", node.spec.kind);
+                if announce {
+                    node.announce_done(&why).await;
+                }
+            }
+        });
+        tx
+    }
+
     /// Tells the launcher this node's work is done (`<ns>/@beamflow/<id>/done`, the reason as
     /// text): the launcher releases the clocks this node reads from, and ends the run once
     /// every clock is released or has reached the run's duration.

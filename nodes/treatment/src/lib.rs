@@ -314,14 +314,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut aim_out = node.output::<Aim>("aim").await?;
     let mut beam_out = node.output::<BeamState>("beam").await?;
     let mut couch_out = node.output::<JointSetpoint>("couch_command").await?;
-    let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
-    let announcer = node.clone();
-    tokio::spawn(async move {
-        if let Some(why) = done_rx.recv().await {
-            println!("treatment: {why}");
-            announcer.announce_done(&why).await;
-        }
-    });
+    let done_tx = node.done_sender(true);
     let core = SequencerCore::new(seq, env.inputs.contains_key("proximity"), wait);
     let mut driver = node.driver(core, move |o| match o {
         SeqOut::Aim(mut m) => aim_out.publish_now(&mut m),
