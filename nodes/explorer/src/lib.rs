@@ -170,15 +170,18 @@ impl Explorer {
         &self.path
     }
 
-    /// The mapper's pose at `stamp_ns`: re-anchors `map ← odom`.
-    pub fn on_pose(&mut self, stamp_ns: u64, pose: Pose2) {
-        let o = self
-            .odoms
+    /// The newest odometry at or before `stamp_ns`.
+    fn odom_at(&self, stamp_ns: u64) -> Option<Pose2> {
+        self.odoms
             .iter()
             .rev()
             .find(|(t, _)| *t <= stamp_ns)
-            .map(|(_, p)| *p);
-        if let Some(o) = o {
+            .map(|(_, p)| *p)
+    }
+
+    /// The mapper's pose at `stamp_ns`: re-anchors `map ← odom`.
+    pub fn on_pose(&mut self, stamp_ns: u64, pose: Pose2) {
+        if let Some(o) = self.odom_at(stamp_ns) {
             self.map_odom = pose.compose(&o.inverse());
         }
     }
@@ -188,13 +191,7 @@ impl Explorer {
     /// base has moved or turned since (a scan is 0.2 s old when the next comes).
     pub fn on_scan(&mut self, scan: &LaserScan) {
         let laser = Pose2::from_array(self.cfg.laser_pose);
-        let at = self
-            .odoms
-            .iter()
-            .rev()
-            .find(|(t, _)| *t <= scan.header.stamp_ns)
-            .map(|(_, p)| *p)
-            .unwrap_or_default();
+        let at = self.odom_at(scan.header.stamp_ns).unwrap_or_default();
         let to_odom = at.compose(&laser);
         self.scan_pts.clear();
         for (i, &r) in scan.ranges.iter().enumerate() {

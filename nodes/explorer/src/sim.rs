@@ -1,7 +1,7 @@
 //! The whole mapping loop in one process, deterministic: base, lidar, mapper and explorer
 //! stepped in the order the lockstep dataflow runs them (base tick → lidar every 1/5 s →
-//! mapper; the explorer answers the tick, and applies the scan, pose and map at the next). For tests and tuning; the dataflow runs the same
-//! pieces as separate processes over Zenoh.
+//! mapper; the explorer answers the tick, and applies the scan, pose and map at the next).
+//! For tests and tuning; the dataflow runs the same pieces as separate processes over Zenoh.
 
 use beamflow_robots::base::{BaseSim, Burger, Pose2, SlipNoise};
 use beamflow_robots::lidar::Lds01;
