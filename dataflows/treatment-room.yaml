@@ -86,7 +86,8 @@ nodes:
       room: ../rooms/cyberknife.yaml
       interlock_m: 0.03                        # beam off, arm holds below 30 mm
       release_m: 0.04
-      stale_ms: 200
+      stale_ms: 200                            # no state for 200 ms: interlock (realtime)
+      lockstep_stale_ms: 2000                  # in lockstep (nodes/proximity-monitor/README.md)
       summary_path: ../out/treatment-room/proximity-summary.json
     inputs:
       state: plant/state

@@ -9,7 +9,12 @@
 //! interlock. The interlock is raised below `interlock_m`, and also — fail safe — before the
 //! first state, when a state does not fit the arm model or holds a non-finite joint, and when
 //! no state has come for `stale_ms` of the kit's clock (then the last good state's stamp is
-//! republished with the interlock). It is released only once the clearance is back above
+//! republished with the interlock). In a lockstep run that silence is `lockstep_stale_ms`: there
+//! the arm does not move without the PID's answer, and the PID does not answer without this
+//! monitor's word (it waits, then holds the arm on the word's silence in simulated time), so the
+//! wall-clock watchdog only has to catch a dead or frozen plant, and a shorter one would trip on
+//! a loaded machine's stall (one CI run on 2 cores, four treatments at once, raised it 5 times at
+//! 200 ms). It is released only once the clearance is back above
 //! `release_m` (hysteresis, so a distance hovering at the threshold does not chatter).
 
 use std::time::Duration;
@@ -39,9 +44,12 @@ pub struct Params {
     /// the pair), m.
     #[serde(default = "default_near_m")]
     pub near_m: f64,
-    /// Interlock when no state has come for this long (kit clock), ms.
+    /// Interlock when no state has come for this long (kit clock, wall time), ms.
     #[serde(default = "default_stale_ms")]
     pub stale_ms: u64,
+    /// The same in a lockstep run, ms.
+    #[serde(default = "default_lockstep_stale_ms")]
+    pub lockstep_stale_ms: u64,
     /// Run summary (JSON), if anywhere.
     #[serde(default)]
     pub summary_path: Option<String>,
@@ -55,6 +63,9 @@ fn default_release_m() -> f64 {
 }
 fn default_stale_ms() -> u64 {
     200
+}
+fn default_lockstep_stale_ms() -> u64 {
+    2000
 }
 fn default_near_m() -> f64 {
     0.08
@@ -78,6 +89,9 @@ impl Params {
         }
         if !(1..=60_000).contains(&p.stale_ms) {
             return Err(ParamError::at("stale_ms", "must be in 1..=60000"));
+        }
+        if !(1..=60_000).contains(&p.lockstep_stale_ms) {
+            return Err(ParamError::at("lockstep_stale_ms", "must be in 1..=60000"));
         }
         Ok(p)
     }
@@ -126,6 +140,9 @@ pub struct MonitorSummary {
     pub invalid_states: u64,
     /// Times the state went stale.
     pub stale_events: u64,
+    /// Longest time between two states on the kit's clock, ms (how close the run came to
+    /// going stale).
+    pub longest_state_gap_ms: f64,
     /// Times the interlock was raised (each rise once).
     pub interlocks: u64,
     /// Smallest clearance seen, m, its pair and the stamp of its state.
@@ -149,6 +166,8 @@ pub struct Monitor {
     interlock: bool,
     reason: String,
     last_state_at: Option<Duration>,
+    /// The stale time in force (`stale_ms`, or `lockstep_stale_ms` in lockstep).
+    stale_after: Duration,
     last: Proximity,
     stale: bool,
     couch_unknown: bool,
@@ -165,10 +184,11 @@ impl Monitor {
     pub fn new(model: ArmModel, room: Room, p: Params) -> Self {
         Self {
             scene: Scene::new(room, model),
-            p,
+            p: p.clone(),
             interlock: true,
             reason: "no state yet".into(),
             last_state_at: None,
+            stale_after: Duration::from_millis(p.stale_ms),
             last: Proximity {
                 header: Header::new(0, "world"),
                 distance_m: f64::INFINITY,
@@ -188,6 +208,14 @@ impl Monitor {
                 ..Default::default()
             },
         }
+    }
+
+    /// A lockstep run: the state goes stale after `lockstep_stale_ms`.
+    pub fn lockstep(mut self, lockstep: bool) -> Self {
+        if lockstep {
+            self.stale_after = Duration::from_millis(self.p.lockstep_stale_ms);
+        }
+        self
     }
 
     /// The run ends at `until_ns` of simulated time (the node's `run_until_ns`).
@@ -258,6 +286,10 @@ impl Step for Monitor {
                 return;
             }
         };
+        if let Some(t) = self.last_state_at {
+            let gap_ms = now.saturating_sub(t).as_secs_f64() * 1e3;
+            self.summary.longest_state_gap_ms = self.summary.longest_state_gap_ms.max(gap_ms);
+        }
         self.last_state_at = Some(now);
         self.stale = false;
         let stamp = s.header.stamp_ns;
@@ -317,14 +349,14 @@ impl Step for Monitor {
     fn next_timer(&self) -> Option<Duration> {
         let ended = matches!((self.last_stamp_ns, self.until_ns), (Some(s), Some(u)) if s >= u);
         match (self.last_state_at, self.stale) {
-            (Some(t), false) if !ended => Some(t + Duration::from_millis(self.p.stale_ms)),
+            (Some(t), false) if !ended => Some(t + self.stale_after),
             _ => None,
         }
     }
 
     fn on_timer(&mut self, now: Duration, out: &mut Outbox<Proximity>) {
         let Some(t) = self.last_state_at else { return };
-        if self.stale || now < t + Duration::from_millis(self.p.stale_ms) {
+        if self.stale || now < t + self.stale_after {
             return;
         }
         self.stale = true;
@@ -344,7 +376,9 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let room = Room::load(&node.env().resolve_path(&p.room))?;
     let summary_path = p.summary_path.clone();
     let mut out = node.output::<Proximity>("proximity").await?;
-    let monitor = Monitor::new(model, room, p).with_run_end(node.env().run_until_ns);
+    let monitor = Monitor::new(model, room, p)
+        .lockstep(node.env().reliable)
+        .with_run_end(node.env().run_until_ns);
     let mut driver = node.driver(monitor, move |mut m| out.publish_now(&mut m));
     driver.input_opt("couch", MonitorIn::Couch).await?;
     driver.input("state", MonitorIn::State).await?;
@@ -470,6 +504,24 @@ mod tests {
         assert!(!h.input(state(5, &home))[0].interlock);
         // ... from the last state on (the run's end), it is not.
         assert!(h.advance(Duration::from_secs(5)).is_empty());
+        assert_eq!(h.core.summary.stale_events, 1);
+    }
+
+    /// Lockstep: a machine's stall of a second is not stale (the PID holds the arm on the
+    /// monitor's silence in simulated time); `lockstep_stale_ms` (2 s) of silence is. The
+    /// longest gap is counted either way.
+    #[test]
+    fn in_lockstep_the_state_goes_stale_only_after_lockstep_stale_ms() {
+        let (h, home) = monitor();
+        let mut h = Harness::new(h.core.lockstep(true));
+        h.input(state(1, &home));
+        assert!(h.advance(Duration::from_millis(1500)).is_empty());
+        assert!(!h.input(state(2, &home))[0].interlock);
+        assert!((h.core.summary.longest_state_gap_ms - 1500.0).abs() < 1e-6);
+        assert!(h.advance(Duration::from_millis(1900)).is_empty());
+        let out = h.advance(Duration::from_millis(200));
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert!(out[0].interlock && out[0].reason == "stale state");
         assert_eq!(h.core.summary.stale_events, 1);
     }
 
