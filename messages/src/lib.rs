@@ -14,10 +14,12 @@
 #![warn(missing_docs)]
 
 mod codec;
+mod schema;
 mod types;
 
 pub use codec::{
     DecodeError, EncodeError, Invalid, MEDIA_TYPE, Message, decode, decode_value, encode,
     encode_into, schema_of_encoding,
 };
+pub use schema::json_schema;
 pub use types::*;

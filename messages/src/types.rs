@@ -1,11 +1,12 @@
 //! The message types of the design contract (`shared/design.md`, "The wire contract").
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::codec::{Invalid, Message, finite, finite_all};
 
 /// Common header of every message (ROS `std_msgs/Header`, with simulation time).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Header {
     /// Per-publisher sequence number, monotonic from 0.
     pub seq: u64,
@@ -50,7 +51,7 @@ macro_rules! message {
 }
 
 /// Arm joint state (rad, rad/s, N·m), from the plant or the hardware.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct JointState {
     /// Header; frame `world`.
     pub header: Header,
@@ -74,7 +75,7 @@ impl JointState {
 }
 
 /// Joint setpoint from the IK tracker to the joint controller.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct JointSetpoint {
     /// Header.
     pub header: Header,
@@ -94,7 +95,7 @@ impl JointSetpoint {
 }
 
 /// Joint torque command, from the controller to the plant or the hardware.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct JointEffort {
     /// Header.
     pub header: Header,
@@ -110,7 +111,7 @@ impl JointEffort {
 }
 
 /// A target point (the tumour), true or as observed by imaging.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Target {
     /// Header; frame `world`.
     pub header: Header,
@@ -145,7 +146,7 @@ impl Target {
 }
 
 /// Health of the tracking loop.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum TrackingCode {
     /// On target.
@@ -169,7 +170,7 @@ pub enum TrackingCode {
 }
 
 /// Tracker health and accuracy, published every cycle.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TrackingStatus {
     /// Header.
     pub header: Header,
@@ -205,7 +206,7 @@ impl TrackingStatus {
 }
 
 /// Velocity command (ROS `geometry_msgs/Twist`): m/s and rad/s in the base frame.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Twist {
     /// Header; frame `base`.
     pub header: Header,
@@ -224,7 +225,7 @@ impl Twist {
 }
 
 /// Planar wheel odometry of the base in the `odom` frame.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Odometry {
     /// Header; frame `odom`.
     pub header: Header,
@@ -249,7 +250,7 @@ impl Odometry {
 }
 
 /// A planar pose: ground truth (simulation only) or the mapper's estimate.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Pose2D {
     /// Header; frame `map`.
     pub header: Header,
@@ -277,7 +278,7 @@ impl Pose2D {
 /// A planar laser scan, with ROS `sensor_msgs/LaserScan` semantics: beams counter-clockwise from
 /// `angle_min`, stamped at the first beam; a range outside `[range_min, range_max]` (or +inf,
 /// per REP-117) is no return.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LaserScan {
     /// Header; frame `laser`.
     pub header: Header,
@@ -334,7 +335,7 @@ impl LaserScan {
 
 /// A 2-D occupancy grid with ROS `nav_msgs/OccupancyGrid` semantics: row-major from the origin
 /// cell, `-1` unknown, `0..=100` occupancy probability in percent.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct OccupancyGrid {
     /// Header; frame `map`.
     pub header: Header,
@@ -348,6 +349,7 @@ pub struct OccupancyGrid {
     pub origin: Origin2D,
     /// Cells as a CBOR byte string: each byte is an `i8` (`0xFF` = -1 unknown).
     #[serde(with = "serde_bytes")]
+    #[schemars(with = "Vec<u8>")]
     pub data: Vec<u8>,
     /// The writer's next map goes out with its first pose stamped at or after this, ns (the
     /// mapper maps every `map_period` of simulated time, on a scan): a lockstep reader of both
@@ -358,7 +360,7 @@ pub struct OccupancyGrid {
 message!(OccupancyGrid, "beamflow/OccupancyGrid/v1");
 
 /// Origin of a grid: position and yaw of its first cell's corner.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Origin2D {
     /// x, m.
     pub x: f64,
@@ -398,7 +400,7 @@ impl OccupancyGrid {
 }
 
 /// Counters of one node port, part of [`NodeStats`].
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct PortStats {
     /// Port name as the node declares it.
     pub port: String,
@@ -420,7 +422,7 @@ pub struct PortStats {
 }
 
 /// Per-node counters, published on `<ns>/@beamflow/<id>/stats` once a second.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct NodeStats {
     /// Header; `stamp_ns` is wall time since the node started.
     pub header: Header,

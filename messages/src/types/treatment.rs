@@ -2,13 +2,14 @@
 //! beam's state as it is delivered (`BeamState`), the proximity monitor's word (`Proximity`),
 //! and the imaging system's offset of the patient (`Imaging`).
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::Header;
 use crate::codec::{Invalid, Message, finite, finite_all};
 
 /// What the tracker is asked to do.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum AimMode {
     /// Hold the command where it is (no beam).
@@ -24,7 +25,7 @@ pub enum AimMode {
 
 /// The treatment sequencer's request to the tracker: go to a node and aim from it, or hold.
 /// The tracker answers with `aim_seq` in its status once it is executing this request.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Aim {
     /// Header; frame `world` (the arm's base).
     pub header: Header,
@@ -80,7 +81,7 @@ impl Aim {
 
 /// The beam as the treatment delivers it, every arm state: on or off (and why off), where it
 /// comes from, where it points, and the monitor units so far.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct BeamState {
     /// Header: the stamp of the arm state it answers; frame `world`.
     pub header: Header,
@@ -131,7 +132,7 @@ impl BeamState {
 /// planned is now at `R (x − c) + c + translation_m`, with `R` from `rotation_rad` (roll,
 /// pitch, yaw about fixed x, y, z) and `c` the planned target. It excludes the breathing, which
 /// the target stream carries.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Imaging {
     /// Header: stamped at acquisition (published when the image is processed); frame `world`.
     pub header: Header,
@@ -173,7 +174,7 @@ impl Imaging {
 /// The arm's clearance from everything it could hit, from one of its states: the closest pair
 /// overall and the minimum per group, and the interlock (beam off, arm holds) when it is too
 /// close or the state is stale or invalid.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Proximity {
     /// Header: the stamp of the state it was computed from (of the last good one when stale);
     /// frame `world` (the arm's base).
@@ -232,7 +233,7 @@ impl Proximity {
 
 /// One structure's cumulative dose–volume histogram: the fraction of its volume at or above
 /// each dose.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct DvhCurve {
     /// Structure (`GTV`, `PTV`, `ring`).
     pub structure: String,
@@ -245,7 +246,7 @@ pub struct DvhCurve {
 /// A dose on a voxel grid in the tumour's frame (the dose node's, one per run at its end): the
 /// grid's geometry placed in the world at the planned target, the dose of each voxel (x
 /// fastest), the prescription per fraction, and the DVH of each structure.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct DoseGrid {
     /// Header; frame `world`.
     pub header: Header,
