@@ -13,8 +13,11 @@ mod kinds;
 mod launcher;
 mod plan_cli;
 mod plot;
+mod record;
 mod rerun_mode;
+mod runs;
 mod terminal;
+mod topic;
 mod yaml_pos;
 
 use std::path::{Path, PathBuf};
@@ -60,6 +63,30 @@ enum Cmd {
         /// schemas and stats.
         #[arg(long)]
         one_process: bool,
+        /// Record every key of the namespace to this MCAP file (relative to the current
+        /// directory): adds an `mcap-recorder` node (nodes/mcap-recorder/README.md).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+    },
+    /// A running dataflow's streams: `list`, `echo KEY`, `hz KEY`, `info KEY` (as `ros2 topic`).
+    Topic {
+        /// The run's namespace (needed when several dataflows are running).
+        #[arg(long, global = true)]
+        run: Option<String>,
+        #[command(subcommand)]
+        cmd: topic::TopicCmd,
+    },
+    /// Record a running dataflow's streams to MCAP until it ends or Ctrl-C (as `ros2 bag
+    /// record`; `beamflow run FILE --record FILE.mcap` records a run from its first sample).
+    Record {
+        /// The MCAP file to write.
+        file: PathBuf,
+        /// The run's namespace (needed when several dataflows are running).
+        #[arg(long)]
+        run: Option<String>,
+        /// Keys to record, relative to the namespace (comma-separated; default every key).
+        #[arg(long, value_delimiter = ',')]
+        topics: Vec<String>,
     },
     /// Check a dataflow file: print every problem with its line and column.
     Check {
@@ -131,6 +158,7 @@ fn run() -> anyhow::Result<u8> {
             zenoh_config,
             rerun,
             one_process,
+            record,
         } => {
             let mut df = match load_checked(&file) {
                 Ok(df) => df,
@@ -149,12 +177,39 @@ fn run() -> anyhow::Result<u8> {
             if let Some(mode) = &rerun {
                 rerun_mode::apply(&mut df, mode).map_err(|e| anyhow::anyhow!("--rerun: {e}"))?;
             }
+            if let Some(mcap) = &record {
+                record::apply(&mut df, mcap, &file)
+                    .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            }
             let opts = launcher::RunOptions {
                 duration,
                 timeout,
                 zenoh_config,
             };
             Ok(launcher::run(&file, df, opts)? as u8)
+        }
+        Cmd::Topic { run, cmd } => topic::run(cmd, run.as_deref()),
+        Cmd::Record { file, run, topics } => {
+            beamflow_kit::init_tracing();
+            let entry = match runs::find(run.as_deref()) {
+                Ok(e) => e,
+                Err(why) => {
+                    eprintln!("beamflow record: {why}");
+                    return Ok(2);
+                }
+            };
+            let env = record::env_for(&entry, &file, &topics)
+                .map_err(|e| anyhow::anyhow!("beamflow record: {e}"))?;
+            let spec = kinds::find("mcap-recorder").context("the mcap-recorder kind")?;
+            println!(
+                "beamflow record: recording `{}` (pid {}) to {} until it ends or Ctrl-C",
+                entry.namespace,
+                entry.pid,
+                file.display()
+            );
+            record::stop_with(entry.pid);
+            beamflow_kit::run_node(spec, env)?;
+            Ok(0)
         }
         Cmd::Check { file } => match load_checked(&file) {
             Ok(df) => {

@@ -73,6 +73,21 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         df.namespace,
         df.nodes.len()
     );
+    // Found by `beamflow topic` while it runs; removed when the run ends.
+    let _registered = crate::runs::register(&crate::runs::RunEntry {
+        namespace: df.namespace.clone(),
+        connect: match &scope {
+            ZenohScope::Connect(e) => e.clone(),
+            _ => Vec::new(),
+        },
+        zenoh_config: match &scope {
+            ZenohScope::ConfigFile(p) => Some(p.clone()),
+            _ => None,
+        },
+        pid: std::process::id(),
+        file: path.display().to_string(),
+        lockstep: df.is_lockstep(),
+    });
 
     // Every node's latest stats, for the summary.
     let stats: Arc<Mutex<BTreeMap<String, NodeStats>>> = Arc::default();

@@ -51,6 +51,20 @@ pub(super) fn print_recordings(df: &Dataflow, base: &Path) {
     for n in df
         .nodes
         .iter()
+        .filter(|n| n.node.as_deref() == Some("mcap-recorder"))
+    {
+        if let Some(f) = n.params.get("path").and_then(|f| f.as_str()) {
+            let f = base.join(f);
+            println!(
+                "beamflow: the MCAP recording is {}; read it with `mcap info {}`, Foxglove or Python's `mcap` (nodes/mcap-recorder/README.md)",
+                f.display(),
+                f.display()
+            );
+        }
+    }
+    for n in df
+        .nodes
+        .iter()
         .filter(|n| n.node.as_deref() == Some("rerun-mirror"))
     {
         if let Some(f) = n

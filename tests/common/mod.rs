@@ -72,7 +72,13 @@ pub struct Running {
 
 impl Running {
     pub fn start(file: &Path, args: &[&str]) -> Self {
+        Self::start_env(file, args, &[])
+    }
+
+    /// As [`Running::start`], with extra environment variables.
+    pub fn start_env(file: &Path, args: &[&str], env: &[(&str, &str)]) -> Self {
         let mut child = Command::new(beamflow())
+            .envs(env.iter().copied())
             .arg("run")
             .arg(file)
             .args(args)
