@@ -289,7 +289,7 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
                 );
             }
             for port in n.inputs.keys() {
-                if spec.input(port).is_none() {
+                if !spec.open_ports && spec.input(port).is_none() {
                     out.push(
                         Diagnostic::new(
                             pos.key(&format!("{}.{port}", at("inputs"))),
@@ -316,7 +316,7 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
                     );
                 }
             }
-            for (port, schema) in &n.outputs {
+            for (port, schema) in n.outputs.iter().filter(|_| !spec.open_ports) {
                 match spec.output(port) {
                     None => out.push(
                         Diagnostic::new(pos.key(&format!("{}.{port}", at("outputs"))), format!("kind `{kind}` has no output `{port}`"))

@@ -204,20 +204,20 @@ impl NodeDecl {
     /// Output port → schema: the kind's declaration for built-ins, the file's otherwise.
     pub fn output_schemas(&self) -> BTreeMap<String, String> {
         match self.node.as_deref().and_then(kinds::find) {
-            Some(spec) => spec
+            Some(spec) if !spec.open_ports => spec
                 .outputs
                 .iter()
                 .map(|p| (p.name.to_owned(), p.schema.to_owned()))
                 .collect(),
-            None => self.outputs.clone(),
+            _ => self.outputs.clone(),
         }
     }
 
     /// The schema input `port` expects, if known.
     pub fn input_schema(&self, port: &str) -> Option<String> {
         match self.node.as_deref().and_then(kinds::find) {
-            Some(spec) => spec.input(port).map(|p| p.schema.to_owned()),
-            None => self
+            Some(spec) if !spec.open_ports => spec.input(port).map(|p| p.schema.to_owned()),
+            _ => self
                 .inputs
                 .get(port)
                 .and_then(|i| i.schema())

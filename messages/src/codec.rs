@@ -149,3 +149,18 @@ pub(crate) fn finite(field: &str, value: f64) -> Result<(), Invalid> {
         Err(Invalid::new(field, format!("{value} is not finite")))
     }
 }
+
+/// The `header.stamp_ns` of any beamflow message, read from its CBOR without decoding the rest
+/// into a type (recorders and players of streams of any schema).
+pub fn header_stamp_ns(payload: &[u8]) -> Option<u64> {
+    let value: ciborium::Value = ciborium::from_reader(payload).ok()?;
+    let field = |v: &ciborium::Value, name: &str| -> Option<ciborium::Value> {
+        v.as_map()?
+            .iter()
+            .find(|(k, _)| k.as_text() == Some(name))
+            .map(|(_, v)| v.clone())
+    };
+    let header = field(&value, "header")?;
+    let stamp = field(&header, "stamp_ns")?;
+    stamp.as_integer().and_then(|i| u64::try_from(i).ok())
+}

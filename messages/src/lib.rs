@@ -19,7 +19,7 @@ mod types;
 
 pub use codec::{
     DecodeError, EncodeError, Invalid, MEDIA_TYPE, Message, decode, decode_value, encode,
-    encode_into, schema_of_encoding,
+    encode_into, header_stamp_ns, schema_of_encoding,
 };
 pub use schema::json_schema;
 pub use types::*;

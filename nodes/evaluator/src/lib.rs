@@ -116,6 +116,7 @@ pub static SPEC: KindSpec = KindSpec {
     recorder: false,
     terminal: false,
     hardware: false,
+    open_ports: false,
     check_params,
     run,
 };

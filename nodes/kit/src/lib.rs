@@ -31,7 +31,7 @@ pub use clock::{Clock, MockClock, WallClock};
 pub use env::{NodeEnv, env_vars};
 pub use node::{ClockOut, Node};
 pub use params::{ParamError, parse_params};
-pub use ports::{CallbackInput, Input, Output, PortCounters};
+pub use ports::{CallbackInput, Input, Output, PortCounters, RawOutput};
 pub use run::{init_tracing, run_group, run_node};
 pub use schedule::{Scheduled, StateQueue};
 pub use session::{ZenohScope, open_session, scope_config, tx_queue};

@@ -8,8 +8,10 @@ use beamflow_messages::{Header, MEDIA_TYPE, Message, NodeStats, encode};
 use serde::de::DeserializeOwned;
 
 use crate::clock::{Clock, WallClock};
-use crate::ports::{CallbackInput, Checker, Input, Output, PortCounters};
+use crate::ports::{CallbackInput, Checker, Input, Output, PortCounters, RawOutput};
 use crate::{KindSpec, NodeEnv, Shutdown, open_session, parse_params};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::sample::Sample;
 
 /// Capacity of each input's queue: at 1 kHz, a quarter second of samples.
 const INPUT_QUEUE: usize = 256;
@@ -320,6 +322,53 @@ impl Node {
         let counters = Arc::new(PortCounters::new(port, &key, "output", M::SCHEMA));
         self.register(&counters);
         Ok(Output::new(publisher, counters))
+    }
+
+    /// Opens output `port` of a kind whose ports the dataflow declares
+    /// ([`crate::KindSpec::open_ports`]: the MCAP player), for payloads encoded elsewhere;
+    /// `schema` is the one the dataflow gives the port.
+    pub async fn output_raw(&self, port: &str, schema: &str) -> anyhow::Result<RawOutput> {
+        let Some(key) = self.env.outputs.get(port).cloned() else {
+            bail!("node `{}`: output `{port}` is not declared", self.env.id);
+        };
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .encoding(zenoh::bytes::Encoding::from(format!(
+                "{MEDIA_TYPE};{schema}"
+            )))
+            .express(true)
+            .congestion_control(if self.env.reliable {
+                zenoh::qos::CongestionControl::Block
+            } else {
+                zenoh::qos::CongestionControl::Drop
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))?;
+        // A handful per process, for the life of the node.
+        let schema: &'static str = Box::leak(schema.to_owned().into_boxed_str());
+        let counters = Arc::new(PortCounters::new(port, &key, "output", schema));
+        self.register(&counters);
+        Ok(RawOutput::new(publisher, counters))
+    }
+
+    /// Subscribes to input `port` as raw samples (open ports, as [`Node::output_raw`]),
+    /// saying that this node reads it; `None` when unwired.
+    pub async fn input_raw(
+        &self,
+        port: &str,
+    ) -> anyhow::Result<Option<zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>>> {
+        let Some(key) = self.env.inputs.get(port).cloned() else {
+            return Ok(None);
+        };
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .with(zenoh::handlers::FifoChannel::new(INPUT_QUEUE))
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+        self.declare_reading(&key).await;
+        Ok(Some(subscriber))
     }
 
     /// Writes `value` as pretty JSON to `path` (relative to the dataflow folder), creating its

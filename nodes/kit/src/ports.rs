@@ -302,3 +302,33 @@ impl<M: Message> Output<M> {
         Ok(())
     }
 }
+
+/// An output port for payloads encoded elsewhere (`Node::output_raw`): the bytes go out as
+/// they are, with the schema the dataflow declares, and are counted as published.
+pub struct RawOutput {
+    publisher: Publisher<'static>,
+    counters: Arc<PortCounters>,
+}
+
+impl RawOutput {
+    pub(crate) fn new(publisher: Publisher<'static>, counters: Arc<PortCounters>) -> Self {
+        Self {
+            publisher,
+            counters,
+        }
+    }
+
+    /// The key this port publishes on.
+    pub fn key(&self) -> &str {
+        &self.counters.key
+    }
+
+    /// Publishes `payload` as it is.
+    pub fn publish(&self, payload: &[u8]) -> anyhow::Result<()> {
+        let publisher = &self.publisher;
+        crate::inline::publishing(|| publisher.put(payload.to_vec()).wait())
+            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
+        self.counters.published.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+}

@@ -64,6 +64,10 @@ pub struct KindSpec {
     /// Talks to a device (a serial port, a pseudo-terminal): always its own process, as the
     /// design has it, so a device that blocks or vanishes takes nothing else with it.
     pub hardware: bool,
+    /// Its ports are the ones its entry in the dataflow declares (`inputs:`, `outputs:` with
+    /// schemas), not fixed by the kind: the MCAP player, which takes the place and the ports
+    /// of the node whose recorded outputs it plays.
+    pub open_ports: bool,
     /// Checks the node's `params` without starting it.
     pub check_params: fn(&serde_json::Value) -> Result<(), ParamError>,
     /// Runs the node until it finishes or its shutdown is triggered.

@@ -105,6 +105,7 @@ pub static SPEC: KindSpec = KindSpec {
     recorder: false,
     terminal: false,
     hardware: true,
+    open_ports: false,
     check_params,
     run,
 };

@@ -88,6 +88,7 @@ pub static SPEC: KindSpec = KindSpec {
     recorder: true,
     terminal: false,
     hardware: false,
+    open_ports: false,
     check_params,
     run,
 };
@@ -112,24 +113,27 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("creating {}: {e}", path.display()))?;
     let ns = node.env().namespace.clone();
     let mut rec = Recorder::new(std::io::BufWriter::new(file), &ns, compression)?;
-    rec.metadata(
-        "beamflow",
-        BTreeMap::from([
-            ("namespace".to_owned(), ns.clone()),
-            (
-                "time".to_owned(),
-                if node.env().reliable {
-                    "lockstep"
-                } else {
-                    "realtime"
-                }
-                .to_owned(),
-            ),
-        ]),
-    )?;
-    if let Some(f) = &p.dataflow_file {
-        let f = node.env().resolve_path(f);
-        let text = std::fs::read(&f).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+    // What a replay needs (`beamflow replay`): the namespace, the time mode, the run's length
+    // and where the dataflow file was (its relative paths resolve against its folder).
+    let mode = if node.env().reliable {
+        "lockstep"
+    } else {
+        "realtime"
+    };
+    let mut meta = BTreeMap::from([
+        ("namespace".to_owned(), ns.clone()),
+        ("time".to_owned(), mode.to_owned()),
+    ]);
+    if let Some(until) = node.env().run_until_ns {
+        meta.insert("run_until_ns".to_owned(), until.to_string());
+    }
+    let dataflow = p.dataflow_file.as_ref().map(|f| node.env().resolve_path(f));
+    if let Some(f) = &dataflow {
+        meta.insert("dataflow_file".to_owned(), f.display().to_string());
+    }
+    rec.metadata("beamflow", meta)?;
+    if let Some(f) = &dataflow {
+        let text = std::fs::read(f).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
         rec.attach("dataflow.yaml", "application/yaml", &text, wall_ns())?;
     }
 

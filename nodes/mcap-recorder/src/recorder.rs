@@ -19,7 +19,7 @@
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
-use beamflow_messages::{json_schema, schema_of_encoding};
+use beamflow_messages::{header_stamp_ns, json_schema, schema_of_encoding};
 use serde::Serialize;
 
 /// One key's channel and what went through it.
@@ -155,7 +155,7 @@ impl<W: Write + Seek> Recorder<W> {
             channel_id: channel.id,
             sequence: channel.recorded.min(u32::MAX as u64) as u32,
             log_time: log_time_ns,
-            publish_time: stamp_ns(payload).unwrap_or(log_time_ns),
+            publish_time: header_stamp_ns(payload).unwrap_or(log_time_ns),
         };
         self.writer.write_to_known_channel(&header, payload)?;
         self.messages += 1;
@@ -198,21 +198,6 @@ impl<W: Write + Seek> Recorder<W> {
         self.writer.finish()?;
         Ok(self.writer.into_inner())
     }
-}
-
-/// The `header.stamp_ns` of a beamflow message, without decoding the rest into a type.
-pub fn stamp_ns(payload: &[u8]) -> Option<u64> {
-    let value: ciborium::Value = ciborium::from_reader(payload).ok()?;
-    let header = field(&value, "header")?;
-    let stamp = field(header, "stamp_ns")?;
-    stamp.as_integer().and_then(|i| u64::try_from(i).ok())
-}
-
-fn field<'a>(v: &'a ciborium::Value, name: &str) -> Option<&'a ciborium::Value> {
-    v.as_map()?
-        .iter()
-        .find(|(k, _)| k.as_text() == Some(name))
-        .map(|(_, v)| v)
 }
 
 #[cfg(test)]

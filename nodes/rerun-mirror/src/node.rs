@@ -20,6 +20,7 @@ pub static SPEC: KindSpec = KindSpec {
     recorder: true,
     terminal: false,
     hardware: false,
+    open_ports: false,
     check_params,
     run,
 };

@@ -83,6 +83,7 @@ pub static SPEC: KindSpec = KindSpec {
     recorder: false,
     terminal: true,
     hardware: false,
+    open_ports: false,
     check_params,
     run,
 };

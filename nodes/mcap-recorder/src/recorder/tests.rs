@@ -100,7 +100,7 @@ fn what_is_recorded_reads_back_with_its_channels_schemas_and_times() {
 
 #[test]
 fn the_stamp_is_read_from_the_header_alone() {
-    assert_eq!(stamp_ns(&joints(42)), Some(42));
-    assert_eq!(stamp_ns(b"\xff"), None);
-    assert_eq!(stamp_ns(&[0xa0]), None, "an empty map has no header");
+    assert_eq!(header_stamp_ns(&joints(42)), Some(42));
+    assert_eq!(header_stamp_ns(b"\xff"), None);
+    assert_eq!(header_stamp_ns(&[0xa0]), None, "an empty map has no header");
 }
