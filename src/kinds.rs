@@ -23,6 +23,7 @@ static ALL: &[&KindSpec] = &[
     &beamflow_node_lds01_emulator::SPEC,
     &beamflow_node_ros2_bridge::SPEC,
     &beamflow_node_mcap_recorder::SPEC,
+    &beamflow_node_mcap_player::SPEC,
 ];
 
 /// Every built-in kind.

@@ -14,6 +14,7 @@ mod launcher;
 mod plan_cli;
 mod plot;
 mod record;
+mod replay;
 mod rerun_mode;
 mod runs;
 mod terminal;
@@ -87,6 +88,31 @@ enum Cmd {
         /// Keys to record, relative to the namespace (comma-separated; default every key).
         #[arg(long, value_delimiter = ',')]
         topics: Vec<String>,
+    },
+    /// Rerun a recorded dataflow with nodes replaced by players of their recorded outputs
+    /// (as `dora replay`): `beamflow replay out/a.mcap --replace target`.
+    Replay {
+        /// The recording (`beamflow run FILE --record FILE.mcap`).
+        file: PathBuf,
+        /// The nodes to replace by their recordings (comma-separated ids).
+        #[arg(long, value_delimiter = ',', required = true)]
+        replace: Vec<String>,
+        /// For a replaced node without a clock: speed against the recorded pace (0: as fast
+        /// as the links take it).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Stop after this long (default: as long as the recorded run).
+        #[arg(long = "for", value_parser = parse_duration_arg)]
+        duration: Option<std::time::Duration>,
+        /// Wall-clock bound: stop and exit 1 after this long, whatever happens.
+        #[arg(long, value_parser = parse_duration_arg)]
+        timeout: Option<std::time::Duration>,
+        /// Record the replay too.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// Where the Rerun mirror of the recorded dataflow sends its recording (as for `run`).
+        #[arg(long, value_parser = rerun_mode::parse)]
+        rerun: Option<rerun_mode::RerunMode>,
     },
     /// Check a dataflow file: print every problem with its line and column.
     Check {
@@ -189,6 +215,60 @@ fn run() -> anyhow::Result<u8> {
             Ok(launcher::run(&file, df, opts)? as u8)
         }
         Cmd::Topic { run, cmd } => topic::run(cmd, run.as_deref()),
+        Cmd::Replay {
+            file,
+            replace,
+            speed,
+            duration,
+            timeout,
+            record,
+            rerun,
+        } => {
+            let bytes =
+                std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            let rec = match replay::read(&bytes) {
+                Ok(r) => r,
+                Err(why) => {
+                    eprintln!("beamflow replay: {}: {why}", file.display());
+                    return Ok(2);
+                }
+            };
+            drop(bytes);
+            let mut df = match check::check_source(&rec.dataflow, &dataflow::base_dir(&rec.file)) {
+                Ok(df) => df,
+                Err(problems) => {
+                    let name = format!("{} (recorded in {})", rec.file.display(), file.display());
+                    for p in &problems {
+                        eprintln!("{}", p.render(&name));
+                    }
+                    return Ok(2);
+                }
+            };
+            let mcap = std::env::current_dir()?.join(&file);
+            if let Err(why) = replay::replace(&mut df, &rec, &mcap, &replace, speed) {
+                eprintln!("beamflow replay: {why}");
+                return Ok(2);
+            }
+            if let Some(mode) = &rerun {
+                rerun_mode::apply(&mut df, mode).map_err(|e| anyhow::anyhow!("--rerun: {e}"))?;
+            }
+            if let Some(out) = &record {
+                record::apply(&mut df, out, &rec.file)
+                    .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            }
+            println!(
+                "beamflow replay: `{}` from {}, {} played from the recording",
+                df.namespace,
+                rec.file.display(),
+                replace.join(", ")
+            );
+            let opts = launcher::RunOptions {
+                duration: duration.or(rec.run_until_ns.map(std::time::Duration::from_nanos)),
+                timeout,
+                zenoh_config: None,
+            };
+            Ok(launcher::run(&rec.file, df, opts)? as u8)
+        }
         Cmd::Record { file, run, topics } => {
             beamflow_kit::init_tracing();
             let entry = match runs::find(run.as_deref()) {

@@ -1,10 +1,12 @@
 """Reads an MCAP recording with the `mcap` package's own reader (not beamflow's code) and
 prints, as JSON: per topic the count, schema name and encoding, message encoding, whether every
-payload decodes as CBOR, and the publish times against the header stamps; the metadata and the
+payload decodes as CBOR, the publish times against the header stamps, and a digest of the
+payloads in order (`sha256`, each prefixed by its length); the metadata and the
 attachments; the summary's statistics.
 
     python mcap_read.py FILE.mcap
 """
+import hashlib
 import json
 import sys
 
@@ -34,9 +36,11 @@ def main(path):
                     "sequences_in_order": True,
                     "last_sequence": 0,
                     "publish_times": [],
+                    "sha256": hashlib.sha256(),
                 },
             )
             t["count"] += 1
+            t["sha256"].update(len(message.data).to_bytes(8, "little") + message.data)
             try:
                 value = cbor2.loads(message.data)
             except Exception:
@@ -55,6 +59,8 @@ def main(path):
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         f.seek(0)
         attachments = {a.name: a.data.decode("utf-8", "replace") for a in make_reader(f).iter_attachments()}
+    for t in topics.values():
+        t["sha256"] = t["sha256"].hexdigest()
     stats = summary.statistics
     print(
         json.dumps(
