@@ -26,7 +26,10 @@ pub struct Params {
     pub announce_done: bool,
     /// Lockstep runs: how long a tick waits for a scan, pose or map its writer has scheduled
     /// by the tick before (wall time, ms), before giving that stream up (counted; no more
-    /// waits until it is back). Realtime runs never wait.
+    /// waits until it is back). Realtime runs never wait. Simulated time stands still while
+    /// it waits, so the wait only has to catch a writer that died; 100 ms gave up once on a
+    /// pose on a loaded 2-core machine (one CI run, four lockstep runs at once) and the run
+    /// went another way.
     #[serde(default = "default_wait_ms")]
     pub lockstep_wait_ms: f64,
     /// Run summary (JSON), if anywhere.
@@ -39,7 +42,7 @@ fn default_true() -> bool {
 }
 
 fn default_wait_ms() -> f64 {
-    100.0
+    2000.0
 }
 
 impl Params {
