@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use beamflow_kit::open_session;
-use beamflow_messages::{NodeStats, decode, decode_value, schema_of_encoding};
+use beamflow_messages::{NodeStats, decode, decode_value, header_stamp_ns, schema_of_encoding};
 
 use crate::runs;
 
@@ -294,9 +294,7 @@ async fn arrivals(
             s = sub.recv_async() => {
                 let Ok(s) = s else { break };
                 times.push(Instant::now());
-                if let Ok(v) = decode_value(&s.payload().to_bytes())
-                    && let Some(t) = pick(&to_json(&v), "header.stamp_ns").and_then(|t| t.as_u64())
-                {
+                if let Some(t) = header_stamp_ns(&s.payload().to_bytes()) {
                     stamps.push(t);
                 }
             }
