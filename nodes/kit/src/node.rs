@@ -307,18 +307,7 @@ impl Node {
             Some(key) => key.clone(),
             None => format!("{}/{}/{port}", self.env.namespace, self.env.id),
         };
-        let publisher = self
-            .session
-            .declare_publisher(key.clone())
-            .encoding(Output::<M>::encoding())
-            .express(true)
-            .congestion_control(if self.env.reliable {
-                zenoh::qos::CongestionControl::Block
-            } else {
-                zenoh::qos::CongestionControl::Drop
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))?;
+        let publisher = self.publisher(&key, Output::<M>::encoding()).await?;
         let counters = Arc::new(PortCounters::new(port, &key, "output", M::SCHEMA));
         self.register(&counters);
         Ok(Output::new(publisher, counters))
@@ -331,12 +320,25 @@ impl Node {
         let Some(key) = self.env.outputs.get(port).cloned() else {
             bail!("node `{}`: output `{port}` is not declared", self.env.id);
         };
-        let publisher = self
-            .session
-            .declare_publisher(key.clone())
-            .encoding(zenoh::bytes::Encoding::from(format!(
-                "{MEDIA_TYPE};{schema}"
-            )))
+        let encoding = zenoh::bytes::Encoding::from(format!("{MEDIA_TYPE};{schema}"));
+        let publisher = self.publisher(&key, encoding).await?;
+        // A handful per process, for the life of the node.
+        let schema: &'static str = Box::leak(schema.to_owned().into_boxed_str());
+        let counters = Arc::new(PortCounters::new(port, &key, "output", schema));
+        self.register(&counters);
+        Ok(RawOutput::new(publisher, counters))
+    }
+
+    /// A publisher on `key` as every output has one: express, and in lockstep blocking on a
+    /// full queue rather than dropping (`env.reliable`).
+    async fn publisher(
+        &self,
+        key: &str,
+        encoding: zenoh::bytes::Encoding,
+    ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+        self.session
+            .declare_publisher(key.to_owned())
+            .encoding(encoding)
             .express(true)
             .congestion_control(if self.env.reliable {
                 zenoh::qos::CongestionControl::Block
@@ -344,12 +346,7 @@ impl Node {
                 zenoh::qos::CongestionControl::Drop
             })
             .await
-            .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))?;
-        // A handful per process, for the life of the node.
-        let schema: &'static str = Box::leak(schema.to_owned().into_boxed_str());
-        let counters = Arc::new(PortCounters::new(port, &key, "output", schema));
-        self.register(&counters);
-        Ok(RawOutput::new(publisher, counters))
+            .map_err(|e| anyhow::anyhow!("declaring a publisher on {key}: {e}"))
     }
 
     /// Subscribes to input `port` as raw samples (open ports, as [`Node::output_raw`]),
