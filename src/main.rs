@@ -15,6 +15,7 @@ mod plan_cli;
 mod plot;
 mod record;
 mod replay;
+mod rerun_file;
 mod rerun_mode;
 mod runs;
 mod terminal;
@@ -113,6 +114,15 @@ enum Cmd {
         /// Where the Rerun mirror of the recorded dataflow sends its recording (as for `run`).
         #[arg(long, value_parser = rerun_mode::parse)]
         rerun: Option<rerun_mode::RerunMode>,
+    },
+    /// Turn an MCAP recording into a Rerun recording through the mirror's own code:
+    /// `beamflow rerun out/a.mcap` writes out/a.rrd.
+    Rerun {
+        /// The recording (`beamflow run FILE --record FILE.mcap`).
+        file: PathBuf,
+        /// The `.rrd` to write (default: the recording's path with `.rrd`).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Check a dataflow file: print every problem with its line and column.
     Check {
@@ -263,7 +273,10 @@ fn run() -> anyhow::Result<u8> {
                 replace.join(", ")
             );
             let opts = launcher::RunOptions {
-                duration: duration.or(rec.run_until_ns.map(std::time::Duration::from_nanos)),
+                duration: duration.or(rec
+                    .run_until_ns
+                    .filter(|_| replay::has_clock(&df))
+                    .map(std::time::Duration::from_nanos)),
                 timeout,
                 zenoh_config: None,
             };
@@ -290,6 +303,31 @@ fn run() -> anyhow::Result<u8> {
             record::stop_with(entry.pid);
             beamflow_kit::run_node(spec, env)?;
             Ok(0)
+        }
+        Cmd::Rerun { file, out } => {
+            let out = out.unwrap_or_else(|| rerun_file::default_out(&file));
+            match rerun_file::convert(&file, &out) {
+                Ok(c) => {
+                    println!(
+                        "beamflow rerun: {} messages on {} keys from {} ({} drawn, {} undecodable)",
+                        c.messages,
+                        c.keys,
+                        file.display(),
+                        c.drawn,
+                        c.undecodable
+                    );
+                    println!(
+                        "beamflow rerun: saved to {} (open it with `rerun {}`)",
+                        c.out.display(),
+                        c.out.display()
+                    );
+                    Ok(0)
+                }
+                Err(e) => {
+                    eprintln!("beamflow rerun: {e:#}");
+                    Ok(2)
+                }
+            }
         }
         Cmd::Check { file } => match load_checked(&file) {
             Ok(df) => {

@@ -19,6 +19,8 @@ pub struct Recorded {
     pub run_until_ns: Option<u64>,
     /// Topic (`<node>/<port>`) → schema name, of every channel.
     pub channels: BTreeMap<String, String>,
+    /// The run's namespace.
+    pub namespace: String,
 }
 
 /// Reads the recording's attachment, metadata and channels.
@@ -62,6 +64,18 @@ pub fn read(bytes: &[u8]) -> Result<Recorded, String> {
         file,
         run_until_ns: meta.get("run_until_ns").and_then(|v| v.parse().ok()),
         channels,
+        namespace: meta.get("namespace").cloned().unwrap_or_default(),
+    })
+}
+
+/// Whether a node of `df` is a clock (a plant): a replay without one is as long as its players'
+/// recordings, not the recorded run's `--for` (which would be wall time).
+pub fn has_clock(df: &Dataflow) -> bool {
+    df.nodes.iter().any(|n| {
+        n.node
+            .as_deref()
+            .and_then(crate::kinds::find)
+            .is_some_and(|spec| spec.clock.is_some())
     })
 }
 
@@ -123,6 +137,7 @@ mod tests {
                 ("target/truth".into(), "beamflow/Target/v1".into()),
                 ("plant/state".into(), "beamflow/JointState/v1".into()),
             ]),
+            namespace: "tracking".into(),
         };
         replace(
             &mut df,

@@ -61,6 +61,23 @@ fn param<'a>(df: &'a Dataflow, kind: &str, name: &str) -> Option<&'a serde_yaml_
         .find_map(|n| n.params.get(name))
 }
 
+/// A mirror's parameters for a dataflow that has none, from the dataflow itself: the arm
+/// model of its `arm-plant`, the world of its `base-plant`, the odometry origin from its
+/// `grid-mapper`'s `initial_pose`.
+pub fn mirror_params(df: &Dataflow) -> serde_yaml_ng::Mapping {
+    let mut params = serde_yaml_ng::Mapping::new();
+    for (key, kind, name) in [
+        ("model", "arm-plant", "model"),
+        ("world", "base-plant", "world"),
+        ("odom_start", "grid-mapper", "initial_pose"),
+    ] {
+        if let Some(v) = param(df, kind, name) {
+            params.insert(key.into(), v.clone());
+        }
+    }
+    params
+}
+
 /// Applies `mode` to the dataflow.
 pub fn apply(df: &mut Dataflow, mode: &RerunMode) -> Result<(), String> {
     let is_mirror = |n: &NodeDecl| n.node.as_deref() == Some("rerun-mirror");
@@ -89,16 +106,7 @@ pub fn apply(df: &mut Dataflow, mode: &RerunMode) -> Result<(), String> {
     }
     .map_err(|e| e.to_string())?;
     if !df.nodes.iter().any(is_mirror) {
-        let mut params = serde_yaml_ng::Mapping::new();
-        for (key, kind, name) in [
-            ("model", "arm-plant", "model"),
-            ("world", "base-plant", "world"),
-            ("odom_start", "grid-mapper", "initial_pose"),
-        ] {
-            if let Some(v) = param(df, kind, name) {
-                params.insert(key.into(), v.clone());
-            }
-        }
+        let params = mirror_params(df);
         let decl =
             serde_yaml_ng::to_value(serde_json::json!({ "id": "rerun", "node": "rerun-mirror" }))
                 .map_err(|e| e.to_string())?;

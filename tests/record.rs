@@ -36,9 +36,20 @@ fn a_recorded_tracking_run_reads_back_every_published_sample_with_its_schema() {
     let flow = s.write("flow.yaml", &shipped_dataflow_in(&s, "tracking.yaml"));
     let mcap = s.path("run.mcap");
     let mcap_arg = mcap.to_str().expect("utf-8");
+    let live = s.path("live.rrd");
+    let live_arg = format!("save:{}", live.display());
     let mut run = Running::start(
         &flow,
-        &["--for", "2s", "--timeout", "300s", "--record", mcap_arg],
+        &[
+            "--for",
+            "2s",
+            "--timeout",
+            "300s",
+            "--record",
+            mcap_arg,
+            "--rerun",
+            &live_arg,
+        ],
     );
     assert_eq!(
         run.wait(Duration::from_secs(300)),
@@ -117,5 +128,58 @@ fn a_recorded_tracking_run_reads_back_every_published_sample_with_its_schema() {
     assert!(
         stdout.contains("every key with a known publisher: recorded = published"),
         "{stdout}"
+    );
+
+    // `beamflow rerun`: the recording through the mirror's code draws what the live mirror
+    // drew (the same rows and last values on the simulated timeline), read back with the
+    // Rerun SDK.
+    let converted = s.path("converted.rrd");
+    let out = std::process::Command::new(beamflow())
+        .arg("rerun")
+        .arg(&mcap)
+        .arg("--out")
+        .arg(&converted)
+        .output()
+        .expect("beamflow rerun");
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        said.contains(&format!("{total} messages")) && said.contains("0 undecodable"),
+        "{said}"
+    );
+    let last = |rrd: &std::path::Path| -> serde_json::Value {
+        let arg = rrd.as_os_str();
+        let prefixes = ["/plant/state/position", "/tracker/setpoint", "/pid/effort"];
+        let mut args = vec![arg];
+        args.extend(prefixes.iter().map(std::ffi::OsStr::new));
+        serde_json::from_slice(&python_tool("rrd_last.py", &args)).expect("json")
+    };
+    let (was, now) = (last(&live), last(&converted));
+    let entities = now.as_object().expect("entities");
+    assert!(entities.len() >= 21, "7 joints × 3 streams: {now}");
+    assert_eq!(
+        was, now,
+        "the converted recording draws what the live mirror drew"
+    );
+    for (e, v) in entities {
+        if e.starts_with("/plant/state/position") {
+            assert_eq!(v["sim_time_ns"], 2_000_000_000u64, "{e}: {v}");
+        }
+    }
+    // A file that is not a recording: a clear error.
+    let out = std::process::Command::new(beamflow())
+        .arg("rerun")
+        .arg(&flow)
+        .output()
+        .expect("beamflow rerun");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not a readable MCAP file"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
 }

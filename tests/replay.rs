@@ -91,3 +91,95 @@ fn a_recorded_target_replayed_into_the_tracking_loop_gives_the_same_setpoints_bi
         "{err}"
     );
 }
+
+/// A mapping run recorded, then its base, lidar and explorer replaced by players of their
+/// recorded outputs: a new mapper fed the recorded scans and odometry makes the same map, byte
+/// for byte, and the same trajectory. No clock is left in the replay; it ends when the last
+/// player has sent its last sample.
+#[test]
+fn recorded_scans_and_odometry_replayed_into_a_new_mapper_give_the_identical_map() {
+    let s = Scratch::new();
+    let flow = s.write("flow.yaml", &shipped_dataflow_in(&s, "mapping.yaml"));
+    let (a, b) = (s.path("a.mcap"), s.path("b.mcap"));
+    let mut run = Running::start(
+        &flow,
+        &[
+            "--for",
+            "20s",
+            "--timeout",
+            "300s",
+            "--record",
+            a.to_str().expect("utf-8"),
+        ],
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(300)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    // The replay writes where the recorded run did: the first run's files, put aside.
+    let files = ["map.pgm", "map.yaml", "estimate.tum", "mapper-summary.json"];
+    let recorded: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| {
+            let bytes = std::fs::read(s.path(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+            std::fs::remove_file(s.path(f)).expect("rm");
+            bytes
+        })
+        .collect();
+
+    let out = std::process::Command::new(beamflow())
+        .arg("replay")
+        .arg(&a)
+        .args([
+            "--replace",
+            "base,lidar,explorer",
+            "--speed",
+            "4",
+            "--timeout",
+            "300s",
+            "--record",
+        ])
+        .arg(&b)
+        .output()
+        .expect("beamflow replay");
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(said.contains("at 4× the recorded pace"), "{said}");
+    // Each player says it is done; the run ends after the last.
+    for id in ["base", "lidar", "explorer"] {
+        assert!(
+            said.contains(&format!("node `{id}` is done: played")),
+            "{id}: {said}"
+        );
+    }
+    for (f, was) in files.iter().zip(&recorded) {
+        let now = std::fs::read(s.path(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        if *f == "mapper-summary.json" {
+            let (was, now): (serde_json::Value, serde_json::Value) = (
+                serde_json::from_slice(was).expect("json"),
+                serde_json::from_slice(&now).expect("json"),
+            );
+            let scans = was["counts"]["scans"].as_u64().expect("scans");
+            assert!(scans >= 90, "20 s at 5 Hz: {was}");
+            assert_eq!(was["counts"], now["counts"], "{was}\n{now}");
+            assert_eq!(now["scans_without_odometry"], 0, "{now}");
+            assert_eq!(was["scans_without_odometry"], 0, "{was}");
+        } else {
+            assert!(was == &now, "{f} differs in the replay");
+        }
+    }
+    // On the wire too: the new mapper's poses and maps are the recorded ones, byte for byte.
+    let (ra, rb) = (read(&a), read(&b));
+    for key in ["lidar/scan", "base/odom", "mapper/pose", "mapper/map"] {
+        let (ta, tb) = (&ra["topics"][key], &rb["topics"][key]);
+        assert!(ta["count"].as_u64().is_some_and(|n| n > 0), "{key}: {ta}");
+        assert_eq!(ta["count"], tb["count"], "{key}");
+        assert_eq!(ta["sha256"], tb["sha256"], "{key} differs in the replay");
+    }
+}

@@ -139,10 +139,17 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             (n.id.clone(), from)
         })
         .collect();
-    let ending = Arc::new(Mutex::new(RunEnd::new(
-        clock_ids.clone(),
-        duration.map(|d| d.as_nanos() as u64),
-    )));
+    // Players of recordings that no clock paces (`beamflow replay` with the clocks replaced):
+    // the run ends once every one has played its last sample.
+    let players: Vec<String> = df
+        .nodes
+        .iter()
+        .filter(|n| n.node.as_deref() == Some("mcap-player") && !n.inputs.contains_key("clock"))
+        .map(|n| n.id.clone())
+        .collect();
+    let ending = Arc::new(Mutex::new(
+        RunEnd::new(clock_ids.clone(), duration.map(|d| d.as_nanos() as u64)).with_players(players),
+    ));
     let mut _clock_subs = Vec::new();
     if duration.is_some() {
         for id in &clock_ids {

@@ -1,4 +1,7 @@
 //! When a run ends by itself: every clock at the duration, or released by a node that is done.
+//! A run without a clock ends on a done announcement; when it plays recordings (`beamflow
+//! replay` with every clock replaced), on the last player's: each player says it is done once it
+//! has sent its last sample, and the others may still be sending.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -10,6 +13,8 @@ pub(super) struct RunEnd {
     limit_ns: Option<u64>,
     last_done: Option<String>,
     ended: bool,
+    /// Players of recordings without a clock that have not said they are done.
+    players: std::collections::BTreeSet<String>,
 }
 
 impl RunEnd {
@@ -19,7 +24,14 @@ impl RunEnd {
             limit_ns,
             last_done: None,
             ended: false,
+            players: Default::default(),
         }
+    }
+
+    /// Without a clock, the run waits for each of these players to be done.
+    pub(super) fn with_players(mut self, players: Vec<String>) -> Self {
+        self.players = players.into_iter().collect();
+        self
     }
 
     fn finished(&mut self, why: String) -> Option<String> {
@@ -56,6 +68,10 @@ impl RunEnd {
         }
         let why = format!("{id}: {text}");
         self.last_done = Some(why.clone());
+        let player = self.players.remove(id);
+        if self.clocks.is_empty() && player && !self.players.is_empty() {
+            return None;
+        }
         if self.clocks.is_empty() || released {
             self.finished(why)
         } else {
@@ -86,6 +102,22 @@ mod tests {
         assert!(
             e.done("replay", &[], "log over").is_some(),
             "no clock: done ends the run"
+        );
+
+        let mut e = RunEnd::new(vec![], None).with_players(vec!["base".into(), "lidar".into()]);
+        assert!(
+            e.done("base", &[], "played 1001 samples").is_none(),
+            "the lidar's player still plays"
+        );
+        let why = e
+            .done("lidar", &[], "played 101 samples")
+            .expect("the last player");
+        assert!(why.contains("lidar"), "{why}");
+
+        let mut e = RunEnd::new(vec![], None).with_players(vec!["base".into()]);
+        assert!(
+            e.done("explorer", &[], "map complete").is_some(),
+            "a node that is not a player ends the run as before"
         );
 
         let mut e = RunEnd::new(vec!["base".into()], None);

@@ -12,7 +12,9 @@
 //!   (`tests/replay.rs`). In lockstep the player waits for its readers before it subscribes
 //!   to the clock, so the clock's own wait covers them.
 //! - **Without one**: paced by the wall clock from the recorded stamps × 1/`speed`; `speed: 0`
-//!   sends as fast as the links take it (they block rather than drop in lockstep).
+//!   sends as fast as the links take it (they block rather than drop in lockstep). Once the
+//!   last sample is out it announces that it is done; the launcher ends a run without a clock
+//!   when every such player has (a mapping replayed with its base and lidar replaced).
 //!
 //! Payloads go out byte for byte as recorded, with their recorded schema, and are counted as
 //! the port's published samples.
@@ -168,6 +170,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                     }
                 }
                 played += send(&port, &r)?;
+            }
+            if list.is_empty() {
+                // Without a clock nothing else says when the replay is over.
+                node.announce_done(&format!("played {played} recorded samples"))
+                    .await;
             }
             stop.wait().await;
         }

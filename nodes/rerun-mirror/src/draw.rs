@@ -431,7 +431,7 @@ impl Mirror {
     }
 
     pub(crate) fn stats(&mut self, entity: &str, m: &NodeStats) -> anyhow::Result<bool> {
-        self.rec.set_time("wall_time", self.started.elapsed());
+        self.rec.set_time("wall_time", self.wall());
         for p in &m.ports {
             let base = format!("{entity}/{}", p.port);
             self.scalar(&format!("{base}/received"), p.received as f64)?;

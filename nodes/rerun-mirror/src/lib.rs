@@ -48,12 +48,15 @@ mod draw;
 mod map;
 mod node;
 mod params;
+mod scene;
 mod sinks;
 mod treatment;
 
 pub use blueprint::{Views, default_blueprint};
 pub use node::SPEC;
 pub use params::{Params, Sink, WebSink};
+pub use scene::Scene;
+pub use sinks::file_sink;
 
 /// Per-key counts.
 #[derive(Debug, Default, Clone, Copy, serde::Serialize)]
@@ -110,6 +113,9 @@ pub struct Mirror {
     /// Counts per key.
     pub counts: BTreeMap<String, Counts>,
     started: std::time::Instant,
+    /// The `wall_time` of the next samples when they are not live (a recording converted
+    /// after the run: its receive times), else the time since the mirror started.
+    wall: Option<Duration>,
 }
 
 impl Mirror {
@@ -140,7 +146,23 @@ impl Mirror {
             last_map: None,
             counts: BTreeMap::new(),
             started: std::time::Instant::now(),
+            wall: None,
         }
+    }
+
+    /// Sets the `wall_time` the next samples are logged at (a recording's receive times,
+    /// relative to its first), instead of the time since the mirror started.
+    pub fn set_wall_time(&mut self, t: Duration) {
+        self.wall = Some(t);
+    }
+
+    fn wall(&self) -> Duration {
+        self.wall.unwrap_or_else(|| self.started.elapsed())
+    }
+
+    /// The recording stream (to flush it, or to change its sink).
+    pub fn stream(&self) -> &rerun::RecordingStream {
+        &self.rec
     }
 
     /// The entity path of a key: the key without the namespace (`demo/plant/state` →
@@ -174,7 +196,7 @@ impl Mirror {
     fn set_time(&self, stamp_ns: u64) {
         self.rec
             .set_time("sim_time", Duration::from_nanos(stamp_ns));
-        self.rec.set_time("wall_time", self.started.elapsed());
+        self.rec.set_time("wall_time", self.wall());
     }
 
     fn scalar(&self, path: &str, v: f64) -> anyhow::Result<()> {
@@ -376,7 +398,7 @@ impl Mirror {
             },
             _ => {
                 // A schema this mirror does not know: still visible, as a line of text.
-                self.rec.set_time("wall_time", self.started.elapsed());
+                self.rec.set_time("wall_time", self.wall());
                 self.text(
                     &entity,
                     format!("{key}: {} bytes, encoding `{encoding}`", payload.len()),
@@ -397,7 +419,7 @@ impl Mirror {
         why: &str,
     ) -> anyhow::Result<bool> {
         self.counts.entry(key.to_owned()).or_default().undecodable += 1;
-        self.rec.set_time("wall_time", self.started.elapsed());
+        self.rec.set_time("wall_time", self.wall());
         self.text(
             entity,
             format!("{key}: a {len}-byte sample that does not decode as {schema}: {why}"),

@@ -4,11 +4,9 @@
 use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node};
-use beamflow_robots::arm::load_model;
-use beamflow_robots::world::World;
 
 use crate::sinks::{Parts, file_sink, serve_web};
-use crate::{Mirror, Params, Sink, Views, default_blueprint};
+use crate::{Mirror, Params, Scene, Sink};
 
 /// The kind's declaration.
 pub static SPEC: KindSpec = KindSpec {
@@ -29,12 +27,7 @@ beamflow_kit::kind_entry_points!(Params, run_node);
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let model = match &p.model {
-        Some(m) => {
-            Some(load_model(&node.env().resolve_path(m)).map_err(|e| anyhow::anyhow!("{e}"))?)
-        }
-        None => None,
-    };
+    let mut scene = Scene::load(&p, |f| node.env().resolve_path(f))?;
     let builder = rerun::RecordingStreamBuilder::new("beamflow");
     // The web viewer's HTTP server lives as long as this handle.
     let mut web_server = None;
@@ -88,46 +81,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {ns}/@beamflow/**: {e}"))?;
     node.announce_ready().await;
-    let mut mirror = Mirror::new(rec, &ns, model, &p);
-    let world = match &p.world {
-        Some(w) => {
-            Some(World::load(&node.env().resolve_path(w)).map_err(|e| anyhow::anyhow!("{e}"))?)
-        }
-        None => None,
-    };
-    let room = match &p.room {
-        Some(r) => Some(beamflow_treatment::Room::load(&node.env().resolve_path(r))?),
-        None => None,
-    };
-    let plan = match &p.plan {
-        Some(f) => Some(beamflow_treatment::Plan::load(&node.env().resolve_path(f))?),
-        None => None,
-    };
-    // What every part of a recording starts with: the layout and the static world.
-    let preamble = |mirror: &Mirror| -> anyhow::Result<()> {
-        if p.blueprint {
-            let views = Views {
-                arm: p.model.is_some(),
-                treatment: room.is_some() || plan.is_some(),
-                map: world.is_some(),
-            };
-            default_blueprint(views).send(
-                &mirror.rec,
-                rerun::blueprint::BlueprintActivation::default(),
-            )?;
-        }
-        if let Some(world) = &world {
-            mirror.world(world)?;
-        }
-        if let Some(room) = &room {
-            mirror.room(room)?;
-        }
-        if let Some(plan) = &plan {
-            mirror.plan(plan)?;
-        }
-        Ok(())
-    };
-    preamble(&mirror)?;
+    let mut mirror = Mirror::new(rec, &ns, scene.model.take(), &p);
+    scene.send(&mirror)?;
     let stop = node.shutdown().clone();
     loop {
         let sample = tokio::select! {
@@ -150,7 +105,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             mirror
                 .rec
                 .set_sink(Box::new(file_sink(&path, p.rrd_footer)?));
-            preamble(&mirror)?;
+            scene.send(&mirror)?;
             tracing::info!("rerun-mirror: recording continues in {}", path.display());
             parts.written.push(path);
             parts.since = std::time::Instant::now();

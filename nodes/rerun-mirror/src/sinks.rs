@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use crate::params::*;
 
-/// A `.rrd` file sink.
-pub(crate) fn file_sink(path: &Path, footer: bool) -> anyhow::Result<rerun::sink::FileSink> {
+/// A `.rrd` file sink (with the footer that indexes it, unless `footer` is false).
+pub fn file_sink(path: &Path, footer: bool) -> anyhow::Result<rerun::sink::FileSink> {
     rerun::sink::FileSink::with_options(
         path,
         rerun::sink::FileSinkOptions {
