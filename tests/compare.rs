@@ -2,9 +2,10 @@
 //! real dataflows (real processes, real Zenoh scopes) and tabulates the dose to each — the
 //! question the report's introduction asks: does tracking pay?
 //!
-//! In CI the plan is the shipped one's nodes and beams prescribed 10 Gy in 5 fractions (about
-//! 300 MU a run); `BEAMFLOW_TEST_FULL_TREATMENT=1` compares on the shipped plan (50 Gy in 5),
-//! where the tumour control probability shows the loss too.
+//! In CI the plan is 6 beams on the shipped plan's nodes prescribed 4 Gy in 5 fractions (about
+//! 120 MU and 25 s of treatment a run, four runs); `BEAMFLOW_TEST_FULL_TREATMENT=1` compares on
+//! the shipped plan (20 beams, 50 Gy in 5), where the tumour control probability shows the loss
+//! too.
 
 mod common;
 
@@ -28,7 +29,9 @@ fn tracking_and_gating_give_the_planned_dose_and_no_tracking_underdoses_the_tumo
         let made = beamflow_cmd(&[
             "plan",
             "--dose-gy",
-            "10",
+            "4",
+            "--beams",
+            "6",
             "--plan-out",
             &plan_s,
             "--out",

@@ -6,9 +6,10 @@
 //! The dose node reconstructs the dose from the same streams; the test reads its summary and
 //! its NRRD grid back.
 //!
-//! In CI the plan is the shipped one's nodes and beams prescribed 10 Gy in 5 fractions
-//! (`beamflow plan --dose-gy 10`: about 300 MU, every move, a fifth of the beam-on time);
-//! `BEAMFLOW_TEST_FULL_TREATMENT=1` delivers the shipped plan (50 Gy in 5, 1521 MU).
+//! In CI the plan is the shipped one's nodes and beams prescribed 4 Gy in 5 fractions
+//! (`beamflow plan --dose-gy 4`: about 120 MU, every move, a twelfth of the beam-on time; the
+//! fault cases on 6 of its beams); `BEAMFLOW_TEST_FULL_TREATMENT=1` delivers the shipped plan
+//! (50 Gy in 5, 1521 MU).
 
 mod common;
 
@@ -31,7 +32,7 @@ fn full() -> bool {
 
 /// The treatment dataflow for `s`, with the plan of this suite.
 fn flow(s: &Scratch) -> std::path::PathBuf {
-    let text = flow_text(s, (!full()).then_some(&["--dose-gy", "10"]));
+    let text = flow_text(s, (!full()).then_some(&["--dose-gy", "4"]));
     s.write("flow.yaml", &text)
 }
 
@@ -111,9 +112,11 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
 
     // No beam-on state more than 2 mm from the true target, from the measured joints and the
     // truth (the evaluator), with every beam-on state scored.
+    let on_samples = ev_beam["beam_on_samples"].as_u64().expect("on") as f64;
+    let on_s_record = record["beam_on_s"].as_f64().expect("beam on");
     assert!(
-        ev_beam["beam_on_samples"].as_u64().expect("on") > 10_000,
-        "{ev_beam}"
+        on_samples > 5_000.0 && on_samples >= 0.99 * on_s_record * 1000.0,
+        "a 1 kHz state for every beam-on millisecond: {ev_beam}"
     );
     // A beam-on state the evaluator cannot score is one it never received: Zenoh drops a
     // sample whose link queue stays full for 10 ms (`kit::session::tx_queue`), which a 2-core
@@ -171,7 +174,7 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
     // over the GTV); every MU of the record is in it.
     let dose = json(&s, "dose-summary.json");
     let rx = dose["scoring"]["rx_gy"].as_f64().expect("rx");
-    let expected_rx = if full() { 10.0 } else { 2.0 };
+    let expected_rx = if full() { 10.0 } else { 0.8 };
     assert!((rx - expected_rx).abs() < 1e-9, "{dose}");
     let d95 = dose["delivered"]["gtv"]["d95_gy"].as_f64().expect("d95");
     assert!(d95 >= 0.98 * rx, "GTV D95 {d95} Gy of {rx}: {dose}");
@@ -260,7 +263,15 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
 #[test]
 fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_resumes() {
     let s = Scratch::new();
-    let mut run = Running::start(&flow(&s), &["--timeout", "900s"]);
+    let file = match full() {
+        true => flow(&s),
+        false => s.write(
+            "flow.yaml",
+            &flow_text(&s, Some(&["--dose-gy", "4", "--beams", "6"])),
+        ),
+    };
+    // No viewer's mirror in the fault cases: they read the streams' summaries, not a recording.
+    let mut run = Running::start(&file, &["--timeout", "900s", "--rerun", "off"]);
     let pids = run.wait_started(10);
     // A few seconds of wall time: the first beams are being delivered.
     std::thread::sleep(Duration::from_secs(6));
@@ -342,7 +353,10 @@ fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_cont
         "{text}  - id: fault\n    command: [\"{python}\", \"{root}/tests/py/couch_command.py\", \"4\", \"{q}\"]\n    outputs:\n      command: beamflow/JointSetpoint/v1\n"
     );
     let file = s.write("couch-fault.yaml", &text);
-    let mut run = Running::start(&file, &["--for", "40s", "--timeout", "600s"]);
+    let mut run = Running::start(
+        &file,
+        &["--for", "40s", "--timeout", "600s", "--rerun", "off"],
+    );
     assert_eq!(
         run.wait(Duration::from_secs(600)),
         Some(0),
@@ -434,7 +448,7 @@ fn a_5_mm_patient_shift_mid_beam_turns_the_beam_off_the_couch_corrects_and_the_b
         1,
     );
     let file = s.write("shift.yaml", &text);
-    let mut run = Running::start(&file, &["--timeout", "600s"]);
+    let mut run = Running::start(&file, &["--timeout", "600s", "--rerun", "off"]);
     assert_eq!(
         run.wait(Duration::from_secs(600)),
         Some(0),
