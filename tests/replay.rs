@@ -1,6 +1,7 @@
 //! End to end: `beamflow replay` — a lockstep tracking run recorded, then rerun with its
 //! target replaced by a player of the recorded target, as real processes over real Zenoh
 //! scopes; both recordings read with the Python `mcap` package and compared byte for byte.
+//! And a mapping run, replayed with its base, lidar and explorer replaced, into a new mapper.
 
 mod common;
 
@@ -12,16 +13,16 @@ fn read(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&python_tool("mcap_read.py", &[path.as_os_str()])).expect("json")
 }
 
-#[test]
-fn a_recorded_target_replayed_into_the_tracking_loop_gives_the_same_setpoints_bit_for_bit() {
-    let s = Scratch::new();
-    let flow = s.write("flow.yaml", &shipped_dataflow_in(&s, "tracking.yaml"));
+/// Runs the shipped dataflow `name` in `s` for `for_`, recorded to `a.mcap`; returns the
+/// paths of that recording and of the replay's (`b.mcap`).
+fn record(s: &Scratch, name: &str, for_: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let flow = s.write("flow.yaml", &shipped_dataflow_in(s, name));
     let (a, b) = (s.path("a.mcap"), s.path("b.mcap"));
     let mut run = Running::start(
         &flow,
         &[
             "--for",
-            "2s",
+            for_,
             "--timeout",
             "300s",
             "--record",
@@ -34,6 +35,13 @@ fn a_recorded_target_replayed_into_the_tracking_loop_gives_the_same_setpoints_bi
         "{}",
         run.stderr()
     );
+    (a, b)
+}
+
+#[test]
+fn a_recorded_target_replayed_into_the_tracking_loop_gives_the_same_setpoints_bit_for_bit() {
+    let s = Scratch::new();
+    let (a, b) = record(&s, "tracking.yaml", "2s");
 
     let out = std::process::Command::new(beamflow())
         .arg("replay")
@@ -99,25 +107,7 @@ fn a_recorded_target_replayed_into_the_tracking_loop_gives_the_same_setpoints_bi
 #[test]
 fn recorded_scans_and_odometry_replayed_into_a_new_mapper_give_the_identical_map() {
     let s = Scratch::new();
-    let flow = s.write("flow.yaml", &shipped_dataflow_in(&s, "mapping.yaml"));
-    let (a, b) = (s.path("a.mcap"), s.path("b.mcap"));
-    let mut run = Running::start(
-        &flow,
-        &[
-            "--for",
-            "20s",
-            "--timeout",
-            "300s",
-            "--record",
-            a.to_str().expect("utf-8"),
-        ],
-    );
-    assert_eq!(
-        run.wait(Duration::from_secs(300)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    let (a, b) = record(&s, "mapping.yaml", "20s");
     // The replay writes where the recorded run did: the first run's files, put aside.
     let files = ["map.pgm", "map.yaml", "estimate.tum", "mapper-summary.json"];
     let recorded: Vec<Vec<u8>> = files

@@ -272,7 +272,7 @@ fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_
     };
     // No viewer's mirror in the fault cases: they read the streams' summaries, not a recording.
     let mut run = Running::start(&file, &["--timeout", "900s", "--rerun", "off"]);
-    let pids = run.wait_started(10);
+    let pids = run.wait_started(9);
     // A few seconds of wall time: the first beams are being delivered.
     std::thread::sleep(Duration::from_secs(6));
     let pid = pids["monitor"];
