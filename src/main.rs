@@ -54,6 +54,10 @@ enum Cmd {
         /// Join the Zenoh network of this config file instead of an isolated scope.
         #[arg(long)]
         zenoh_config: Option<PathBuf>,
+        /// Close the isolated scope: a password per process, every node a client of the
+        /// router, and an access-control list from the wiring (README, "A closed scope").
+        #[arg(long, conflicts_with = "zenoh_config")]
+        closed_scope: bool,
         /// Where the Rerun mirror sends the recording: save:FILE.rrd (relative to the current
         /// directory), connect[:ADDR], spawn,
         /// web[:PORT] (serve the web viewer, print its URL) or off (adds a mirror node if the
@@ -192,6 +196,7 @@ fn run() -> anyhow::Result<u8> {
             duration,
             timeout,
             zenoh_config,
+            closed_scope,
             rerun,
             one_process,
             record,
@@ -221,6 +226,7 @@ fn run() -> anyhow::Result<u8> {
                 duration,
                 timeout,
                 zenoh_config,
+                closed_scope,
             };
             Ok(launcher::run(&file, df, opts)? as u8)
         }
@@ -279,6 +285,7 @@ fn run() -> anyhow::Result<u8> {
                     .map(std::time::Duration::from_nanos)),
                 timeout,
                 zenoh_config: None,
+                closed_scope: false,
             };
             Ok(launcher::run(&rec.file, df, opts)? as u8)
         }

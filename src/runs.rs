@@ -18,7 +18,8 @@ pub struct RunEntry {
     /// Zenoh endpoints of its scope (`tcp/127.0.0.1:PORT`); empty when it joined a network
     /// of its own (`zenoh_config`).
     pub connect: Vec<String>,
-    /// The Zenoh config file it joined instead, if any.
+    /// The Zenoh config file a tool joins with instead, if any: the tools' credentials of a
+    /// closed scope, or the network the run joined (`--zenoh-config`).
     pub zenoh_config: Option<String>,
     /// The launcher's pid.
     pub pid: u32,
@@ -82,7 +83,8 @@ pub fn register(entry: &RunEntry) -> Option<Registered> {
     }
 }
 
-fn alive(pid: u32) -> bool {
+/// Whether process `pid` exists.
+pub fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks that the process exists.
     unsafe { libc::kill(pid as i32, 0) == 0 }
 }

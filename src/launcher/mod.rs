@@ -1,16 +1,19 @@
 //! `beamflow run`: starts every node of a dataflow as its own process and supervises it.
 //!
 //! The launcher hosts the run's isolated Zenoh scope (a router on a free loopback port, no
-//! multicast), so parallel runs never see each other. Each child gets its id, ports, parameters
-//! and the scope in its environment, runs in its own process group, and is sent SIGTERM if the
+//! multicast), so parallel runs never see each other; with `--closed-scope`, closed to any
+//! process without the run's credentials ([`secure`]). Each child gets its id, ports, parameters and the scope (its own
+//! credentials) in its environment, runs in its own process group, and is sent SIGTERM if the
 //! launcher dies (`PR_SET_PDEATHSIG`); kit-based nodes also watch their parent.
 //!
-//! This file is the run's lifecycle; [`scope`] opens the Zenoh scope, [`supervise`] runs one
-//! node, [`run_end`] says when the run is over and [`report`] tells what it did.
+//! This file is the run's lifecycle; [`scope`] opens the Zenoh scope, [`secure`] makes its
+//! credentials and access-control list, [`supervise`] runs one node, [`run_end`] says when
+//! the run is over and [`report`] tells what it did.
 
 mod report;
 mod run_end;
 mod scope;
+pub mod secure;
 mod supervise;
 
 use std::collections::BTreeMap;
@@ -43,6 +46,8 @@ pub struct RunOptions {
     pub timeout: Option<Duration>,
     /// Join this Zenoh network instead of an isolated scope.
     pub zenoh_config: Option<PathBuf>,
+    /// Close the isolated scope: credentials and access control (`--closed-scope`).
+    pub closed_scope: bool,
 }
 
 /// Runs the dataflow at `path`; returns the process exit code.
@@ -62,7 +67,12 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         .zenoh_config
         .clone()
         .or_else(|| df.zenoh.as_ref().map(|z| base.join(z)));
-    let (scope, session) = open_scope(zenoh_config).await?;
+    let secrets = if zenoh_config.is_none() && opts.closed_scope {
+        Some(secure::Secrets::create(&df, &crate::runs::dir())?)
+    } else {
+        None
+    };
+    let (scope, session) = open_scope(zenoh_config, secrets.as_ref()).await?;
     let scope_text = match &scope {
         ZenohScope::Connect(e) => format!("isolated zenoh scope {}", e.join(",")),
         ZenohScope::ConfigFile(p) => format!("zenoh config {p}"),
@@ -73,6 +83,28 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         df.namespace,
         df.nodes.len()
     );
+    // The scope each process joins: its own credentials in a closed scope, else the run's.
+    let scope_of = |user: &str| match &secrets {
+        Some(s) => ZenohScope::ConfigFile(s.config(user).to_string_lossy().into_owned()),
+        None => scope.clone(),
+    };
+    if let (Some(s), ZenohScope::Connect(endpoints)) = (&secrets, &scope) {
+        s.write_configs(endpoints)?;
+        println!(
+            "beamflow: scope closed: a password per process, access from the wiring (default deny); credentials in {}",
+            s.dir().display()
+        );
+        println!(
+            "beamflow: tools join with {}",
+            s.config(secure::TOOLS).display()
+        );
+        if s.config(secure::ROS2).exists() {
+            println!(
+                "beamflow: ROS 2 programs join with {}",
+                s.config(secure::ROS2).display()
+            );
+        }
+    }
     // Found by `beamflow topic` while it runs; removed when the run ends.
     let _registered = crate::runs::register(&crate::runs::RunEntry {
         namespace: df.namespace.clone(),
@@ -80,8 +112,9 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             ZenohScope::Connect(e) => e.clone(),
             _ => Vec::new(),
         },
-        zenoh_config: match &scope {
-            ZenohScope::ConfigFile(p) => Some(p.clone()),
+        zenoh_config: match (&secrets, &scope) {
+            (Some(s), _) => Some(s.config(secure::TOOLS).to_string_lossy().into_owned()),
+            (None, ZenohScope::ConfigFile(p)) => Some(p.clone()),
             _ => None,
         },
         pid: std::process::id(),
@@ -316,9 +349,9 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
                     "beamflow: group `{g}` runs {} in one process",
                     ids.join(", ")
                 );
-                df.plan_group(g, &members, &scope)
+                df.plan_group(g, &members, &scope_of(&secure::user_of(decl)))
             }
-            None => df.plan_node(decl, &scope),
+            None => df.plan_node(decl, &scope_of(&secure::user_of(decl))),
         }
         .with_context(|| format!("planning node `{}`", decl.id))?;
         plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
@@ -333,7 +366,14 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             }
         }
         if matches!(plan.start, Start::External) {
-            println!("beamflow: node `{}` is external: not started here", decl.id);
+            match &secrets {
+                Some(s) => println!(
+                    "beamflow: node `{}` is external: not started here; it joins with {}",
+                    decl.id,
+                    s.config(&decl.id).display()
+                ),
+                None => println!("beamflow: node `{}` is external: not started here", decl.id),
+            }
             continue;
         }
         // Recorders stop last, once every other node has exited (and published its last).

@@ -13,8 +13,12 @@ pub(super) fn free_port() -> anyhow::Result<u16> {
 }
 
 /// Opens the run's Zenoh session: an isolated router on loopback, or the user's network.
+///
+/// With `secrets`, the router admits only the run's identities (user/password) and lets each
+/// touch only its keys (the generated access-control list): [`super::secure`].
 pub(super) async fn open_scope(
     zenoh_config: Option<PathBuf>,
+    secrets: Option<&super::secure::Secrets>,
 ) -> anyhow::Result<(ZenohScope, zenoh::Session)> {
     if let Some(path) = zenoh_config {
         let scope = ZenohScope::ConfigFile(path.to_string_lossy().into_owned());
@@ -39,6 +43,14 @@ pub(super) async fn open_scope(
         set(&mut config, "scouting/multicast/enabled", "false")?;
         beamflow_kit::tx_queue(&mut config)
             .map_err(|e| anyhow::anyhow!("zenoh config transport/link/tx/queue: {e}"))?;
+        if let Some(s) = secrets {
+            set(
+                &mut config,
+                "transport/auth/usrpwd/dictionary_file",
+                &serde_json::to_string(&s.dictionary())?,
+            )?;
+            set(&mut config, "access_control", &s.acl.to_string())?;
+        }
         match zenoh::open(config).await {
             Ok(session) => return Ok((ZenohScope::Connect(vec![endpoint]), session)),
             Err(e) => last_error = Some(e.to_string()),
