@@ -1,7 +1,8 @@
 //! A minimal third-party node: what a hardware driver or a tool in another language does, with
 //! nothing of beamflow but its environment contract and plain CBOR.
 //!
-//! It reads `BEAMFLOW_INPUTS` (port → key) and `BEAMFLOW_ZENOH_CONNECT`, subscribes to every
+//! It reads `BEAMFLOW_INPUTS` (port → key) and `BEAMFLOW_ZENOH_CONFIG` (a Zenoh config file
+//! with its credentials, in a closed scope) or `BEAMFLOW_ZENOH_CONNECT`, subscribes to every
 //! input key with plain `zenoh`, and writes one JSON line per sample to the file given as its
 //! argument: `{"port", "key", "encoding", "recv_ns", "value"}` where `value` is the CBOR payload
 //! as JSON and `recv_ns` the arrival time (monotonic, since the probe started). It stops on
@@ -48,6 +49,9 @@ impl Received {
 }
 
 fn config() -> zenoh::Result<zenoh::Config> {
+    if let Ok(path) = std::env::var("BEAMFLOW_ZENOH_CONFIG") {
+        return zenoh::Config::from_file(path);
+    }
     let mut config = zenoh::Config::default();
     if let Ok(endpoints) = std::env::var("BEAMFLOW_ZENOH_CONNECT") {
         let list: Vec<&str> = endpoints.split(',').collect();

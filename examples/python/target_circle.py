@@ -24,6 +24,10 @@ ENCODING = "application/cbor;beamflow/Target/v1"
 
 
 def session_config():
+    # A closed scope (the default): a Zenoh config file with this node's credentials.
+    path = os.environ.get("BEAMFLOW_ZENOH_CONFIG")
+    if path:
+        return zenoh.Config.from_file(path)
     config = zenoh.Config()
     connect = os.environ.get("BEAMFLOW_ZENOH_CONNECT")
     if connect:

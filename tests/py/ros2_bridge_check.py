@@ -8,6 +8,7 @@ usage: python ros2_bridge_check.py ENDPOINT NAMESPACE SECONDS VECTORS.json
 
 import json
 import math
+import os
 import struct
 import sys
 import threading
@@ -38,10 +39,14 @@ def dds(typename):
 
 def main():
     endpoint, ns, seconds, vectors = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
-    config = zenoh.Config()
-    config.insert_json5("mode", '"peer"')
-    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    config.insert_json5("scouting/multicast/enabled", "false")
+    if os.path.isfile(endpoint):
+        # A closed scope: the Zenoh config file with the ROS 2 programs' credentials.
+        config = zenoh.Config.from_file(endpoint)
+    else:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"peer"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
     lock = threading.Lock()
     ros = {t: [] for t in TOPICS}
     orig = {k: [] for k in ORIGINALS}
