@@ -141,6 +141,53 @@ impl Running {
         line.rsplit(' ').next().expect("endpoint").to_owned()
     }
 
+    /// A line of stdout matching `pred`, already printed or the next one that is (it does not
+    /// consume the lines [`Running::wait_line`] waits for).
+    pub fn find_line(&self, timeout: Duration, pred: impl Fn(&str) -> bool) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(l) = self.lines.lock().expect("lines").iter().find(|l| pred(l)) {
+                return l.clone();
+            }
+            if Instant::now() >= deadline {
+                panic!(
+                    "no matching line within {timeout:?}; stdout so far:\n{}\nstderr:\n{}",
+                    self.stdout(),
+                    self.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The Zenoh config file (with credentials) that the tools use to join the run's closed
+    /// scope: read everything, put nothing.
+    pub fn tools_config(&self) -> PathBuf {
+        let line = self.find_line(Duration::from_secs(20), |l| {
+            l.starts_with("beamflow: tools join with ")
+        });
+        PathBuf::from(line.rsplit(' ').next().expect("path"))
+    }
+
+    /// The Zenoh config file with the credentials of `user` (a node id, `group.<name>`,
+    /// `beamflow-tools` or `ros2`) in the run's closed scope.
+    pub fn config_of(&self, user: &str) -> PathBuf {
+        let line = self.find_line(Duration::from_secs(20), |l| {
+            l.starts_with("beamflow: scope closed:")
+        });
+        let dir = line.rsplit(' ').next().expect("credentials folder");
+        Path::new(dir).join(format!("{user}.json5"))
+    }
+
+    /// The Zenoh config file (with its credentials) of external node `id`.
+    pub fn external_config(&self, id: &str) -> PathBuf {
+        let head = format!("beamflow: node `{id}` is external");
+        let line = self.find_line(Duration::from_secs(30), |l| {
+            l.starts_with(&head) && l.contains("joins with ")
+        });
+        PathBuf::from(line.rsplit(' ').next().expect("path"))
+    }
+
     /// Waits until `n` nodes reported their start; their pids by node id.
     pub fn wait_started(&self, n: usize) -> std::collections::HashMap<String, i32> {
         let mut pids = std::collections::HashMap::new();
@@ -238,7 +285,14 @@ pub fn read_jsonl(path: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-/// A Zenoh session of the test itself, joined to a run's isolated scope.
+/// A Zenoh session of the test itself, joined to a run's closed scope with the credentials of
+/// the config file `config` ([`Running::tools_config`], [`Running::external_config`]).
+pub async fn join_with(config: &Path) -> zenoh::Session {
+    let config = zenoh::Config::from_file(config).expect("zenoh config file");
+    zenoh::open(config).await.expect("open zenoh")
+}
+
+/// A Zenoh session of the test itself, joined to a run's isolated scope (not `--closed-scope`).
 pub async fn join_scope(endpoint: &str) -> zenoh::Session {
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").expect("mode");
