@@ -1,6 +1,7 @@
 //! The tumour-tracking loop over Zenoh in lockstep, end to end, as shipped (four loop nodes and
-//! the passive evaluator), each node its own process and then all in one (`--one-process`),
-//! back to back.
+//! the passive evaluator), each node its own process, then the same in a closed scope
+//! (`--closed-scope`: mTLS and access control, every node a client of the launcher's router),
+//! then all in one process (`--one-process`), back to back.
 //!
 //! `cargo bench --bench tracking_loop`
 //!
@@ -65,6 +66,10 @@ fn main() {
         .measurement_time(Duration::from_secs(30));
     for (name, extra) in [
         ("4 processes + evaluator", &[][..]),
+        (
+            "4 processes + evaluator, closed scope (--closed-scope)",
+            &["--closed-scope"][..],
+        ),
         ("one process (--one-process)", &["--one-process"][..]),
     ] {
         let mut summaries = Vec::new();
