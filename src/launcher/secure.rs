@@ -376,19 +376,11 @@ impl Drop for Secrets {
 /// A client of `endpoints` with credentials `user` / `password`, multicast off, and the kit's
 /// transmit queue (`beamflow_kit::tx_queue`).
 pub fn client_config(endpoints: &[String], user: &str, password: &str) -> Value {
-    let sizes: serde_json::Map<String, Value> = [
-        "control",
-        "real_time",
-        "interactive_high",
-        "interactive_low",
-        "data_high",
-        "data",
-        "data_low",
-        "background",
-    ]
-    .iter()
-    .map(|p| ((*p).to_owned(), json!(16)))
-    .collect();
+    use beamflow_kit::{TX_PRIORITIES, TX_QUEUE_BATCHES, TX_WAIT_BEFORE_DROP_US};
+    let sizes: serde_json::Map<String, Value> = TX_PRIORITIES
+        .iter()
+        .map(|p| ((*p).to_owned(), json!(TX_QUEUE_BATCHES)))
+        .collect();
     json!({
         "mode": "client",
         "connect": { "endpoints": endpoints },
@@ -397,7 +389,7 @@ pub fn client_config(endpoints: &[String], user: &str, password: &str) -> Value 
             "auth": { "usrpwd": { "user": user, "password": password } },
             "link": { "tx": { "queue": {
                 "size": sizes,
-                "congestion_control": { "drop": { "wait_before_drop": 10000 } },
+                "congestion_control": { "drop": { "wait_before_drop": TX_WAIT_BEFORE_DROP_US } },
             } } },
         },
     })

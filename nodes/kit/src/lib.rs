@@ -34,7 +34,10 @@ pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters, RawOutput};
 pub use run::{init_tracing, run_group, run_node};
 pub use schedule::{Scheduled, StateQueue};
-pub use session::{ZenohScope, open_session, scope_config, tx_queue};
+pub use session::{
+    TX_PRIORITIES, TX_QUEUE_BATCHES, TX_WAIT_BEFORE_DROP_US, ZenohScope, open_session,
+    scope_config, tx_queue,
+};
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
 pub use step::{CoreHandle, Driver, Feeder, Harness, Offer, OfferDue, Outbox, Step};

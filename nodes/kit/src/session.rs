@@ -48,24 +48,31 @@ pub fn scope_config(scope: &ZenohScope) -> zenoh::Result<zenoh::Config> {
 /// A stuck subscriber still cannot stall a publisher for more than 10 ms a sample.
 pub fn tx_queue(config: &mut zenoh::Config) -> zenoh::Result<()> {
     let q = "transport/link/tx/queue";
-    for p in [
-        "control",
-        "real_time",
-        "interactive_high",
-        "interactive_low",
-        "data_high",
-        "data",
-        "data_low",
-        "background",
-    ] {
-        config.insert_json5(&format!("{q}/size/{p}"), "16")?;
+    for p in TX_PRIORITIES {
+        config.insert_json5(&format!("{q}/size/{p}"), &TX_QUEUE_BATCHES.to_string())?;
     }
     config.insert_json5(
         &format!("{q}/congestion_control/drop/wait_before_drop"),
-        "10000",
+        &TX_WAIT_BEFORE_DROP_US.to_string(),
     )?;
     Ok(())
 }
+
+/// The priorities of a link's transmit queue (`transport/link/tx/queue/size/<priority>`).
+pub const TX_PRIORITIES: [&str; 8] = [
+    "control",
+    "real_time",
+    "interactive_high",
+    "interactive_low",
+    "data_high",
+    "data",
+    "data_low",
+    "background",
+];
+/// Batches per priority in the transmit queue of an isolated scope ([`tx_queue`]).
+pub const TX_QUEUE_BATCHES: u32 = 16;
+/// How long a droppable sample waits for room before it is dropped, µs ([`tx_queue`]).
+pub const TX_WAIT_BEFORE_DROP_US: u32 = 10_000;
 
 /// Opens a Zenoh session for `scope`.
 pub async fn open_session(scope: &ZenohScope) -> anyhow::Result<zenoh::Session> {
