@@ -2,9 +2,10 @@
 //!
 //! The launcher hosts the run's isolated Zenoh scope (a router on a free loopback port, no
 //! multicast), so parallel runs never see each other; with `--closed-scope`, closed to any
-//! process without the run's credentials ([`secure`]). Each child gets its id, ports, parameters and the scope (its own
-//! credentials) in its environment, runs in its own process group, and is sent SIGTERM if the
-//! launcher dies (`PR_SET_PDEATHSIG`); kit-based nodes also watch their parent.
+//! process without the run's credentials ([`secure`]). Each child gets its id, ports,
+//! parameters and the scope (its own credentials) in its environment, runs in its own process
+//! group, and is sent SIGTERM if the launcher dies (`PR_SET_PDEATHSIG`); kit-based nodes also
+//! watch their parent.
 //!
 //! This file is the run's lifecycle; [`scope`] opens the Zenoh scope, [`secure`] makes its
 //! credentials and access-control list, [`supervise`] runs one node, [`run_end`] says when
