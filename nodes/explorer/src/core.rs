@@ -74,6 +74,8 @@ pub struct ExplorerCore {
     /// The mapper's next map goes out with its first pose at or after this.
     map_after_ns: Option<u64>,
     ticks: StateQueue<Odometry>,
+    /// The map is complete: why. The tick after the last answered announces it.
+    done_why: Option<String>,
     announced: bool,
 }
 
@@ -95,6 +97,7 @@ impl ExplorerCore {
             goals: Scheduled::unscheduled(),
             map_after_ns: Some(0),
             ticks: StateQueue::new(wait),
+            done_why: None,
             announced: false,
         }
     }
@@ -126,10 +129,19 @@ impl ExplorerCore {
 
     fn answer(&mut self, o: &Odometry, out: &mut Outbox<ExplorerOut>) {
         let t = o.header.stamp_ns;
-        // Done: no more answers. The base, told by the done announcement, stops at the tick
-        // after the last answered, so every run ends at the same tick (a base that is not
-        // told counts the missing answers and steps on without a command).
-        if self.announced && self.last_tick_ns != Some(t) {
+        // Done: the last tick's answer has gone out. The next tick is not answered; it
+        // announces done, and the base, told, stops there. The base sends that tick only
+        // after stepping on the last answer, so the announcement cannot overtake the answer
+        // (they travel on different keys, by different paths): every run ends at the same
+        // tick. Announced with the last answer instead, it sometimes came first, and the
+        // base stopped one tick early (a CI flake of tests/determinism.rs).
+        if self.last_tick_ns != Some(t)
+            && let Some(why) = &self.done_why
+        {
+            if !self.announced {
+                self.announced = true;
+                out.emit(ExplorerOut::Done(why.clone()));
+            }
             return;
         }
         // A repeat of the last tick (the base offers tick 0 until answered) applies nothing.
@@ -157,15 +169,14 @@ impl ExplorerCore {
             linear: [v, 0.0, 0.0],
             angular: [0.0, 0.0, w],
         }));
-        if self.explorer.done() && !self.announced {
-            self.announced = true;
+        if self.explorer.done() && self.done_why.is_none() {
             let c = &self.explorer.counts;
-            out.emit(ExplorerOut::Done(format!(
+            self.done_why = Some(format!(
                 "map complete after {:.1} s of simulated time: no reachable frontier left ({} places visited, {} given up)",
                 t as f64 * 1e-9,
                 c.reached,
                 c.given_up
-            )));
+            ));
         }
     }
 
@@ -389,5 +400,29 @@ mod tests {
         assert_eq!(answers(&h.input(tick(40))), [40]);
         assert!((h.core.explorer.pose.x - 0.5).abs() < 1e-12);
         assert_eq!(h.core.next_timer(), None);
+    }
+
+    /// Done is announced by the tick after the last answered, never with the last answer:
+    /// the base steps to that tick only on the answer, so the announcement cannot pass it.
+    #[test]
+    fn done_is_announced_by_the_tick_after_the_last_answer_and_that_tick_is_not_answered() {
+        let mut h = core(None);
+        assert_eq!(answers(&h.input(tick(0))), [0]);
+        h.core.explorer.mode = crate::Mode::Done;
+        let last = h.input(tick(20));
+        assert_eq!(answers(&last), [20], "the last tick is answered");
+        assert!(!last.iter().any(|o| matches!(o, ExplorerOut::Done(_))));
+        // A repeat of the last tick is answered again, and still announces nothing.
+        let again = h.input(tick(20));
+        assert_eq!(answers(&again), [20]);
+        assert!(!again.iter().any(|o| matches!(o, ExplorerOut::Done(_))));
+        let next = h.input(tick(40));
+        assert!(answers(&next).is_empty(), "no answer after the last");
+        let dones = next
+            .iter()
+            .filter(|o| matches!(o, ExplorerOut::Done(w) if w.contains("after 0.0 s")))
+            .count();
+        assert_eq!(dones, 1, "{next:?}");
+        assert!(h.input(tick(60)).is_empty(), "announced once");
     }
 }
