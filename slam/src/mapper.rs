@@ -7,6 +7,8 @@ use crate::grid::{HitStats, LogOddsGrid};
 
 mod matchers;
 
+pub use matchers::Fit;
+
 /// A scan ready for the mapper: beam angles and ranges in the laser frame.
 #[derive(Debug, Clone, Default)]
 pub struct ScanIn {
@@ -237,6 +239,11 @@ impl Mapper {
             out.integrated = true;
         }
         out
+    }
+
+    /// The scan points (base frame, valid hits) of the last scan matched.
+    pub fn points(&self) -> &[[f64; 2]] {
+        &self.points
     }
 
     /// Predicts and matches a scan without integrating it (benchmarks, diagnostics).

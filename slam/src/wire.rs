@@ -4,7 +4,7 @@
 use beamflow_messages::{Header, LaserScan, OccupancyGrid, Origin2D};
 use beamflow_robots::mapfile::MapGrid;
 
-use crate::{Mapper, ScanIn};
+use crate::{LogOddsGrid, Mapper, ScanIn};
 
 /// A LaserScan in the mapper's terms.
 pub fn scan_in(s: &LaserScan) -> ScanIn {
@@ -19,7 +19,11 @@ pub fn scan_in(s: &LaserScan) -> ScanIn {
 
 /// The mapper's grid as a wire message.
 pub fn grid_message(mapper: &Mapper, stamp_ns: u64) -> OccupancyGrid {
-    let g = mapper.map();
+    grid_message_of(mapper.map(), stamp_ns)
+}
+
+/// A grid as a wire message.
+pub fn grid_message_of(g: &LogOddsGrid, stamp_ns: u64) -> OccupancyGrid {
     OccupancyGrid {
         next_ns: None,
         header: Header::new(stamp_ns, "map"),
@@ -37,7 +41,11 @@ pub fn grid_message(mapper: &Mapper, stamp_ns: u64) -> OccupancyGrid {
 
 /// The mapper's grid as a map_server map.
 pub fn map_grid(mapper: &Mapper) -> MapGrid {
-    let g = mapper.map();
+    map_grid_of(mapper.map())
+}
+
+/// A grid as a map_server map.
+pub fn map_grid_of(g: &LogOddsGrid) -> MapGrid {
     MapGrid {
         resolution: g.resolution,
         origin: [g.origin_x, g.origin_y, 0.0],

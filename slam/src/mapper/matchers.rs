@@ -130,6 +130,57 @@ impl Mapper {
     }
 }
 
+/// How well the last scan's points fit the map at a pose ([`Mapper::fit_at`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Fit {
+    /// Points that found a wall line within two cells.
+    pub inliers: usize,
+    /// Their share of the scan's points.
+    pub inlier_share: f64,
+    /// The smallest eigenvalue of `Σ n nᵀ / inliers` over the inliers' line normals `n`, 0–0.5:
+    /// near 0 the scan slides along a corridor without a cost (the degeneracy measure of
+    /// Zhang, Kaess & Singh, "On degeneracy of optimization-based state estimation problems",
+    /// ICRA 2016, on the translation block); ½ when walls face every way.
+    pub constraint: f64,
+}
+
+impl Mapper {
+    /// The fit of the last scan's points (as [`Mapper::on_scan_no_integrate`] left them) to
+    /// the map at `pose`.
+    pub fn fit_at(&self, pose: Pose2) -> Fit {
+        let g = &self.levels[0];
+        let gate = 2.0 * g.resolution;
+        let (s, c) = pose.theta.sin_cos();
+        let (mut n, mut a, mut b, mut d) = (0usize, 0.0, 0.0, 0.0);
+        for p in &self.points {
+            let wx = pose.x + c * p[0] - s * p[1];
+            let wy = pose.y + s * p[0] + c * p[1];
+            let Some((nv, mu)) = g.local_line(wx, wy) else {
+                continue;
+            };
+            if (nv[0] * (wx - mu[0]) + nv[1] * (wy - mu[1])).abs() > gate {
+                continue;
+            }
+            n += 1;
+            a += nv[0] * nv[0];
+            b += nv[0] * nv[1];
+            d += nv[1] * nv[1];
+        }
+        if n == 0 {
+            return Fit::default();
+        }
+        let (a, b, d) = (a / n as f64, b / n as f64, d / n as f64);
+        let tr = a + d;
+        let det = a * d - b * b;
+        let lmin = 0.5 * tr - (0.25 * tr * tr - det).max(0.0).sqrt();
+        Fit {
+            inliers: n,
+            inlier_share: n as f64 / self.points.len().max(1) as f64,
+            constraint: lmin.max(0.0),
+        }
+    }
+}
+
 /// Solves the 3×3 system `h d = b` (Cramer); `None` when degenerate.
 fn solve3(h: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
     let det = |m: [[f64; 3]; 3]| {

@@ -1,0 +1,212 @@
+//! The SLAM table of the README: a CARMEN log (its poses the reference) mapped by the front
+//! end alone and by the SLAM with loop closure, on the log's odometry and on drifting odometry
+//! (`beamflow_slam::noise`), scored by ATE and RPE over 1 m (`beamflow_slam::traj`). The TUM
+//! files go to `--out` (default `out/slam-table`), for `evo_ape tum reference.tum slam-*.tum -a`.
+//!
+//! `cargo run --release -p beamflow-slam --example slam_table -- [LOG] [--seeds 1,2,3]
+//! [--noise 0.03,0.03,0.01] [--out DIR] [--diagnose]`
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use beamflow_robots::base::{Pose2, tum_line};
+use beamflow_slam::carmen::{read_log, scan_of};
+use beamflow_slam::noise::{DriftModel, drift};
+use beamflow_slam::traj::trajectory_error;
+use beamflow_slam::{Mapper, MapperConfig, Slam, SlamConfig, scan_in};
+
+/// The front end for a CARMEN log: the laser at the pose, 20 m beams, a node per scan.
+fn front_end() -> MapperConfig {
+    MapperConfig {
+        laser_pose: [0.0; 3],
+        max_range_m: 20.0,
+        initial_size_m: 40.0,
+        update_min_m: 0.0,
+        update_min_rad: 0.0,
+        ..Default::default()
+    }
+}
+
+fn write_tum(path: &std::path::Path, stamps: &[f64], poses: &[Pose2]) {
+    let text: String = stamps
+        .iter()
+        .zip(poses)
+        .map(|(t, p)| tum_line(*t, p) + "\n")
+        .collect();
+    std::fs::write(path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut log = root.join("data/carmen/aces-corrected.log.gz");
+    let mut seeds = vec![1u64, 2, 3];
+    let mut noise = [0.03, 0.03, 0.01];
+    let mut out = root.join("out/slam-table");
+    let mut diagnose = false;
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--seeds" => {
+                seeds = args
+                    .next()
+                    .unwrap_or_default()
+                    .split(',')
+                    .map(|s| s.parse())
+                    .collect::<Result<_, _>>()?
+            }
+            "--noise" => {
+                let v: Vec<f64> = args
+                    .next()
+                    .unwrap_or_default()
+                    .split(',')
+                    .map(|s| s.parse())
+                    .collect::<Result<_, _>>()?;
+                anyhow::ensure!(v.len() == 3, "--noise σt,σr,bias");
+                noise = [v[0], v[1], v[2]];
+            }
+            "--out" => out = PathBuf::from(args.next().unwrap_or_default()),
+            // Each closure's error against the reference, the error along the run.
+            "--diagnose" => diagnose = true,
+            _ => log = PathBuf::from(a),
+        }
+    }
+    std::fs::create_dir_all(&out)?;
+    let log_data = read_log(&log)?;
+    let scans: Vec<_> = log_data
+        .scans
+        .iter()
+        .map(|r| scan_in(&scan_of(r, 0, 50.0)))
+        .collect();
+    let reference: Vec<Pose2> = log_data
+        .scans
+        .iter()
+        .map(|r| Pose2::from_array(r.odom))
+        .collect();
+    let stamps: Vec<f64> = log_data.scans.iter().map(|r| r.t).collect();
+    write_tum(&out.join("reference.tum"), &stamps, &reference);
+    println!(
+        "{} scans of {}; reference: the log's poses; noise σt {} σr {} bias {} rad/m",
+        scans.len(),
+        log.display(),
+        noise[0],
+        noise[1],
+        noise[2]
+    );
+    println!(
+        "| odometry | front end ATE / RPE 1 m | SLAM ATE / RPE 1 m | closures (rejected) | SLAM time |"
+    );
+    println!("|---|---|---|---|---|");
+    let mut cases: Vec<(String, Vec<Pose2>)> = vec![("exact".into(), reference.clone())];
+    for &s in &seeds {
+        let m = DriftModel {
+            translation: noise[0],
+            rotation: noise[1],
+            heading_bias_per_m: noise[2],
+            seed: s,
+        };
+        cases.push((format!("drift seed {s}"), drift(&reference, m)));
+    }
+    for (name, odom) in &cases {
+        let tag = name.replace(' ', "-");
+        // The front end alone.
+        let mut m = Mapper::new(front_end(), reference[0]);
+        let front: Vec<Pose2> = scans
+            .iter()
+            .zip(odom)
+            .map(|(s, o)| m.on_scan(s, *o).pose)
+            .collect();
+        // The SLAM.
+        let cfg = SlamConfig {
+            front_end: front_end(),
+            node_min_m: 0.0,
+            node_min_rad: 0.0,
+            ..Default::default()
+        };
+        let mut slam = Slam::new(cfg, reference[0]);
+        let t0 = Instant::now();
+        for (k, (s, o)) in scans.iter().zip(odom).enumerate() {
+            slam.on_scan(s, *o, (stamps[k] * 1e9) as u64);
+        }
+        slam.finish();
+        let dt = t0.elapsed().as_secs_f64();
+        let est: Vec<Pose2> = slam.trajectory().iter().map(|(_, p)| *p).collect();
+        write_tum(&out.join(format!("odom-{tag}.tum")), &stamps, odom);
+        write_tum(&out.join(format!("front-{tag}.tum")), &stamps, &front);
+        write_tum(&out.join(format!("slam-{tag}.tum")), &stamps, &est);
+        let f = trajectory_error(&front, &reference, 1.0);
+        let e = trajectory_error(&est, &reference, 1.0);
+        let c = slam.counts;
+        eprintln!(
+            "    rpe rad front {:.4} slam {:.4}",
+            f.rpe_rms_rad, e.rpe_rms_rad
+        );
+        println!(
+            "| {name} | {:.3} / {:.3} m | {:.3} / {:.3} m | {} ({}) | {:.2} s |",
+            f.ate_rms_m, f.rpe_rms_m, e.ate_rms_m, e.rpe_rms_m, c.closures, c.closures_rejected, dt
+        );
+        eprintln!("  {name}: {c:?}");
+        if diagnose {
+            let mut errs: Vec<(f64, bool, usize, usize, f64)> = Vec::new();
+            let closures = slam.closures();
+            for (k, e) in slam
+                .graph()
+                .edges
+                .iter()
+                .filter(|e| e.kind == beamflow_slam::graph::EdgeKind::Closure)
+                .enumerate()
+            {
+                let r = reference[e.from].between(&reference[e.to]);
+                let d = r.between(&e.z);
+                errs.push((d.x.hypot(d.y), e.outlier, e.from, e.to, closures[k].score));
+            }
+            let mut hist = [[0usize; 2]; 10];
+            for e in &errs {
+                let b = ((e.4 * 10.0) as usize).min(9);
+                hist[b][(e.0 > 0.3) as usize] += 1;
+            }
+            eprintln!("    score decile: [good, bad] {hist:?}");
+            errs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let n = errs.len();
+            for q in [0.5, 0.9, 0.99] {
+                let k = ((n as f64 * q) as usize).min(n.saturating_sub(1));
+                eprintln!(
+                    "    closure error vs reference p{}: {:.3} m",
+                    q * 100.0,
+                    errs[k].0
+                );
+            }
+            let t = beamflow_slam::traj::align(&est, &reference);
+            let per: Vec<String> = est
+                .chunks(40)
+                .zip(reference.chunks(40))
+                .map(|(a, b)| {
+                    let m = a
+                        .iter()
+                        .zip(b)
+                        .map(|(p, q)| {
+                            let p = t.compose(p);
+                            (p.x - q.x).hypot(p.y - q.y)
+                        })
+                        .fold(0.0f64, f64::max);
+                    format!("{m:.2}")
+                })
+                .collect();
+            eprintln!("    max error per 40 nodes: {}", per.join(" "));
+            let mut cl: Vec<String> = closures
+                .iter()
+                .map(|c| format!("{}-{}", c.from, c.to))
+                .collect();
+            cl.dedup();
+            eprintln!("    closures: {}", cl.join(" "));
+            let bad_in = errs.iter().filter(|e| e.0 > 0.3 && !e.1).count();
+            let good_out = errs.iter().filter(|e| e.0 < 0.1 && e.1).count();
+            eprintln!("    >0.3 m kept: {bad_in}; <0.1 m rejected: {good_out}");
+            for e in errs.iter().rev().take(5) {
+                eprintln!("    {e:?}");
+            }
+        }
+        let map = beamflow_slam::wire::map_grid_of(&slam.map());
+        beamflow_robots::mapfile::save_map(&map, &out.join(format!("slam-{tag}")))?;
+    }
+    Ok(())
+}

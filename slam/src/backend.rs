@@ -1,0 +1,586 @@
+//! SLAM that closes its loops: the front end matches each scan to a local submap, the back end
+//! keeps a pose graph of the scans and closes loops against older submaps (Hess et al., "Real-
+//! time loop closure in 2D LIDAR SLAM", ICRA 2016, whose design this follows in small).
+//!
+//! - **Front end.** Each scan is predicted from odometry and matched (the mapper's
+//!   point-to-line matcher, [`Mapper`]) against the older of the two active submaps, in the
+//!   *local* frame: the front end's own, which drifts. A scan that moved the motion filter's
+//!   distance or angle (`node_min_*`) since the last node becomes a node and is inserted into
+//!   the active submaps. A submap takes `submap_scans` nodes; the next one starts
+//!   when the newest is half full, so two always overlap.
+//! - **Back end.** Consecutive nodes are joined by the front end's relative pose, whose σ grows
+//!   with the distance between them. Each new node is searched for in every finished submap
+//!   near its estimate ([`ClosureGrid`], branch and bound over a window); a placement scoring
+//!   `min_score` or more is refined by the point-to-line matcher and becomes a robust closure
+//!   edge from the submap's first node. Every `optimize_every` closures (and at the end) the
+//!   graph is optimised ([`PoseGraph::optimize`]); nodes added later follow the last correction.
+//! - **The map** is the submaps *re-placed*: each submap's grid, built once in the local frame,
+//!   is laid into the global map through its first node's optimised pose ([`Slam::map`]).
+
+use beamflow_robots::base::Pose2;
+
+use crate::closure::{ClosureConfig, ClosureGrid, SearchCost};
+use crate::graph::{Edge, EdgeKind, OptimizeConfig, OptimizeReport, PoseGraph, info_of};
+use crate::grid::{L_MAX, L_MIN, LogOddsGrid};
+use crate::mapper::{Mapper, MapperConfig, ScanIn};
+
+/// Settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlamConfig {
+    /// The front end: grids and matcher (its `update_min_*` are not used: see `node_min_*`).
+    pub front_end: MapperConfig,
+    /// A scan becomes a node after the base moved this far since the last node, m ...
+    pub node_min_m: f64,
+    /// ... or turned this much, rad.
+    pub node_min_rad: f64,
+    /// Nodes per submap, at most.
+    pub submap_scans: usize,
+    /// A submap is also finished once its nodes span this much travel, m (logs whose scans
+    /// are a metre apart, as ACES, would otherwise make submaps too long to stay straight).
+    pub submap_max_m: f64,
+    /// σ of a sequential edge: a floor, m ...
+    pub sequential_sigma_m: f64,
+    /// ... plus this per metre between the nodes.
+    pub sequential_sigma_per_m: f64,
+    /// Heading σ of a sequential edge: a floor, rad ...
+    pub sequential_sigma_rad: f64,
+    /// ... plus this per metre between the nodes.
+    pub sequential_sigma_rad_per_m: f64,
+    /// Odometry edges beside the front end's, with σ per metre travelled (m/m); 0: none.
+    /// The odometry is then counted twice (the front end predicts from it), but the front
+    /// end's matches bend where the walls say little, and the wheels do not.
+    pub odometry_sigma_per_m: f64,
+    /// ... heading σ per radian turned (rad/rad) ...
+    pub odometry_sigma_per_rad: f64,
+    /// ... and heading σ per metre travelled (rad/m).
+    pub odometry_sigma_rad_per_m: f64,
+    /// σ of a closure, m.
+    pub closure_sigma_m: f64,
+    /// Heading σ of a closure, rad.
+    pub closure_sigma_rad: f64,
+    /// The closure search.
+    pub closure: ClosureConfig,
+    /// Search for closures with every n-th node.
+    pub closure_every: usize,
+    /// Only in submaps left this much travel ago, m (the sequential edges hold the recent
+    /// past together; a closure is for coming back).
+    pub closure_min_travel_m: f64,
+    /// Optimise after this many new closures.
+    pub optimize_every: usize,
+    /// The optimiser.
+    pub optimize: OptimizeConfig,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        Self {
+            front_end: MapperConfig::default(),
+            node_min_m: 0.1,
+            node_min_rad: 0.1,
+            submap_scans: 40,
+            submap_max_m: 10.0,
+            sequential_sigma_m: 0.01,
+            sequential_sigma_per_m: 0.02,
+            sequential_sigma_rad: 0.005,
+            sequential_sigma_rad_per_m: 0.01,
+            odometry_sigma_per_m: 0.0,
+            odometry_sigma_per_rad: 0.03,
+            odometry_sigma_rad_per_m: 0.01,
+            closure_sigma_m: 0.03,
+            closure_sigma_rad: 0.01,
+            closure: ClosureConfig::default(),
+            closure_every: 2,
+            closure_min_travel_m: 10.0,
+            optimize_every: 1,
+            optimize: OptimizeConfig::default(),
+        }
+    }
+}
+
+/// A submap: a grid in the local frame and the nodes inserted into it.
+#[derive(Debug)]
+struct Submap {
+    grid: Mapper,
+    /// Its first node: the submap is placed by that node's pose.
+    anchor: usize,
+    /// Its last node.
+    last: usize,
+    nodes: usize,
+    /// Travel from its first node to its last, m.
+    travel_m: f64,
+    closure: Option<ClosureGrid>,
+}
+
+/// One node: a scan kept for the back end.
+#[derive(Debug, Clone)]
+struct Node {
+    /// The front end's pose (local frame).
+    local: Pose2,
+    scan: ScanIn,
+    /// Stamp, ns.
+    stamp_ns: u64,
+    /// Travel from the first node, m (front end).
+    travel_m: f64,
+    /// The odometry at the node.
+    odom: Pose2,
+}
+
+/// A closure found: for the summary and the recording.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Closure {
+    /// The submap's first node.
+    pub from: usize,
+    /// The node matched.
+    pub to: usize,
+    /// The search's score.
+    pub score: f64,
+    /// The optimiser switched it off as an outlier.
+    pub outlier: bool,
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SlamCounts {
+    /// Scans seen.
+    pub scans: u64,
+    /// Front-end matches kept.
+    pub matched: u64,
+    /// Front-end matches rejected (the prediction kept).
+    pub match_rejected: u64,
+    /// Nodes.
+    pub nodes: u64,
+    /// Submaps.
+    pub submaps: u64,
+    /// Closure searches (one node against one submap).
+    pub closure_searches: u64,
+    /// Candidates the searches scored.
+    pub closure_candidates: u64,
+    /// Placements found but refused: too few points on the submap's walls, or a scan that
+    /// does not pin its position down (a bare corridor).
+    pub closures_ambiguous: u64,
+    /// Closures found.
+    pub closures: u64,
+    /// Closures the optimiser switched off as outliers.
+    pub closures_rejected: u64,
+    /// Optimisations.
+    pub optimizations: u64,
+    /// Scans not inserted because the map would have grown too large.
+    pub out_of_bounds: u64,
+}
+
+/// What one scan did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SlamOutcome {
+    /// The base's pose in `map` (the last optimisation's correction applied).
+    pub pose: Pose2,
+    /// The front end's match was kept.
+    pub matched: bool,
+    /// The scan became a node.
+    pub node: bool,
+    /// Closures found with it.
+    pub closures: usize,
+    /// The graph was optimised after it.
+    pub optimized: bool,
+}
+
+/// The SLAM.
+#[derive(Debug)]
+pub struct Slam {
+    /// Settings.
+    pub cfg: SlamConfig,
+    graph: PoseGraph,
+    nodes: Vec<Node>,
+    submaps: Vec<Submap>,
+    closures: Vec<Closure>,
+    local_pose: Pose2,
+    last_odom: Option<Pose2>,
+    pending: usize,
+    /// Counters.
+    pub counts: SlamCounts,
+    /// The last optimisation.
+    pub last_optimization: Option<OptimizeReport>,
+}
+
+impl Slam {
+    /// A SLAM whose map frame puts the first pose at `initial`.
+    pub fn new(cfg: SlamConfig, initial: Pose2) -> Self {
+        Self {
+            cfg,
+            graph: PoseGraph::default(),
+            nodes: Vec::new(),
+            submaps: Vec::new(),
+            closures: Vec::new(),
+            local_pose: initial,
+            last_odom: None,
+            pending: 0,
+            counts: SlamCounts::default(),
+            last_optimization: None,
+        }
+    }
+
+    /// Global pose of a local pose, through the last node's correction.
+    fn to_global(&self, local: &Pose2) -> Pose2 {
+        match self.nodes.last() {
+            Some(n) => {
+                let g = self.graph.poses[self.nodes.len() - 1];
+                g.compose(&n.local.between(local))
+            }
+            None => *local,
+        }
+    }
+
+    /// The submap frame → map transform of submap `j`.
+    fn placement(&self, j: usize) -> Pose2 {
+        let s = &self.submaps[j];
+        // Through its middle node: the submap's drift is split either side.
+        let k = (s.anchor + s.last) / 2;
+        self.graph.poses[k].compose(&self.nodes[k].local.inverse())
+    }
+
+    /// One scan (stamped `stamp_ns`) with the odometry pose at its stamp.
+    pub fn on_scan(&mut self, scan: &ScanIn, odom: Pose2, stamp_ns: u64) -> SlamOutcome {
+        self.counts.scans += 1;
+        let predicted = match self.last_odom {
+            Some(prev) => self.local_pose.compose(&prev.between(&odom)),
+            None => self.local_pose,
+        };
+        self.last_odom = Some(odom);
+        let mut out = SlamOutcome::default();
+        // The older active submap, if it holds anything.
+        let matcher = self
+            .submaps
+            .iter()
+            .position(|s| s.closure.is_none() && s.nodes > 0);
+        let local = match matcher {
+            Some(j) if self.cfg.front_end.matching => {
+                match self.submaps[j].grid.on_scan_no_integrate(scan, predicted) {
+                    Some(p) => {
+                        self.counts.matched += 1;
+                        out.matched = true;
+                        p
+                    }
+                    None => {
+                        self.counts.match_rejected += 1;
+                        predicted
+                    }
+                }
+            }
+            _ => predicted,
+        };
+        self.local_pose = local;
+        let due = match self.nodes.last() {
+            None => true,
+            Some(n) => {
+                let d = n.local.between(&local);
+                d.x.hypot(d.y) >= self.cfg.node_min_m || d.theta.abs() >= self.cfg.node_min_rad
+            }
+        };
+        if due {
+            out.node = true;
+            out.closures = self.add_node(scan, local, odom, stamp_ns);
+            if self.pending >= self.cfg.optimize_every.max(1) {
+                self.optimize();
+                out.optimized = true;
+            }
+        }
+        out.pose = self.to_global(&local);
+        out
+    }
+
+    fn add_node(&mut self, scan: &ScanIn, local: Pose2, odom: Pose2, stamp_ns: u64) -> usize {
+        let i = self.nodes.len();
+        let global = self.to_global(&local);
+        self.graph.add_node(global);
+        if let Some(prev) = self.nodes.last() {
+            let z = prev.local.between(&local);
+            let d = z.x.hypot(z.y);
+            let c = &self.cfg;
+            self.graph.add_edge(Edge {
+                from: i - 1,
+                to: i,
+                z,
+                info: info_of(
+                    c.sequential_sigma_m + c.sequential_sigma_per_m * d,
+                    c.sequential_sigma_rad + c.sequential_sigma_rad_per_m * d,
+                ),
+                kind: EdgeKind::Sequential,
+                robust: false,
+                outlier: false,
+            });
+            if c.odometry_sigma_per_m > 0.0 {
+                let zo = prev.odom.between(&odom);
+                let d = zo.x.hypot(zo.y);
+                self.graph.add_edge(Edge {
+                    from: i - 1,
+                    to: i,
+                    z: zo,
+                    info: info_of(
+                        0.005 + c.odometry_sigma_per_m * d,
+                        0.002
+                            + c.odometry_sigma_per_rad * zo.theta.abs()
+                            + c.odometry_sigma_rad_per_m * d,
+                    ),
+                    kind: EdgeKind::Odometry,
+                    robust: false,
+                    outlier: false,
+                });
+            }
+        }
+        let travel_m = self.nodes.last().map_or(0.0, |n| {
+            let d = n.local.between(&local);
+            n.travel_m + d.x.hypot(d.y)
+        });
+        self.nodes.push(Node {
+            local,
+            scan: scan.clone(),
+            stamp_ns,
+            travel_m,
+            odom,
+        });
+        self.counts.nodes += 1;
+        // A new submap when none is active or the newest is half full.
+        let half = (self.cfg.submap_scans / 2).max(1);
+        let half_m = 0.5 * self.cfg.submap_max_m;
+        let newest_active = self.submaps.last().filter(|s| s.closure.is_none());
+        if newest_active.is_none_or(|s| s.nodes >= half || s.travel_m >= half_m) {
+            let mut grid = Mapper::new(self.cfg.front_end, local);
+            grid.cfg.levels = 1;
+            self.submaps.push(Submap {
+                grid,
+                anchor: i,
+                last: i,
+                nodes: 0,
+                travel_m: 0.0,
+                closure: None,
+            });
+            self.counts.submaps += 1;
+        }
+        let full = self.cfg.submap_scans.max(1);
+        let step = match i {
+            0 => 0.0,
+            _ => {
+                let d = self.nodes[i - 1].local.between(&local);
+                d.x.hypot(d.y)
+            }
+        };
+        for s in self.submaps.iter_mut().filter(|s| s.closure.is_none()) {
+            if !s.grid.integrate(scan, &local) {
+                self.counts.out_of_bounds += 1;
+            }
+            if s.nodes > 0 {
+                s.travel_m += step;
+            }
+            s.nodes += 1;
+            s.last = i;
+            if s.nodes >= full || s.travel_m >= self.cfg.submap_max_m {
+                s.closure = Some(ClosureGrid::new(s.grid.map(), &self.cfg.closure));
+            }
+        }
+        if i.is_multiple_of(self.cfg.closure_every.max(1)) {
+            self.search_closures(i)
+        } else {
+            0
+        }
+    }
+
+    /// Searches node `i` in every finished submap it is not part of and that lies near it.
+    fn search_closures(&mut self, i: usize) -> usize {
+        let mut found = 0;
+        let gi = self.graph.poses[i];
+        let scan = self.nodes[i].scan.clone();
+        for j in 0..self.submaps.len() {
+            let s = &self.submaps[j];
+            if s.closure.is_none()
+                || self.nodes[i].travel_m - self.nodes[s.last].travel_m
+                    < self.cfg.closure_min_travel_m
+            {
+                continue;
+            }
+            let place = self.placement(j);
+            let guess = place.between(&gi);
+            let sm = &mut self.submaps[j];
+            let (Some(cg), grid) = (&sm.closure, &mut sm.grid) else {
+                continue;
+            };
+            if !cg.contains(guess.x, guess.y) {
+                continue;
+            }
+            self.counts.closure_searches += 1;
+            // The scan's points, through the matcher (which keeps them).
+            let _ = grid.on_scan_no_integrate(&scan, guess);
+            let points = crate::closure::thin(grid.points(), self.cfg.closure.voxel_m);
+            let mut cost = SearchCost::default();
+            let hit = cg.search(&points, guess, &self.cfg.closure, &mut cost);
+            self.counts.closure_candidates += cost.scored;
+            let Some(hit) = hit else { continue };
+            // Refine on the fine grid with a loose prior around the search's pose.
+            let keep = grid.cfg;
+            grid.cfg.prior_m = self.cfg.closure.resolution_m;
+            grid.cfg.prior_rad = 0.05;
+            let refined = grid.on_scan_no_integrate(&scan, hit.pose);
+            grid.cfg = keep;
+            let Some(m) = refined else { continue };
+            let fit = grid.fit_at(m);
+            if fit.inlier_share < self.cfg.closure.min_inliers
+                || fit.constraint < self.cfg.closure.min_constraint
+            {
+                self.counts.closures_ambiguous += 1;
+                continue;
+            }
+            // From the submap's node nearest the match: the relation then spans metres of
+            // the submap, not its whole length (over which the local frame drifts).
+            let (a, b) = (self.submaps[j].anchor, self.submaps[j].last);
+            let anchor = (a..=b)
+                .min_by(|&p, &q| {
+                    let d = |k: usize| {
+                        let l = self.nodes[k].local;
+                        (l.x - m.x).hypot(l.y - m.y)
+                    };
+                    d(p).total_cmp(&d(q))
+                })
+                .unwrap_or(a);
+            let z = self.nodes[anchor].local.between(&m);
+            self.graph.add_edge(Edge {
+                from: anchor,
+                to: i,
+                z,
+                info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
+                kind: EdgeKind::Closure,
+                robust: true,
+                outlier: false,
+            });
+            self.closures.push(Closure {
+                from: anchor,
+                to: i,
+                score: hit.score,
+                outlier: false,
+            });
+            self.counts.closures += 1;
+            self.pending += 1;
+            found += 1;
+        }
+        found
+    }
+
+    /// Optimises the graph now.
+    pub fn optimize(&mut self) -> OptimizeReport {
+        let r = self.graph.optimize(&self.cfg.optimize);
+        self.counts.optimizations += 1;
+        self.pending = 0;
+        // The closures' outlier flags, in the order they were added.
+        let closure_edges = self
+            .graph
+            .edges
+            .iter()
+            .filter(|e| e.kind == EdgeKind::Closure);
+        for (c, e) in self.closures.iter_mut().zip(closure_edges) {
+            c.outlier = e.outlier;
+        }
+        self.counts.closures_rejected = self.closures.iter().filter(|c| c.outlier).count() as u64;
+        self.last_optimization = Some(r);
+        r
+    }
+
+    /// Optimises once more if closures came since the last optimisation.
+    pub fn finish(&mut self) {
+        if self.pending > 0 {
+            self.optimize();
+        }
+    }
+
+    /// The nodes' stamps and optimised poses.
+    pub fn trajectory(&self) -> Vec<(u64, Pose2)> {
+        self.nodes
+            .iter()
+            .zip(&self.graph.poses)
+            .map(|(n, p)| (n.stamp_ns, *p))
+            .collect()
+    }
+
+    /// The closures found.
+    pub fn closures(&self) -> &[Closure] {
+        &self.closures
+    }
+
+    /// The graph (for drawing its edges).
+    pub fn graph(&self) -> &PoseGraph {
+        &self.graph
+    }
+
+    /// Adds a closure edge by hand (tests: a wrong candidate).
+    pub fn inject_closure(&mut self, from: usize, to: usize, z: Pose2) {
+        self.graph.add_edge(Edge {
+            from,
+            to,
+            z,
+            info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
+            kind: EdgeKind::Closure,
+            robust: true,
+            outlier: false,
+        });
+        self.closures.push(Closure {
+            from,
+            to,
+            score: 0.0,
+            outlier: false,
+        });
+        self.counts.closures += 1;
+        self.pending += 1;
+    }
+
+    /// The map: every submap laid in through its placement (log-odds summed, clamped).
+    pub fn map(&self) -> LogOddsGrid {
+        let res = self.cfg.front_end.resolution_m;
+        let start = self.graph.poses.first().copied().unwrap_or(self.local_pose);
+        let mut out = LogOddsGrid::new(res, start.x, start.y, self.cfg.front_end.initial_size_m);
+        for j in 0..self.submaps.len() {
+            let place = self.placement(j);
+            let g = self.submaps[j].grid.map();
+            // The submap's corners in the map frame.
+            let (w, h) = (
+                g.width as f64 * g.resolution,
+                g.height as f64 * g.resolution,
+            );
+            let corners = [[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]
+                .map(|c| place.apply([g.origin_x + c[0], g.origin_y + c[1]]));
+            let (x0, x1) = corners
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c[0]), b.max(c[0])));
+            let (y0, y1) = corners
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c[1]), b.max(c[1])));
+            if !(x1 - x0 < crate::mapper::MAX_MAP_M && y1 - y0 < crate::mapper::MAX_MAP_M) {
+                continue;
+            }
+            out.ensure(x0, y0, x1, y1);
+            let inv = place.inverse();
+            let (c0, c1) = (
+                ((x0 - out.origin_x) / res).floor().max(0.0) as usize,
+                (((x1 - out.origin_x) / res).ceil() as usize).min(out.width),
+            );
+            let (r0, r1) = (
+                ((y0 - out.origin_y) / res).floor().max(0.0) as usize,
+                (((y1 - out.origin_y) / res).ceil() as usize).min(out.height),
+            );
+            for row in r0..r1 {
+                let y = out.origin_y + (row as f64 + 0.5) * res;
+                for col in c0..c1 {
+                    let x = out.origin_x + (col as f64 + 0.5) * res;
+                    let q = inv.apply([x, y]);
+                    let Some((sc, sr)) = g.cell_of(q[0], q[1]) else {
+                        continue;
+                    };
+                    let v = g.at(sc, sr);
+                    if v.is_nan() {
+                        continue;
+                    }
+                    let c = &mut out.cells[row * out.width + col];
+                    let l = if c.is_nan() { 0.0 } else { *c };
+                    *c = (l + v).clamp(L_MIN, L_MAX);
+                }
+            }
+        }
+        out
+    }
+}

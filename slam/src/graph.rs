@@ -1,0 +1,432 @@
+//! A 2-D pose graph, optimised by Levenberg–Marquardt on sparse normal equations.
+//!
+//! Each edge says where node `to` is seen from node `from` (`z`, with information `Ω`). Its
+//! error is `e = t2v(z⁻¹ (xᵢ⁻¹ xⱼ))` and the Jacobians are those of Grisetti, Kümmerle,
+//! Stachniss & Burgard, "A tutorial on graph-based SLAM", IEEE ITS Magazine 2010, §IV–V
+//! (eq. 30–32 there, written out in [`error_and_jacobians`]). The normal equations
+//! `(H + λ diag H) δ = −b` are solved by the sparse Cholesky factorisation of `nalgebra-sparse`;
+//! node 0 is held fixed (the gauge). The damping follows Marquardt (1963) with the update rule
+//! of Madsen, Nielsen & Tingleff, *Methods for non-linear least squares problems* (2004), §3.2
+//! (accept and divide λ by 3, or reject and multiply it by 2, then 4, ...).
+//!
+//! Loop-closure edges are **robust**: a Huber kernel on their squared Mahalanobis error `s`,
+//! `ρ(s) = s` up to `k²` and `2k√s − k²` beyond (Huber, "Robust estimation of a location
+//! parameter", 1964; Ceres' `HuberLoss`, Cartographer's loop closures), applied by iteratively
+//! reweighted least squares (weight `min(1, k/√s)`). It is convex, so right closures found
+//! metres from the drifted estimate still pull the loop shut, while a wrong one pulls with a
+//! bounded force. After convergence a robust edge whose `s` is still above `outlier_chi2` (χ²
+//! with 3 degrees of freedom) is declared an outlier, switched off and counted, and the graph
+//! is optimised again without it (the spirit of Sünderhauf & Protzel's switchable
+//! constraints, IROS 2012, decided by a test instead of optimised): a wrong closure cannot
+//! bend the map.
+
+use beamflow_robots::base::{Pose2, wrap};
+use nalgebra::{DVector, Matrix3, Vector3};
+use nalgebra_sparse::{CooMatrix, CscMatrix, factorization::CscCholesky};
+
+/// What made an edge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeKind {
+    /// Consecutive nodes: the front end's relative pose (scan to submap, or odometry).
+    Sequential,
+    /// A loop closure: a scan matched against an older submap.
+    Closure,
+    /// Consecutive nodes: the wheel odometry between them.
+    Odometry,
+}
+
+/// One constraint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Edge {
+    /// Node the measurement is taken from.
+    pub from: usize,
+    /// Node measured.
+    pub to: usize,
+    /// `to` in `from`'s frame.
+    pub z: Pose2,
+    /// Information (inverse covariance) of `z`, in (x, y, θ) of the error.
+    pub info: Matrix3<f64>,
+    /// Kind.
+    pub kind: EdgeKind,
+    /// Under the robust kernel.
+    pub robust: bool,
+    /// Switched off as an outlier.
+    pub outlier: bool,
+}
+
+/// A diagonal information matrix from standard deviations.
+pub fn info_of(sigma_m: f64, sigma_rad: f64) -> Matrix3<f64> {
+    let t = 1.0 / (sigma_m * sigma_m);
+    Matrix3::from_diagonal(&Vector3::new(t, t, 1.0 / (sigma_rad * sigma_rad)))
+}
+
+/// Optimiser settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimizeConfig {
+    /// Levenberg–Marquardt iterations at most, per optimisation.
+    pub max_iterations: usize,
+    /// Huber threshold `k` of robust edges, in σ (`s` is χ²).
+    pub huber_k: f64,
+    /// A robust edge with χ² above this after convergence is an outlier (3 DOF: 16.27 is
+    /// p = 0.001).
+    pub outlier_chi2: f64,
+}
+
+impl Default for OptimizeConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 30,
+            huber_k: 3.0,
+            outlier_chi2: 16.27,
+        }
+    }
+}
+
+/// What an optimisation did.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct OptimizeReport {
+    /// Iterations taken (accepted and rejected steps).
+    pub iterations: usize,
+    /// Robustified cost before, ½ Σ ρ(s).
+    pub initial_cost: f64,
+    /// ... and after.
+    pub final_cost: f64,
+    /// Robust edges switched off as outliers by this optimisation.
+    pub new_outliers: usize,
+}
+
+/// The graph.
+#[derive(Debug, Clone, Default)]
+pub struct PoseGraph {
+    /// Node poses (variables); node 0 is fixed.
+    pub poses: Vec<Pose2>,
+    /// Constraints.
+    pub edges: Vec<Edge>,
+}
+
+/// The error of `e` at `xi`, `xj`, and its Jacobians with respect to each (Grisetti et al.
+/// 2010, eq. 30–32): with `Δt = tⱼ − tᵢ`,
+/// `eₜ = R_zᵀ (Rᵢᵀ Δt − t_z)`, `e_θ = θⱼ − θᵢ − θ_z`;
+/// `A = [−R_zᵀRᵢᵀ, R_zᵀ (∂Rᵢᵀ/∂θᵢ) Δt; 0 0 −1]`, `B = [R_zᵀRᵢᵀ, 0; 0 0 1]`.
+pub fn error_and_jacobians(
+    xi: &Pose2,
+    xj: &Pose2,
+    z: &Pose2,
+) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let (si, ci) = xi.theta.sin_cos();
+    let (sz, cz) = z.theta.sin_cos();
+    let (dx, dy) = (xj.x - xi.x, xj.y - xi.y);
+    // Rᵢᵀ Δt and its θᵢ-derivative.
+    let (ux, uy) = (ci * dx + si * dy, -si * dx + ci * dy);
+    let (dux, duy) = (-si * dx + ci * dy, -ci * dx - si * dy);
+    let (vx, vy) = (ux - z.x, uy - z.y);
+    let e = Vector3::new(
+        cz * vx + sz * vy,
+        -sz * vx + cz * vy,
+        wrap(xj.theta - xi.theta - z.theta),
+    );
+    // R_zᵀ Rᵢᵀ = R(θᵢ + θ_z)ᵀ.
+    let (s, c) = (xi.theta + z.theta).sin_cos();
+    let a = Matrix3::new(
+        -c,
+        -s,
+        cz * dux + sz * duy,
+        s,
+        -c,
+        -sz * dux + cz * duy,
+        0.0,
+        0.0,
+        -1.0,
+    );
+    let b = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+    (e, a, b)
+}
+
+impl PoseGraph {
+    /// A node; returns its index.
+    pub fn add_node(&mut self, p: Pose2) -> usize {
+        self.poses.push(p);
+        self.poses.len() - 1
+    }
+
+    /// An edge.
+    pub fn add_edge(&mut self, e: Edge) {
+        debug_assert!(e.from < self.poses.len() && e.to < self.poses.len());
+        self.edges.push(e);
+    }
+
+    fn chi2(&self, e: &Edge, poses: &[Pose2]) -> f64 {
+        let (r, _, _) = error_and_jacobians(&poses[e.from], &poses[e.to], &e.z);
+        (r.transpose() * e.info * r)[0]
+    }
+
+    fn rho(s: f64, robust: bool, k: f64) -> f64 {
+        if robust && s > k * k {
+            2.0 * k * s.sqrt() - k * k
+        } else {
+            s
+        }
+    }
+
+    /// The IRLS weight of an edge at χ² `s`.
+    fn weight(s: f64, robust: bool, k: f64) -> f64 {
+        if robust && s > k * k {
+            k / s.sqrt()
+        } else {
+            1.0
+        }
+    }
+
+    /// ½ Σ ρ(χ²) over the edges that are on.
+    pub fn cost(&self, poses: &[Pose2], c: f64) -> f64 {
+        0.5 * self
+            .edges
+            .iter()
+            .filter(|e| !e.outlier)
+            .map(|e| Self::rho(self.chi2(e, poses), e.robust, c))
+            .sum::<f64>()
+    }
+
+    /// The normal equations at the current poses (node 0 left out): (H, b).
+    fn normal_equations(&self, c: f64) -> (CooMatrix<f64>, DVector<f64>) {
+        let n = 3 * (self.poses.len() - 1);
+        let mut h = CooMatrix::new(n, n);
+        let mut b = DVector::zeros(n);
+        let var = |i: usize| (i > 0).then(|| 3 * (i - 1));
+        // A diagonal entry on every variable, so the pattern has a full diagonal.
+        for k in 0..n {
+            h.push(k, k, 0.0);
+        }
+        for e in self.edges.iter().filter(|e| !e.outlier) {
+            let (r, ja, jb) = error_and_jacobians(&self.poses[e.from], &self.poses[e.to], &e.z);
+            let w = Self::weight((r.transpose() * e.info * r)[0], e.robust, c);
+            let om = e.info * w;
+            let blocks = [(var(e.from), ja), (var(e.to), jb)];
+            for &(vi, ji) in &blocks {
+                let Some(vi) = vi else { continue };
+                let g = ji.transpose() * om * r;
+                for k in 0..3 {
+                    b[vi + k] += g[k];
+                }
+                for &(vj, jj) in &blocks {
+                    let Some(vj) = vj else { continue };
+                    let m = ji.transpose() * om * jj;
+                    for r_ in 0..3 {
+                        for c_ in 0..3 {
+                            h.push(vi + r_, vj + c_, m[(r_, c_)]);
+                        }
+                    }
+                }
+            }
+        }
+        (h, b)
+    }
+
+    /// Levenberg–Marquardt until converged (or `max_iterations`), then outliers out and again.
+    pub fn optimize(&mut self, cfg: &OptimizeConfig) -> OptimizeReport {
+        let mut report = OptimizeReport {
+            initial_cost: self.cost(&self.poses, cfg.huber_k),
+            ..Default::default()
+        };
+        if self.poses.len() < 2 {
+            report.final_cost = report.initial_cost;
+            return report;
+        }
+        for _round in 0..3 {
+            report.iterations += self.levenberg_marquardt(cfg);
+            let out: Vec<usize> = (0..self.edges.len())
+                .filter(|&k| {
+                    let e = &self.edges[k];
+                    e.robust && !e.outlier && self.chi2(e, &self.poses) > cfg.outlier_chi2
+                })
+                .collect();
+            if out.is_empty() {
+                break;
+            }
+            for k in &out {
+                self.edges[*k].outlier = true;
+            }
+            report.new_outliers += out.len();
+        }
+        report.final_cost = self.cost(&self.poses, cfg.huber_k);
+        report
+    }
+
+    fn levenberg_marquardt(&mut self, cfg: &OptimizeConfig) -> usize {
+        let c = cfg.huber_k;
+        let mut cost = self.cost(&self.poses, c);
+        let mut lambda = 1e-5;
+        let mut nu = 2.0;
+        let mut iterations = 0;
+        while iterations < cfg.max_iterations {
+            iterations += 1;
+            let (coo, b) = self.normal_equations(c);
+            let mut h = CscMatrix::from(&coo);
+            // Marquardt's damping: H + λ diag(H).
+            let pattern = h.pattern().clone();
+            {
+                let (offsets, indices) = (pattern.major_offsets(), pattern.minor_indices());
+                let values = h.values_mut();
+                for col in 0..pattern.major_dim() {
+                    for k in offsets[col]..offsets[col + 1] {
+                        if indices[k] == col {
+                            values[k] += lambda * values[k].max(1e-9);
+                        }
+                    }
+                }
+            }
+            let Ok(chol) = CscCholesky::factor(&h) else {
+                lambda *= nu;
+                nu *= 2.0;
+                continue;
+            };
+            let delta = chol.solve(&(-&b));
+            let mut trial = self.poses.clone();
+            for (i, p) in trial.iter_mut().enumerate().skip(1) {
+                let v = 3 * (i - 1);
+                *p = Pose2::new(
+                    p.x + delta[v],
+                    p.y + delta[v + 1],
+                    wrap(p.theta + delta[v + 2]),
+                );
+            }
+            let new_cost = self.cost(&trial, c);
+            if new_cost.is_finite() && new_cost < cost {
+                let gain = (cost - new_cost) / cost.max(1e-300);
+                self.poses = trial;
+                cost = new_cost;
+                lambda = (lambda / 3.0).max(1e-12);
+                nu = 2.0;
+                let step = delta.amax();
+                if gain < 1e-9 || step < 1e-9 {
+                    break;
+                }
+            } else {
+                lambda *= nu;
+                nu *= 2.0;
+                if lambda > 1e8 {
+                    break;
+                }
+            }
+        }
+        iterations
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Jacobians against central differences.
+    #[test]
+    fn the_jacobians_are_the_derivatives_of_the_error() {
+        let xi = Pose2::new(1.0, -2.0, 0.7);
+        let xj = Pose2::new(3.0, 0.5, -2.0);
+        let z = Pose2::new(0.4, 1.1, 0.3);
+        let (_, a, b) = error_and_jacobians(&xi, &xj, &z);
+        let h = 1e-6;
+        for k in 0..3 {
+            let bump = |p: &Pose2, s: f64| {
+                let mut v = p.to_array();
+                v[k] += s;
+                Pose2::from_array(v)
+            };
+            let da = (error_and_jacobians(&bump(&xi, h), &xj, &z).0
+                - error_and_jacobians(&bump(&xi, -h), &xj, &z).0)
+                / (2.0 * h);
+            let db = (error_and_jacobians(&xi, &bump(&xj, h), &z).0
+                - error_and_jacobians(&xi, &bump(&xj, -h), &z).0)
+                / (2.0 * h);
+            for r in 0..3 {
+                assert!((da[r] - a[(r, k)]).abs() < 1e-6, "A[{r},{k}]");
+                assert!((db[r] - b[(r, k)]).abs() < 1e-6, "B[{r},{k}]");
+            }
+        }
+    }
+
+    /// A square loop driven with a drifting heading: the closure pulls the last node home,
+    /// and a wrong closure added beside the right one is switched off and bends nothing.
+    #[test]
+    fn a_loop_closes_and_a_wrong_closure_is_rejected() {
+        // Truth: 40 nodes round a 10 m square.
+        let truth: Vec<Pose2> = (0..40)
+            .map(|k| {
+                let side = k / 10;
+                let s = (k % 10) as f64;
+                let th = side as f64 * std::f64::consts::FRAC_PI_2;
+                let corner = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]][side];
+                Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
+            })
+            .collect();
+        let build = |wrong: bool| {
+            let mut g = PoseGraph::default();
+            // Odometry with a heading bias: each step turns 0.01 rad too far.
+            let mut p = truth[0];
+            g.add_node(p);
+            let odo = info_of(0.05, 0.02);
+            for k in 1..truth.len() {
+                let d = truth[k - 1].between(&truth[k]);
+                let z = Pose2::new(d.x, d.y, d.theta + 0.01);
+                p = p.compose(&z);
+                g.add_node(p);
+                g.add_edge(Edge {
+                    from: k - 1,
+                    to: k,
+                    z,
+                    info: odo,
+                    kind: EdgeKind::Sequential,
+                    robust: false,
+                    outlier: false,
+                });
+            }
+            let closure = |from: usize, to: usize, z: Pose2| Edge {
+                from,
+                to,
+                z,
+                info: info_of(0.02, 0.01),
+                kind: EdgeKind::Closure,
+                robust: true,
+                outlier: false,
+            };
+            // The last node seen from the first: the truth.
+            g.add_edge(closure(0, 39, truth[0].between(&truth[39])));
+            g.add_edge(closure(5, 35, truth[5].between(&truth[35])));
+            if wrong {
+                // Node 20 "seen" from node 2, 3 m off where it is.
+                let z = truth[2]
+                    .between(&truth[20])
+                    .compose(&Pose2::new(3.0, 0.0, 0.5));
+                g.add_edge(closure(2, 20, z));
+            }
+            g
+        };
+        let err = |g: &PoseGraph| {
+            g.poses
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+                .fold(0.0f64, f64::max)
+        };
+        let mut g = build(false);
+        let before = err(&g);
+        let cfg = OptimizeConfig::default();
+        let r = g.optimize(&cfg);
+        let after = err(&g);
+        assert!(before > 1.0, "the drift bends the loop: {before}");
+        assert!(after < 0.15, "closed: {after} (was {before}); {r:?}");
+        assert!(r.final_cost < r.initial_cost);
+        assert_eq!(r.new_outliers, 0);
+
+        let mut w = build(true);
+        let r = w.optimize(&cfg);
+        assert_eq!(r.new_outliers, 1, "{r:?}");
+        assert!(w.edges.last().is_some_and(|e| e.outlier));
+        let bent = err(&w);
+        assert!(
+            (bent - after).abs() < 0.01,
+            "the wrong closure bent the map: {bent} against {after}"
+        );
+    }
+}
