@@ -18,7 +18,9 @@ use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
 use beamflow_messages::{Header, LaserScan, Message, Odometry, Pose2D};
+use beamflow_robots::base::{Pose2 as P2, tum_line};
 use beamflow_slam::carmen::{LogReport, odom_at, read_log, scan_of};
+use beamflow_slam::noise::{Drift, DriftModel};
 use serde::Deserialize;
 
 /// Parameters.
@@ -50,6 +52,15 @@ pub struct Params {
     /// Where to write the summary (JSON): the log's counts and warnings, what was replayed.
     #[serde(default)]
     pub summary_path: Option<String>,
+    /// Drifting odometry in place of the log's (`beamflow_slam::noise`, seeded): each step's
+    /// translation and rotation scaled by `1 + N(0, σ)`, plus a heading bias per metre; so
+    /// any log can be scored with the same bad wheels.
+    #[serde(default)]
+    pub odometry_noise: Option<DriftModel>,
+    /// Where to write the laser lines' poses as a TUM file (a corrected log's are the
+    /// reference to score a SLAM against: `evo_ape tum REFERENCE ESTIMATE --align`).
+    #[serde(default)]
+    pub reference_path: Option<String>,
 }
 
 /// Where a scan's odometry comes from.
@@ -96,6 +107,9 @@ impl Params {
         }
         if !(p.range_max_m > 0.0) {
             return Err(ParamError::at("range_max_m", "must be > 0"));
+        }
+        if let Some(m) = &p.odometry_noise {
+            m.check().map_err(|e| ParamError::at("odometry_noise", e))?;
         }
         Ok(p)
     }
@@ -178,6 +192,23 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut sent = 0usize;
     let mut last_stamp_ns: Option<u64> = None;
+    let mut drift = p.odometry_noise.map(Drift::new);
+    let mut reference = match &p.reference_path {
+        Some(path) => {
+            let path = node.env().resolve_path(path);
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            Some((
+                std::io::BufWriter::new(
+                    std::fs::File::create(&path)
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+                ),
+                path,
+            ))
+        }
+        None => None,
+    };
     let mut missed = 0usize;
     for r in records {
         if stop.is_set() {
@@ -198,6 +229,19 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             OdometrySource::Laser => r.odom,
             OdometrySource::Odom => odom_at(&log.odoms, r.t).unwrap_or(r.odom),
         };
+        let o = match drift.as_mut() {
+            Some(d) => d.next(P2::from_array(o)).to_array(),
+            None => o,
+        };
+        if let Some((w, path)) = reference.as_mut() {
+            use std::io::Write;
+            writeln!(
+                w,
+                "{}",
+                tum_line(stamp_ns as f64 * 1e-9, &P2::from_array(r.odom))
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
         let mut odom = Odometry {
             header: Header::new(stamp_ns, "odom"),
             x: o[0],
@@ -239,6 +283,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             }
         }
     }
+    if let Some((mut w, path)) = reference.take() {
+        use std::io::Write;
+        w.flush()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
     let msg = format!(
         "replayed {sent} of {} scans ({missed} unanswered)",
         records.len()
@@ -249,6 +298,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         struct Summary<'a> {
             log: &'a LogReport,
             odometry: OdometrySource,
+            odometry_noise: Option<DriftModel>,
             scans: usize,
             sent: usize,
             unanswered: usize,
@@ -256,6 +306,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         let summary = Summary {
             log: &log.report,
             odometry: p.odometry,
+            odometry_noise: p.odometry_noise,
             scans: records.len(),
             sent,
             unanswered: missed,
@@ -283,6 +334,21 @@ mod tests {
         assert_eq!(odom.expect("odom").odometry, OdometrySource::Odom);
         assert!(
             Params::parse(&serde_json::json!({ "log": "a.log", "odometry": "wheels" })).is_err()
+        );
+        let noisy = serde_json::json!({ "log": "a.log", "odometry_noise": {
+            "translation": 0.03, "rotation": 0.03, "heading_bias_per_m": 0.01, "seed": 1 } });
+        assert_eq!(
+            Params::parse(&noisy)
+                .expect("noise")
+                .odometry_noise
+                .map(|m| m.seed),
+            Some(1)
+        );
+        let mut bad = noisy.clone();
+        bad["odometry_noise"]["translation"] = serde_json::json!(-0.1);
+        assert_eq!(
+            Params::parse(&bad).expect_err("σ < 0").path,
+            "odometry_noise"
         );
         for (key, v) in [
             ("startup_timeout_s", 0.0),

@@ -19,7 +19,7 @@ use std::time::Duration;
 use beamflow_kit::{Outbox, Step};
 use beamflow_messages::{Header, LaserScan, OccupancyGrid, Odometry, Pose2D};
 use beamflow_robots::base::{Pose2, tum_line, wrap};
-use beamflow_slam::{Mapper, grid_message, scan_in};
+use beamflow_slam::{LogOddsGrid, Mapper, Slam, grid_message_of, scan_in};
 
 /// An input of the mapper.
 #[derive(Debug, Clone)]
@@ -52,10 +52,45 @@ pub struct PairingCounts {
     pub maps: u64,
 }
 
+/// What maps: the front end alone, or the SLAM that closes its loops.
+#[derive(Debug)]
+pub enum Engine {
+    /// Scan-to-map matching, never revisiting the past ([`Mapper`]).
+    Scan(Box<Mapper>),
+    /// The mapper as a front end on submaps, a pose graph and loop closures ([`Slam`]).
+    Graph(Box<Slam>),
+}
+
+impl Engine {
+    /// One scan with the odometry pose at its stamp: the base's pose in `map`.
+    pub fn on_scan(&mut self, scan: &LaserScan, odom: Pose2) -> Pose2 {
+        match self {
+            Engine::Scan(m) => m.on_scan(&scan_in(scan), odom).pose,
+            Engine::Graph(s) => s.on_scan(&scan_in(scan), odom, scan.header.stamp_ns).pose,
+        }
+    }
+
+    /// The map as it stands (the graph's submaps laid in at their optimised places).
+    pub fn grid(&self) -> std::borrow::Cow<'_, LogOddsGrid> {
+        match self {
+            Engine::Scan(m) => std::borrow::Cow::Borrowed(m.map()),
+            Engine::Graph(s) => std::borrow::Cow::Owned(s.map()),
+        }
+    }
+
+    /// Scans seen.
+    pub fn scans(&self) -> u64 {
+        match self {
+            Engine::Scan(m) => m.counts.scans,
+            Engine::Graph(s) => s.counts.scans,
+        }
+    }
+}
+
 /// The mapper, its odometry buffer and its schedule.
 pub struct MapperCore {
-    /// The SLAM mapper.
-    pub mapper: Mapper,
+    /// What maps.
+    pub engine: Engine,
     has_odom: bool,
     odom_wait: Duration,
     map_period_ns: u64,
@@ -70,15 +105,15 @@ pub struct MapperCore {
 }
 
 /// Cells of the map that are known (free or occupied).
-pub fn known_cells(mapper: &Mapper) -> usize {
-    mapper.map().cells.iter().filter(|c| !c.is_nan()).count()
+pub fn known_cells(grid: &LogOddsGrid) -> usize {
+    grid.cells.iter().filter(|c| !c.is_nan()).count()
 }
 
 impl MapperCore {
-    /// A core around `mapper`; `has_odom` when the odometry input is wired.
-    pub fn new(mapper: Mapper, has_odom: bool, odom_wait: Duration, map_period: Duration) -> Self {
+    /// A core around `engine`; `has_odom` when the odometry input is wired.
+    pub fn new(engine: Engine, has_odom: bool, odom_wait: Duration, map_period: Duration) -> Self {
         Self {
-            mapper,
+            engine,
             has_odom,
             odom_wait,
             map_period_ns: map_period.as_nanos().min(u128::from(u64::MAX)) as u64,
@@ -127,12 +162,12 @@ impl MapperCore {
     fn map_scan(&mut self, scan: &LaserScan, odom: Pose2, out: &mut Outbox<MapperOut>) {
         let t = scan.header.stamp_ns;
         self.last_stamp = Some(t);
-        let r = self.mapper.on_scan(&scan_in(scan), odom);
+        let pose = self.engine.on_scan(scan, odom);
         self.odom.trim(t);
         // The map before the pose it goes with: a reader that has the pose expects the map.
         if self.last_map_ns.is_none_or(|m| t >= m + self.map_period_ns) {
             if self.last_map_ns.is_none() {
-                self.first_map_known_cells = Some(known_cells(&self.mapper));
+                self.first_map_known_cells = Some(known_cells(&self.engine.grid()));
             }
             let next = t + self.map_period_ns;
             self.send_map(t, Some(next), out);
@@ -141,15 +176,18 @@ impl MapperCore {
             // The next pose goes out with the lidar's next scan.
             next_ns: scan.next_ns,
             header: Header::new(t, "map"),
-            x: r.pose.x,
-            y: r.pose.y,
-            theta: r.pose.theta,
+            x: pose.x,
+            y: pose.y,
+            theta: pose.theta,
         }));
-        out.emit(MapperOut::Tum(tum_line(t as f64 * 1e-9, &r.pose)));
+        // The graph's trajectory is written once optimised, at the end (`Slam::trajectory`).
+        if matches!(self.engine, Engine::Scan(_)) {
+            out.emit(MapperOut::Tum(tum_line(t as f64 * 1e-9, &pose)));
+        }
     }
 
     fn send_map(&mut self, t: u64, next_ns: Option<u64>, out: &mut Outbox<MapperOut>) {
-        let mut map = grid_message(&self.mapper, t);
+        let mut map = grid_message_of(&self.engine.grid(), t);
         map.next_ns = next_ns;
         out.emit(MapperOut::Map(map));
         self.counts.maps += 1;
@@ -183,6 +221,9 @@ impl Step for MapperCore {
 
     /// The final map: every mapped scan went through it.
     fn stop(&mut self, _now: Duration, out: &mut Outbox<MapperOut>) {
+        if let Engine::Graph(s) = &mut self.engine {
+            s.finish();
+        }
         if let Some(t) = self.last_stamp {
             self.send_map(t, None, out);
         }
@@ -252,7 +293,7 @@ mod tests {
     fn core(has_odom: bool) -> Harness<MapperCore> {
         let mapper = Mapper::new(MapperConfig::default(), Pose2::default());
         Harness::new(MapperCore::new(
-            mapper,
+            Engine::Scan(Box::new(mapper)),
             has_odom,
             500 * MS,
             Duration::from_secs(1),

@@ -16,6 +16,14 @@
 //!
 //! Without an `odom` input it maps from the scans alone (the odometry increment is taken as
 //! zero; matching does the rest).
+//!
+//! With `loop_closure: true` the matcher becomes the front end of a SLAM that closes its loops
+//! (`beamflow_slam::Slam`): scans matched to local submaps, a pose graph of the scans, closures
+//! searched in older submaps by branch and bound and optimised by Levenberg–Marquardt with a
+//! robust kernel; the map is the submaps laid in at their optimised places, and the trajectory
+//! file holds the optimised trajectory of the graph's nodes, written at the end. `back_end`
+//! sets the graph (`beamflow_slam::SlamConfig` without its `front_end`, which is the top
+//! level's matcher settings).
 
 use std::io::Write;
 
@@ -25,11 +33,11 @@ use beamflow_robots::base::Pose2;
 use beamflow_robots::mapfile::save_map;
 use serde::Deserialize;
 
-use beamflow_slam::{Mapper, MapperConfig, map_grid};
+use beamflow_slam::{Mapper, MapperConfig, Slam, SlamConfig, map_grid_of};
 
 mod core;
 
-pub use core::{MapperCore, MapperIn, MapperOut, OdomBuffer, PairingCounts, known_cells};
+pub use core::{Engine, MapperCore, MapperIn, MapperOut, OdomBuffer, PairingCounts, known_cells};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -56,6 +64,12 @@ pub struct Params {
     /// A scan waits at most this long (wall time) for the odometry that covers it, s.
     #[serde(default = "default_odom_wait")]
     pub odom_wait_s: f64,
+    /// Close loops: a pose graph behind the matcher (see the crate doc).
+    #[serde(default)]
+    pub loop_closure: bool,
+    /// The graph's settings (`front_end` excepted), with `loop_closure`.
+    #[serde(default)]
+    pub back_end: Option<serde_json::Value>,
 }
 
 fn default_map_period() -> f64 {
@@ -91,7 +105,41 @@ impl Params {
         if !p.initial_pose.iter().all(|v| v.is_finite()) {
             return Err(ParamError::at("initial_pose", "must be finite"));
         }
+        p.slam_config()?;
         Ok(p)
+    }
+
+    /// The SLAM's settings: `back_end` over the defaults, the top level's matcher as its
+    /// front end.
+    pub fn slam_config(&self) -> Result<SlamConfig, ParamError> {
+        let mut cfg = match &self.back_end {
+            None => SlamConfig::default(),
+            Some(v) => {
+                if v.get("front_end").is_some() {
+                    return Err(ParamError::at(
+                        "back_end.front_end",
+                        "the front end is the top level's matcher settings",
+                    ));
+                }
+                serde_json::from_value::<SlamConfig>(v.clone())
+                    .map_err(|e| ParamError::at("back_end", e.to_string()))?
+            }
+        };
+        if self.back_end.is_some() && !self.loop_closure {
+            return Err(ParamError::at("back_end", "is for loop_closure: true"));
+        }
+        cfg.front_end = self.mapper;
+        let c = &cfg.closure;
+        if !(c.window_m > 0.0 && c.window_rad > 0.0 && (1..=10).contains(&c.depth)) {
+            return Err(ParamError::at(
+                "back_end.closure",
+                "window_m and window_rad must be > 0, depth 1..=10",
+            ));
+        }
+        if cfg.submap_scans < 2 {
+            return Err(ParamError::at("back_end.submap_scans", "must be ≥ 2"));
+        }
+        Ok(cfg)
     }
 }
 
@@ -141,7 +189,15 @@ beamflow_kit::kind_entry_points!(Params, run_node);
 
 #[derive(Debug, serde::Serialize)]
 struct Summary {
-    counts: beamflow_slam::MapperCounts,
+    /// The matcher's counters (without loop closure).
+    counts: Option<beamflow_slam::MapperCounts>,
+    /// The SLAM's counters (with loop closure).
+    slam: Option<beamflow_slam::backend::SlamCounts>,
+    /// The last optimisation (with loop closure).
+    last_optimization: Option<beamflow_slam::graph::OptimizeReport>,
+    /// The closures found: the two nodes, the search's score, and whether the optimiser
+    /// switched it off as an outlier.
+    closures: Vec<beamflow_slam::backend::Closure>,
     scans_without_odometry: u64,
     /// Scans dropped for a stamp at or before one already processed (out of order, or the
     /// same scan offered again).
@@ -158,7 +214,13 @@ struct Summary {
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mapper = Mapper::new(p.mapper, Pose2::from_array(p.initial_pose));
+    let start = Pose2::from_array(p.initial_pose);
+    let engine = if p.loop_closure {
+        let cfg = p.slam_config().map_err(|e| anyhow::anyhow!("{e}"))?;
+        Engine::Graph(Box::new(Slam::new(cfg, start)))
+    } else {
+        Engine::Scan(Box::new(Mapper::new(p.mapper, start)))
+    };
     let mut map_out = node.output::<OccupancyGrid>("map").await?;
     let mut pose_out = node.output::<Pose2D>("pose").await?;
     let save_key = format!("{}/{}/save", node.env().namespace, node.id());
@@ -181,15 +243,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         None => None,
     };
     let default_stem = p.save_path.as_deref().map(|s| node.env().resolve_path(s));
-    let save = |mapper: &Mapper, stem: Option<std::path::PathBuf>| -> anyhow::Result<String> {
+    let save = |engine: &Engine, stem: Option<std::path::PathBuf>| -> anyhow::Result<String> {
         let stem = stem.ok_or_else(|| anyhow::anyhow!("no save_path and no path in the query"))?;
-        let yaml = save_map(&map_grid(mapper), &stem)?;
+        let yaml = save_map(&map_grid_of(&engine.grid()), &stem)?;
         Ok(yaml.display().to_string())
     };
     let wait = std::time::Duration::from_secs_f64(p.odom_wait_s);
     let period = std::time::Duration::from_secs_f64(p.map_period_s);
     let has_odom = node.env().inputs.contains_key("odom");
-    let core = MapperCore::new(mapper, has_odom, wait, period);
+    let core = MapperCore::new(engine, has_odom, wait, period);
     let trajectory = std::sync::Arc::new(std::sync::Mutex::new(trajectory));
     let tum = trajectory.clone();
     let mut driver = node.driver(core, move |o| {
@@ -232,7 +294,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
                 .map(|s| saver_env.resolve_path(s.trim()))
                 .or_else(|| saver_stem.clone());
             let reply = handle
-                .with(|c| save(&c.mapper, stem))
+                .with(|c| save(&c.engine, stem))
                 .unwrap_or_else(|| Err(anyhow::anyhow!("the mapper has stopped")));
             match reply {
                 Ok(path) => {
@@ -251,27 +313,49 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     if let Ok(mut guard) = trajectory.lock()
         && let Some(w) = guard.as_mut()
     {
+        if let Engine::Graph(s) = &core.engine {
+            for (t, pose) in s.trajectory() {
+                writeln!(
+                    w,
+                    "{}",
+                    beamflow_robots::base::tum_line(t as f64 * 1e-9, &pose)
+                )?;
+            }
+        }
         w.flush()?;
     }
-    let mapper = &core.mapper;
+    let engine = &core.engine;
     let saved = match &default_stem {
-        Some(stem) if mapper.counts.scans > 0 => {
-            let path = save(mapper, Some(stem.clone()))?;
+        Some(stem) if engine.scans() > 0 => {
+            let path = save(engine, Some(stem.clone()))?;
             println!("grid-mapper: map saved to {path}");
             Some(path)
         }
         _ => None,
     };
+    let grid = engine.grid();
+    let (counts, slam, last_optimization, closures) = match engine {
+        Engine::Scan(m) => (Some(m.counts), None, None, Vec::new()),
+        Engine::Graph(s) => (
+            None,
+            Some(s.counts),
+            s.last_optimization,
+            s.closures().to_vec(),
+        ),
+    };
     let summary = Summary {
-        counts: mapper.counts,
+        counts,
+        slam,
+        last_optimization,
+        closures,
         scans_without_odometry: core.counts.scans_without_odometry,
         scans_out_of_order: core.counts.scans_out_of_order,
         maps_published: core.counts.maps,
         saved,
-        width: mapper.map().width,
-        height: mapper.map().height,
-        resolution_m: mapper.map().resolution,
-        known_cells: known_cells(mapper),
+        width: grid.width,
+        height: grid.height,
+        resolution_m: grid.resolution,
+        known_cells: known_cells(&grid),
         first_map_known_cells: core.first_map_known_cells,
     };
     println!(
