@@ -1,0 +1,134 @@
+//! The SLAM on the real ACES log (Radish; `data/carmen/`), its poses the reference, with the
+//! drifting odometry of the SLAM issue (3 % / 3 % / 0.01 rad per m, seed 3): the loops close,
+//! no wrong closure survives, and a wrong closure injected by hand is switched off without
+//! bending the map.
+
+use beamflow_robots::base::Pose2;
+use beamflow_slam::carmen::{read_log, scan_of};
+use beamflow_slam::graph::EdgeKind;
+use beamflow_slam::noise::{DriftModel, drift};
+use beamflow_slam::traj::trajectory_error;
+use beamflow_slam::{Mapper, MapperConfig, ScanIn, Slam, SlamConfig, scan_in};
+
+fn front_end() -> MapperConfig {
+    MapperConfig {
+        laser_pose: [0.0; 3],
+        max_range_m: 20.0,
+        initial_size_m: 40.0,
+        update_min_m: 0.0,
+        update_min_rad: 0.0,
+        ..Default::default()
+    }
+}
+
+fn aces() -> (Vec<ScanIn>, Vec<Pose2>) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let log = read_log(&root.join("data/carmen/aces-corrected.log.gz")).expect("aces");
+    (
+        log.scans
+            .iter()
+            .map(|r| scan_in(&scan_of(r, 0, 50.0)))
+            .collect(),
+        log.scans
+            .iter()
+            .map(|r| Pose2::from_array(r.odom))
+            .collect(),
+    )
+}
+
+fn slam(scans: &[ScanIn], odom: &[Pose2], start: Pose2) -> Slam {
+    let cfg = SlamConfig {
+        front_end: front_end(),
+        node_min_m: 0.0,
+        node_min_rad: 0.0,
+        ..Default::default()
+    };
+    let mut s = Slam::new(cfg, start);
+    for (k, (scan, o)) in scans.iter().zip(odom).enumerate() {
+        s.on_scan(scan, *o, k as u64 * 1_000_000);
+    }
+    s.finish();
+    s
+}
+
+#[test]
+fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_nothing() {
+    let (scans, reference) = aces();
+    let model = DriftModel {
+        translation: 0.03,
+        rotation: 0.03,
+        heading_bias_per_m: 0.01,
+        seed: 3,
+    };
+    let odom = drift(&reference, model);
+    let drifted = trajectory_error(&odom, &reference, 1.0);
+    // The front end alone, for comparison.
+    let mut m = Mapper::new(front_end(), reference[0]);
+    let front: Vec<Pose2> = scans
+        .iter()
+        .zip(&odom)
+        .map(|(s, o)| m.on_scan(s, *o).pose)
+        .collect();
+    let f = trajectory_error(&front, &reference, 1.0);
+    let mut s = slam(&scans, &odom, reference[0]);
+    let est: Vec<Pose2> = s.trajectory().iter().map(|(_, p)| *p).collect();
+    let e = trajectory_error(&est, &reference, 1.0);
+    println!(
+        "ATE RMS: odometry {:.3} m, front end {:.3} m, SLAM {:.3} m; RPE 1 m {:.3} m; {:?}",
+        drifted.ate_rms_m, f.ate_rms_m, e.ate_rms_m, e.rpe_rms_m, s.counts
+    );
+    assert!(drifted.ate_rms_m > 5.0, "the drift is real: {drifted:?}");
+    assert!(f.ate_rms_m > 1.5, "the front end alone drifts: {f:?}");
+    assert!(e.ate_rms_m < 0.25, "{e:?}");
+    assert!(e.ate_rms_m < f.ate_rms_m / 8.0, "{e:?} against {f:?}");
+    assert!(e.rpe_rms_m < 0.05, "{e:?}");
+    // Loops closed, and every closure kept agrees with the reference within 0.3 m.
+    assert!(s.counts.closures >= 10, "{:?}", s.counts);
+    let kept: Vec<_> = s
+        .graph()
+        .edges
+        .iter()
+        .filter(|e| e.kind == EdgeKind::Closure && !e.outlier)
+        .collect();
+    for c in &kept {
+        let r = reference[c.from].between(&reference[c.to]);
+        let d = r.between(&c.z);
+        assert!(
+            d.x.hypot(d.y) < 0.3,
+            "closure {}-{} is {:.2} m off",
+            c.from,
+            c.to,
+            d.x.hypot(d.y)
+        );
+    }
+    // The map: the submaps re-placed, walls one or two cells thick (as the front end's own).
+    let thick = |g: &beamflow_slam::LogOddsGrid| {
+        let mut t = beamflow_slam::eval::wall_thickness(&beamflow_slam::map_grid_of(g));
+        t.sort_unstable();
+        let thin = t.iter().filter(|&&v| v <= 2).count() as f64 / t.len().max(1) as f64;
+        (t.get(t.len() / 2).copied().unwrap_or(0), thin, t.len())
+    };
+    let (median, thin, walls) = thick(&s.map());
+    let (fm, fthin, fwalls) = thick(m.map());
+    println!(
+        "walls: SLAM median {median}, {thin:.3} within 2 cells, {walls} cells; front end {fm}, {fthin:.3}, {fwalls}"
+    );
+    assert_eq!(median, 1);
+    assert!(thin >= 0.9 && walls > 5000, "{thin} {walls}");
+    // A wrong closure: node 300 "seen" from node 100, 3 m and 0.3 rad from where it is.
+    let z = est[100]
+        .between(&est[300])
+        .compose(&Pose2::new(3.0, 0.0, 0.3));
+    let before = s.counts.closures_rejected;
+    s.inject_closure(100, 300, z);
+    s.finish();
+    assert_eq!(s.counts.closures_rejected, before + 1, "{:?}", s.counts);
+    assert!(s.closures().last().is_some_and(|c| c.outlier));
+    let after: Vec<Pose2> = s.trajectory().iter().map(|(_, p)| *p).collect();
+    let moved = est
+        .iter()
+        .zip(&after)
+        .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+        .fold(0.0f64, f64::max);
+    assert!(moved < 0.01, "the wrong closure moved a node {moved:.3} m");
+}
