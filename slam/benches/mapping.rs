@@ -1,5 +1,6 @@
 //! Mapper speed: one 360-beam LDS-01 scan integrated into the 5 cm grid, one scan match, and the
-//! whole ACES log (440 scans) mapped. The map on the Zenoh wire is the grid-mapper node's bench
+//! whole ACES log (440 scans) mapped; with loop closure: the whole ACES log on drifting
+//! odometry, one optimisation of its graph, one closure search. The map on the Zenoh wire is the grid-mapper node's bench
 //! (`cargo bench -p beamflow-node-grid-mapper --bench map_wire`).
 //!
 //!     cargo bench -p beamflow-slam --bench mapping
@@ -10,7 +11,10 @@ use beamflow_robots::base::Pose2;
 use beamflow_robots::lidar::Lds01;
 use beamflow_robots::world::World;
 use beamflow_slam::carmen::read_log;
-use beamflow_slam::{LogOddsGrid, Mapper, MapperConfig, ScanIn, scan_in};
+use beamflow_slam::closure::{ClosureConfig, ClosureGrid, SearchCost, thin};
+use beamflow_slam::graph::OptimizeConfig;
+use beamflow_slam::noise::{DriftModel, drift};
+use beamflow_slam::{LogOddsGrid, Mapper, MapperConfig, ScanIn, Slam, SlamConfig, scan_in};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 
@@ -120,7 +124,91 @@ fn bench(c: &mut Criterion) {
             black_box(m.counts)
         })
     });
+    // With loop closure, on the drifting odometry of the SLAM issue (3 % / 3 % / 0.01 rad/m,
+    // seed 3).
+    let reference: Vec<Pose2> = log.iter().map(|(_, o)| *o).collect();
+    let model = DriftModel {
+        translation: 0.03,
+        rotation: 0.03,
+        heading_bias_per_m: 0.01,
+        seed: 3,
+    };
+    let drifted = drift(&reference, model);
+    let slam_cfg = SlamConfig {
+        front_end: aces_config(),
+        node_min_m: 0.0,
+        node_min_rad: 0.0,
+        ..Default::default()
+    };
+    let run = || {
+        let mut s = Slam::new(slam_cfg, reference[0]);
+        for (k, ((scan, _), o)) in log.iter().zip(&drifted).enumerate() {
+            s.on_scan(scan, *o, k as u64);
+        }
+        s.finish();
+        s
+    };
+    group.bench_function(
+        "SLAM the whole ACES log with loop closure (440 scans, drifting odometry)",
+        |b| b.iter(|| black_box(run().counts)),
+    );
+    // One optimisation of the whole ACES graph, from the front end's poses (every closure
+    // at once).
+    let done = run();
+    let mut from_front = done.graph().clone();
+    for k in 1..from_front.poses.len() {
+        let z = from_front
+            .edges
+            .iter()
+            .find(|e| e.from == k - 1 && e.to == k)
+            .map(|e| e.z)
+            .unwrap_or_default();
+        from_front.poses[k] = from_front.poses[k - 1].compose(&z);
+    }
+    println!(
+        "ACES graph: {} nodes, {} edges ({} closures)",
+        from_front.poses.len(),
+        from_front.edges.len(),
+        done.counts.closures
+    );
+    let opt = OptimizeConfig::default();
+    group.bench_function("optimise the ACES graph from the front end's poses", |b| {
+        b.iter_batched(
+            || from_front.clone(),
+            |mut g| black_box(g.optimize(&opt)),
+            criterion::BatchSize::LargeInput,
+        )
+    });
     group.finish();
+
+    // One closure search: the scan of the return to the start (node 254) in the first
+    // submap (nodes 0–9, 10 m), from a guess 1 m and 0.1 rad off.
+    let mut sub = Mapper::new(aces_config(), reference[0]);
+    for (s, o) in &log[..10] {
+        sub.integrate(s, o);
+    }
+    let ccfg = ClosureConfig::default();
+    let cg = ClosureGrid::new(sub.map(), &ccfg);
+    let _ = sub.on_scan_no_integrate(&log[254].0, reference[254]);
+    let points = thin(sub.points(), ccfg.voxel_m);
+    let guess = reference[254].compose(&Pose2::new(1.0, 0.0, 0.1));
+    let mut cost = SearchCost::default();
+    let found = cg.search(&points, guess, &ccfg, &mut cost);
+    println!(
+        "closure search: {} points, {} candidates scored, found {found:?} (truth {:?})",
+        points.len(),
+        cost.scored,
+        reference[254]
+    );
+    c.bench_function(
+        "closure search, one scan in one submap (6 m, 0.5 rad window)",
+        |b| {
+            b.iter(|| {
+                let mut cost = SearchCost::default();
+                black_box(cg.search(&points, guess, &ccfg, &mut cost))
+            })
+        },
+    );
 }
 
 criterion_group!(benches, bench);

@@ -93,9 +93,9 @@ fn main() -> anyhow::Result<()> {
         noise[2]
     );
     println!(
-        "| odometry | front end ATE / RPE 1 m | SLAM ATE / RPE 1 m | closures (rejected) | SLAM time |"
+        "| odometry | its ATE | front end alone: ATE / RPE 1 m | with loop closure: ATE / RPE 1 m | closures (switched off) | whole log |"
     );
-    println!("|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     let mut cases: Vec<(String, Vec<Pose2>)> = vec![("exact".into(), reference.clone())];
     for &s in &seeds {
         let m = DriftModel {
@@ -140,9 +140,17 @@ fn main() -> anyhow::Result<()> {
             "    rpe rad front {:.4} slam {:.4}",
             f.rpe_rms_rad, e.rpe_rms_rad
         );
+        let o = trajectory_error(odom, &reference, 1.0);
         println!(
-            "| {name} | {:.3} / {:.3} m | {:.3} / {:.3} m | {} ({}) | {:.2} s |",
-            f.ate_rms_m, f.rpe_rms_m, e.ate_rms_m, e.rpe_rms_m, c.closures, c.closures_rejected, dt
+            "| {name} | {:.1} m | {:.3} / {:.3} m | {:.3} / {:.3} m | {} ({}) | {:.1} s |",
+            o.ate_rms_m,
+            f.ate_rms_m,
+            f.rpe_rms_m,
+            e.ate_rms_m,
+            e.rpe_rms_m,
+            c.closures,
+            c.closures_rejected,
+            dt
         );
         eprintln!("  {name}: {c:?}");
         if diagnose {

@@ -19,10 +19,13 @@
 
 use beamflow_robots::base::Pose2;
 
-use crate::closure::{ClosureConfig, ClosureGrid, SearchCost};
+use crate::closure::{ClosureConfig, ClosureGrid};
 use crate::graph::{Edge, EdgeKind, OptimizeConfig, OptimizeReport, PoseGraph, info_of};
-use crate::grid::{L_MAX, L_MIN, LogOddsGrid};
+use crate::grid::LogOddsGrid;
 use crate::mapper::{Mapper, MapperConfig, ScanIn};
+
+mod render;
+mod search;
 
 /// Settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -390,85 +393,6 @@ impl Slam {
         }
     }
 
-    /// Searches node `i` in every finished submap it is not part of and that lies near it.
-    fn search_closures(&mut self, i: usize) -> usize {
-        let mut found = 0;
-        let gi = self.graph.poses[i];
-        let scan = self.nodes[i].scan.clone();
-        for j in 0..self.submaps.len() {
-            let s = &self.submaps[j];
-            if s.closure.is_none()
-                || self.nodes[i].travel_m - self.nodes[s.last].travel_m
-                    < self.cfg.closure_min_travel_m
-            {
-                continue;
-            }
-            let place = self.placement(j);
-            let guess = place.between(&gi);
-            let sm = &mut self.submaps[j];
-            let (Some(cg), grid) = (&sm.closure, &mut sm.grid) else {
-                continue;
-            };
-            if !cg.contains(guess.x, guess.y) {
-                continue;
-            }
-            self.counts.closure_searches += 1;
-            // The scan's points, through the matcher (which keeps them).
-            let _ = grid.on_scan_no_integrate(&scan, guess);
-            let points = crate::closure::thin(grid.points(), self.cfg.closure.voxel_m);
-            let mut cost = SearchCost::default();
-            let hit = cg.search(&points, guess, &self.cfg.closure, &mut cost);
-            self.counts.closure_candidates += cost.scored;
-            let Some(hit) = hit else { continue };
-            // Refine on the fine grid with a loose prior around the search's pose.
-            let keep = grid.cfg;
-            grid.cfg.prior_m = self.cfg.closure.resolution_m;
-            grid.cfg.prior_rad = 0.05;
-            let refined = grid.on_scan_no_integrate(&scan, hit.pose);
-            grid.cfg = keep;
-            let Some(m) = refined else { continue };
-            let fit = grid.fit_at(m);
-            if fit.inlier_share < self.cfg.closure.min_inliers
-                || fit.constraint < self.cfg.closure.min_constraint
-            {
-                self.counts.closures_ambiguous += 1;
-                continue;
-            }
-            // From the submap's node nearest the match: the relation then spans metres of
-            // the submap, not its whole length (over which the local frame drifts).
-            let (a, b) = (self.submaps[j].anchor, self.submaps[j].last);
-            let anchor = (a..=b)
-                .min_by(|&p, &q| {
-                    let d = |k: usize| {
-                        let l = self.nodes[k].local;
-                        (l.x - m.x).hypot(l.y - m.y)
-                    };
-                    d(p).total_cmp(&d(q))
-                })
-                .unwrap_or(a);
-            let z = self.nodes[anchor].local.between(&m);
-            self.graph.add_edge(Edge {
-                from: anchor,
-                to: i,
-                z,
-                info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
-                kind: EdgeKind::Closure,
-                robust: true,
-                outlier: false,
-            });
-            self.closures.push(Closure {
-                from: anchor,
-                to: i,
-                score: hit.score,
-                outlier: false,
-            });
-            self.counts.closures += 1;
-            self.pending += 1;
-            found += 1;
-        }
-        found
-    }
-
     /// Optimises the graph now.
     pub fn optimize(&mut self) -> OptimizeReport {
         let r = self.graph.optimize(&self.cfg.optimize);
@@ -534,92 +458,5 @@ impl Slam {
         });
         self.counts.closures += 1;
         self.pending += 1;
-    }
-
-    /// The map: every submap laid in through its placement (log-odds summed, clamped). The
-    /// finished submaps' layer is kept until the next optimisation moves them, so a map costs
-    /// the two active submaps and a copy.
-    pub fn map(&self) -> LogOddsGrid {
-        let finished = self
-            .submaps
-            .iter()
-            .take_while(|s| s.closure.is_some())
-            .count();
-        let mut layer = match self.finished_layer.lock() {
-            Ok(g) => g,
-            Err(p) => p.into_inner(),
-        };
-        let stale = !matches!(&*layer, Some((v, n, _)) if *v == self.version && *n <= finished);
-        if stale {
-            let res = self.cfg.front_end.resolution_m;
-            let start = self.graph.poses.first().copied().unwrap_or(self.local_pose);
-            let grid = LogOddsGrid::new(res, start.x, start.y, self.cfg.front_end.initial_size_m);
-            *layer = Some((self.version, 0, grid));
-        }
-        if let Some((_, n, grid)) = layer.as_mut() {
-            for j in *n..finished {
-                self.lay(grid, j);
-            }
-            *n = finished;
-        }
-        let mut out = match &*layer {
-            Some((_, _, g)) => g.clone(),
-            None => LogOddsGrid::new(self.cfg.front_end.resolution_m, 0.0, 0.0, 1.0),
-        };
-        drop(layer);
-        for j in finished..self.submaps.len() {
-            self.lay(&mut out, j);
-        }
-        out
-    }
-
-    /// Lays submap `j` into `out` through its placement.
-    fn lay(&self, out: &mut LogOddsGrid, j: usize) {
-        let res = out.resolution;
-        let place = self.placement(j);
-        let g = self.submaps[j].grid.map();
-        // The submap's corners in the map frame.
-        let (w, h) = (
-            g.width as f64 * g.resolution,
-            g.height as f64 * g.resolution,
-        );
-        let corners = [[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]
-            .map(|c| place.apply([g.origin_x + c[0], g.origin_y + c[1]]));
-        let (x0, x1) = corners
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c[0]), b.max(c[0])));
-        let (y0, y1) = corners
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c[1]), b.max(c[1])));
-        if !(x1 - x0 < crate::mapper::MAX_MAP_M && y1 - y0 < crate::mapper::MAX_MAP_M) {
-            return;
-        }
-        out.ensure(x0, y0, x1, y1);
-        let inv = place.inverse();
-        let (c0, c1) = (
-            ((x0 - out.origin_x) / res).floor().max(0.0) as usize,
-            (((x1 - out.origin_x) / res).ceil() as usize).min(out.width),
-        );
-        let (r0, r1) = (
-            ((y0 - out.origin_y) / res).floor().max(0.0) as usize,
-            (((y1 - out.origin_y) / res).ceil() as usize).min(out.height),
-        );
-        for row in r0..r1 {
-            let y = out.origin_y + (row as f64 + 0.5) * res;
-            for col in c0..c1 {
-                let x = out.origin_x + (col as f64 + 0.5) * res;
-                let q = inv.apply([x, y]);
-                let Some((sc, sr)) = g.cell_of(q[0], q[1]) else {
-                    continue;
-                };
-                let v = g.at(sc, sr);
-                if v.is_nan() {
-                    continue;
-                }
-                let c = &mut out.cells[row * out.width + col];
-                let l = if c.is_nan() { 0.0 } else { *c };
-                *c = (l + v).clamp(L_MIN, L_MAX);
-            }
-        }
     }
 }

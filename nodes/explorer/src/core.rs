@@ -133,8 +133,8 @@ impl ExplorerCore {
         // announces done, and the base, told, stops there. The base sends that tick only
         // after stepping on the last answer, so the announcement cannot overtake the answer
         // (they travel on different keys, by different paths): every run ends at the same
-        // tick. Announced with the last answer instead, it sometimes came first, and the
-        // base stopped one tick early (a CI flake of tests/determinism.rs).
+        // tick. Announced with the last answer instead, it could come first, and the base
+        // would stop one tick early.
         if self.last_tick_ns != Some(t)
             && let Some(why) = &self.done_why
         {

@@ -124,10 +124,25 @@ impl<S: Step> Driven<S> {
         };
         let now = self.clock.now();
         f(core, now, &mut self.outbox);
-        for o in self.outbox.take() {
-            if let Err(e) = (self.route)(o) {
-                self.failed.get_or_insert(format!("{e:#}"));
+        // All of a call's outputs as one publish (`inline::publishing`): what they reach in
+        // this process runs after them, in their order, as one queue. Published one by one
+        // from outside a delivery (the start, a timer), each put's readers went to a task of
+        // their own, and two tasks could run in either order: the base's tick-0 odometry
+        // started the whole co-located loop before its truth reached the lidar, whose first
+        // scan was then tick 1's (a flake of tests/determinism.rs, in one process).
+        let items = self.outbox.take();
+        let route = &mut self.route;
+        let error = crate::inline::publishing(|| {
+            let mut error = None;
+            for o in items {
+                if let Err(e) = route(o) {
+                    error.get_or_insert(format!("{e:#}"));
+                }
             }
+            error
+        });
+        if let Some(e) = error {
+            self.failed.get_or_insert(e);
         }
         if let Some(why) = self.outbox.failure.take() {
             self.failed.get_or_insert(why);
