@@ -59,14 +59,7 @@ fn run_mapping_file(
     let mut args = vec!["--timeout", "600s"];
     args.extend_from_slice(extra);
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut run = Running::start(&file, &args);
-    assert_eq!(
-        run.wait(Duration::from_secs(600)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
-    let out = run.stdout();
+    let out = Running::to_end(&file, &args, Duration::from_secs(600)).stdout();
     if extra.contains(&"--one-process") {
         assert_eq!(out.matches("beamflow: started node").count(), 1, "{out}");
     }
@@ -340,14 +333,7 @@ fn replay_aces(s: &Scratch, log: &Path) -> String {
         )
         .replace("../out/replay/", &format!("{}/", s.path("").display()));
     let file = s.write("replay.yaml", &text);
-    let mut run = Running::start(&file, &["--timeout", "300s"]);
-    assert_eq!(
-        run.wait(Duration::from_secs(300)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
-    run.stdout()
+    Running::to_end(&file, &["--timeout", "300s"], Duration::from_secs(300)).stdout()
 }
 
 /// A log whose every scan has one stamp (as a logger writing six significant digits gives many

@@ -15,14 +15,7 @@ use common::*;
 fn aces_with_drifting_odometry_closes_its_loops_and_evo_scores_it() {
     let s = Scratch::new();
     let file = s.write("slam.yaml", &shipped_dataflow_in(&s, "slam-carmen.yaml"));
-    let mut run = Running::start(&file, &["--timeout", "300s"]);
-    assert_eq!(
-        run.wait(Duration::from_secs(300)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
-    let stdout = run.stdout();
+    let stdout = Running::to_end(&file, &["--timeout", "300s"], Duration::from_secs(300)).stdout();
     assert!(
         stdout.contains("replayed 440 of 440 scans (0 unanswered)"),
         "{stdout}"

@@ -47,17 +47,6 @@ fn aces() -> Vec<(ScanIn, Pose2)> {
         .collect()
 }
 
-fn aces_config() -> MapperConfig {
-    MapperConfig {
-        laser_pose: [0.0; 3],
-        max_range_m: 20.0,
-        initial_size_m: 40.0,
-        update_min_m: 0.0,
-        update_min_rad: 0.0,
-        ..Default::default()
-    }
-}
-
 fn bench(c: &mut Criterion) {
     let world = house();
     let pose = Pose2::new(2.0, 3.1, 0.3);
@@ -117,7 +106,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("map the whole ACES log (440 scans)", |b| {
         b.iter(|| {
-            let mut m = Mapper::new(aces_config(), log[0].1);
+            let mut m = Mapper::new(beamflow_slam::carmen::front_end(), log[0].1);
             for (s, o) in &log {
                 m.on_scan(s, *o);
             }
@@ -127,15 +116,10 @@ fn bench(c: &mut Criterion) {
     // With loop closure, on the drifting odometry of the SLAM issue (3 % / 3 % / 0.01 rad/m,
     // seed 3).
     let reference: Vec<Pose2> = log.iter().map(|(_, o)| *o).collect();
-    let model = DriftModel {
-        translation: 0.03,
-        rotation: 0.03,
-        heading_bias_per_m: 0.01,
-        seed: 3,
-    };
+    let model = DriftModel::three_percent(3);
     let drifted = drift(&reference, model);
     let slam_cfg = SlamConfig {
-        front_end: aces_config(),
+        front_end: beamflow_slam::carmen::front_end(),
         node_min_m: 0.0,
         node_min_rad: 0.0,
         ..Default::default()
@@ -183,7 +167,7 @@ fn bench(c: &mut Criterion) {
 
     // One closure search: the scan of the return to the start (node 254) in the first
     // submap (nodes 0–9, 10 m), from a guess 1 m and 0.1 rad off.
-    let mut sub = Mapper::new(aces_config(), reference[0]);
+    let mut sub = Mapper::new(beamflow_slam::carmen::front_end(), reference[0]);
     for (s, o) in &log[..10] {
         sub.integrate(s, o);
     }

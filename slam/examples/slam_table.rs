@@ -13,19 +13,7 @@ use beamflow_robots::base::{Pose2, tum_line};
 use beamflow_slam::carmen::{read_log, scan_of};
 use beamflow_slam::noise::{DriftModel, drift};
 use beamflow_slam::traj::trajectory_error;
-use beamflow_slam::{Mapper, MapperConfig, Slam, SlamConfig, scan_in};
-
-/// The front end for a CARMEN log: the laser at the pose, 20 m beams, a node per scan.
-fn front_end() -> MapperConfig {
-    MapperConfig {
-        laser_pose: [0.0; 3],
-        max_range_m: 20.0,
-        initial_size_m: 40.0,
-        update_min_m: 0.0,
-        update_min_rad: 0.0,
-        ..Default::default()
-    }
-}
+use beamflow_slam::{Mapper, Slam, SlamConfig, scan_in};
 
 fn write_tum(path: &std::path::Path, stamps: &[f64], poses: &[Pose2]) {
     let text: String = stamps
@@ -109,7 +97,7 @@ fn main() -> anyhow::Result<()> {
     for (name, odom) in &cases {
         let tag = name.replace(' ', "-");
         // The front end alone.
-        let mut m = Mapper::new(front_end(), reference[0]);
+        let mut m = Mapper::new(beamflow_slam::carmen::front_end(), reference[0]);
         let front: Vec<Pose2> = scans
             .iter()
             .zip(odom)
@@ -117,7 +105,7 @@ fn main() -> anyhow::Result<()> {
             .collect();
         // The SLAM.
         let cfg = SlamConfig {
-            front_end: front_end(),
+            front_end: beamflow_slam::carmen::front_end(),
             node_min_m: 0.0,
             node_min_rad: 0.0,
             ..Default::default()

@@ -24,7 +24,23 @@ use std::io::{BufRead, Read};
 use std::path::Path;
 
 use beamflow_messages::{Header, LaserScan};
+
+use crate::mapper::MapperConfig;
 use serde::Serialize;
+
+/// The mapper's settings for a CARMEN log, as `dataflows/replay-carmen.yaml` has them: the
+/// log gives the laser's pose (no offset), beams up to 20 m (the SICK's long returns graze
+/// walls; GMapping's `maxUrange`), every scan integrated (the logs' scans are far apart).
+pub fn front_end() -> MapperConfig {
+    MapperConfig {
+        laser_pose: [0.0; 3],
+        max_range_m: 20.0,
+        initial_size_m: 40.0,
+        update_min_m: 0.0,
+        update_min_rad: 0.0,
+        ..Default::default()
+    }
+}
 
 /// One laser record: a FLASER or a ROBOTLASER1 line.
 #[derive(Debug, Clone, PartialEq)]

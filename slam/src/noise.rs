@@ -27,6 +27,16 @@ pub struct DriftModel {
 }
 
 impl DriftModel {
+    /// The harder model of the SLAM issue: 3 % / 3 % / 0.01 rad per metre.
+    pub fn three_percent(seed: u64) -> Self {
+        Self {
+            translation: 0.03,
+            rotation: 0.03,
+            heading_bias_per_m: 0.01,
+            seed,
+        }
+    }
+
     /// Checks the model: finite, σ ≥ 0.
     pub fn check(&self) -> Result<(), String> {
         for (name, v) in [
@@ -125,12 +135,7 @@ mod tests {
         for (a, b) in drift(&p, zero).iter().zip(&p) {
             assert!((a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9);
         }
-        let m = DriftModel {
-            translation: 0.03,
-            rotation: 0.03,
-            heading_bias_per_m: 0.01,
-            seed: 5,
-        };
+        let m = DriftModel::three_percent(5);
         assert_eq!(drift(&p, m), drift(&p, m));
         assert_ne!(drift(&p, m), drift(&p, DriftModel { seed: 6, ..m }));
     }

@@ -8,18 +8,7 @@ use beamflow_slam::carmen::{read_log, scan_of};
 use beamflow_slam::graph::EdgeKind;
 use beamflow_slam::noise::{DriftModel, drift};
 use beamflow_slam::traj::trajectory_error;
-use beamflow_slam::{Mapper, MapperConfig, ScanIn, Slam, SlamConfig, scan_in};
-
-fn front_end() -> MapperConfig {
-    MapperConfig {
-        laser_pose: [0.0; 3],
-        max_range_m: 20.0,
-        initial_size_m: 40.0,
-        update_min_m: 0.0,
-        update_min_rad: 0.0,
-        ..Default::default()
-    }
-}
+use beamflow_slam::{Mapper, ScanIn, Slam, SlamConfig, scan_in};
 
 fn aces() -> (Vec<ScanIn>, Vec<Pose2>) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -38,7 +27,7 @@ fn aces() -> (Vec<ScanIn>, Vec<Pose2>) {
 
 fn slam(scans: &[ScanIn], odom: &[Pose2], start: Pose2) -> Slam {
     let cfg = SlamConfig {
-        front_end: front_end(),
+        front_end: beamflow_slam::carmen::front_end(),
         node_min_m: 0.0,
         node_min_rad: 0.0,
         ..Default::default()
@@ -54,16 +43,11 @@ fn slam(scans: &[ScanIn], odom: &[Pose2], start: Pose2) -> Slam {
 #[test]
 fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_nothing() {
     let (scans, reference) = aces();
-    let model = DriftModel {
-        translation: 0.03,
-        rotation: 0.03,
-        heading_bias_per_m: 0.01,
-        seed: 3,
-    };
+    let model = DriftModel::three_percent(3);
     let odom = drift(&reference, model);
     let drifted = trajectory_error(&odom, &reference, 1.0);
     // The front end alone, for comparison.
-    let mut m = Mapper::new(front_end(), reference[0]);
+    let mut m = Mapper::new(beamflow_slam::carmen::front_end(), reference[0]);
     let front: Vec<Pose2> = scans
         .iter()
         .zip(&odom)

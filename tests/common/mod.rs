@@ -226,6 +226,14 @@ impl Running {
         }
     }
 
+    /// Runs `file` with `args` to its end (at most `timeout`), asserting that it exits 0 (its
+    /// standard error in the message if not); the finished run, for its output.
+    pub fn to_end(file: &Path, args: &[&str], timeout: Duration) -> Self {
+        let mut run = Self::start(file, args);
+        assert_eq!(run.wait(timeout), Some(0), "{}", run.stderr());
+        run
+    }
+
     /// Waits for the launcher to exit (at most `timeout`), returning its exit code.
     pub fn wait(&mut self, timeout: Duration) -> Option<i32> {
         let deadline = Instant::now() + timeout;
