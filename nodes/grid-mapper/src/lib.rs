@@ -367,3 +367,47 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loop_closure_takes_its_back_end_over_the_defaults_and_refuses_what_does_not_belong() {
+        let plain = Params::parse(&serde_json::json!({})).expect("defaults");
+        assert!(!plain.loop_closure);
+        let p = Params::parse(&serde_json::json!({
+            "max_range_m": 20.0,
+            "loop_closure": true,
+            "back_end": { "node_min_m": 0.0, "closure": { "window_m": 4.0 } }
+        }))
+        .expect("loop closure");
+        let cfg = p.slam_config().expect("config");
+        assert_eq!(cfg.node_min_m, 0.0);
+        assert_eq!(cfg.closure.window_m, 4.0);
+        assert_eq!(cfg.closure.depth, SlamConfig::default().closure.depth);
+        // The front end is the top level's matcher.
+        assert_eq!(cfg.front_end.max_range_m, 20.0);
+        for (bad, path) in [
+            (
+                serde_json::json!({ "back_end": { "node_min_m": 0.0 } }),
+                "back_end",
+            ),
+            (
+                serde_json::json!({ "loop_closure": true, "back_end": { "front_end": {} } }),
+                "back_end.front_end",
+            ),
+            (
+                serde_json::json!({ "loop_closure": true, "back_end": { "nodes_min": 1 } }),
+                "back_end",
+            ),
+            (
+                serde_json::json!({ "loop_closure": true, "back_end": { "closure": { "depth": 0 } } }),
+                "back_end.closure",
+            ),
+        ] {
+            let e = Params::parse(&bad).expect_err(path);
+            assert_eq!(e.path, path, "{bad}: {}", e.message);
+        }
+    }
+}
