@@ -216,6 +216,41 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
         }
     }
 
+    // Machines: a daemon's name is a key segment; what it cannot run stays here.
+    let mut group_machine: HashMap<&str, Option<&str>> = HashMap::new();
+    for (i, n) in df.nodes.iter().enumerate() {
+        let at = pos.best(&format!("nodes[{i}].machine"));
+        if let Some(g) = &n.group {
+            let first = *group_machine.entry(g).or_insert(n.machine.as_deref());
+            if first != n.machine.as_deref() {
+                let m = first.unwrap_or("this one");
+                out.push(
+                    Diagnostic::new(
+                        at,
+                        format!("group `{g}` spans machines (`{m}` and node `{}`)", n.id),
+                    )
+                    .hint("a group is one process: give its nodes one `machine:`"),
+                );
+            }
+        }
+        let Some(m) = &n.machine else { continue };
+        let why = if !valid_chunk(m) {
+            Some("is not a valid key segment (letters, digits, `_` and `-`)")
+        } else if n.external {
+            Some("is on an external node, which nothing starts")
+        } else if n.wants_terminal() {
+            Some("is on the keyboard node (the keyboard is the launcher's terminal)")
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            out.push(
+                Diagnostic::new(at, format!("`machine: {m}` of node `{}` {why}", n.id))
+                    .hint("remove its `machine:`"),
+            );
+        }
+    }
+
     let mut first_seen: HashMap<&str, usize> = HashMap::new();
     for (i, n) in df.nodes.iter().enumerate() {
         let at = |field: &str| format!("nodes[{i}].{field}");
@@ -520,6 +555,38 @@ mod tests {
             // The `group:` line: the last of `bad`, after the file's first four lines.
             let line = 4 + bad.lines().count();
             assert_eq!(e[0].pos.map(|p| p.line), Some(line), "{bad}: {e:?}");
+        }
+    }
+
+    #[test]
+    fn what_runs_on_another_machine() {
+        let ok = "nodes:\n  - id: a\n    node: teleop\n    terminal: false\n    machine: arm-host\n    group: g\n  - id: b\n    node: teleop\n    terminal: false\n    machine: arm-host\n    group: g\n";
+        let df = check_source(ok, Path::new(".")).expect("valid");
+        assert!(
+            df.nodes
+                .iter()
+                .all(|n| n.machine.as_deref() == Some("arm-host"))
+        );
+        for (bad, says) in [
+            (
+                "  - id: c\n    node: teleop\n    terminal: false\n    machine: a/b\n",
+                "not a valid key segment",
+            ),
+            (
+                "  - id: c\n    external: true\n    outputs: { x: beamflow/Twist/v1 }\n    machine: m\n",
+                "external",
+            ),
+            ("  - id: c\n    node: teleop\n    machine: m\n", "keyboard"),
+            (
+                "  - id: c\n    node: teleop\n    terminal: false\n    group: g\n",
+                "spans machines",
+            ),
+        ] {
+            let e = errors(&format!(
+                "nodes:\n  - id: a\n    node: teleop\n    terminal: false\n    machine: m\n    group: g\n{bad}"
+            ));
+            assert_eq!(e.len(), 1, "{bad}: {e:?}");
+            assert!(e[0].message.contains(says), "{bad}: {e:?}");
         }
     }
 }

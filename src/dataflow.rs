@@ -97,6 +97,11 @@ pub struct NodeDecl {
     /// recorders, keyboard nodes nor hardware-facing can share (`beamflow check` says so).
     #[serde(default)]
     pub group: Option<String>,
+    /// Runs this node on another machine: the `beamflow daemon --machine NAME` that has joined
+    /// the run's scope starts, supervises and stops it there (`beamflow run --listen`); unset:
+    /// this machine.
+    #[serde(default)]
+    pub machine: Option<String>,
 }
 
 fn default_max_restarts() -> u32 {
@@ -259,6 +264,8 @@ pub struct NodePlan {
     /// The nodes this process runs when it is a group (`group:`), each as its own `NodeEnv`;
     /// empty for a process of one node.
     pub members: Vec<NodeEnv>,
+    /// The machine whose daemon runs it (`machine:`); `None`: this one.
+    pub machine: Option<String>,
 }
 
 impl Dataflow {
@@ -354,6 +361,7 @@ impl Dataflow {
             cpu_affinity: decl.cpu_affinity.clone(),
             terminal: decl.wants_terminal(),
             members: Vec::new(),
+            machine: decl.machine.clone(),
         })
     }
 
@@ -396,6 +404,7 @@ impl Dataflow {
             max_restarts: plans.iter().map(|p| p.max_restarts).min().unwrap_or(0),
             cpu_affinity,
             terminal: false,
+            machine: first.machine.clone(),
             members: plans.into_iter().map(|p| p.env).collect(),
         })
     }

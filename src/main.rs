@@ -7,6 +7,7 @@
 mod arm_cli;
 mod check;
 mod compare_cli;
+mod daemon;
 mod dataflow;
 mod graph;
 mod kinds;
@@ -58,6 +59,11 @@ enum Cmd {
         /// router, and an access-control list from the wiring (README, "A closed scope").
         #[arg(long, conflicts_with = "zenoh_config")]
         closed_scope: bool,
+        /// Also listen on these Zenoh endpoints (e.g. tcp/192.168.1.10:7447, an address the
+        /// other machines reach): their `beamflow daemon`s join here and run the nodes that
+        /// say `machine:` (README, "Several machines").
+        #[arg(long, value_delimiter = ',', conflicts_with = "zenoh_config")]
+        listen: Vec<String>,
         /// Where the Rerun mirror sends the recording: save:FILE.rrd (relative to the current
         /// directory), connect[:ADDR], spawn,
         /// web[:PORT] (serve the web viewer, print its URL) or off (adds a mirror node if the
@@ -73,6 +79,21 @@ enum Cmd {
         /// directory): adds an `mcap-recorder` node (nodes/mcap-recorder/README.md).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+    },
+    /// Serve one machine of a dataflow spread over several: join the run's scope at the
+    /// launcher's `--listen` endpoint and start, supervise and stop the nodes it assigns to
+    /// `--machine` (those with `machine: NAME`), streaming their output back. Waits for the
+    /// next run when one ends; its nodes stop when their launcher goes.
+    Daemon {
+        /// The launcher's endpoint(s), as given to `beamflow run --listen`.
+        #[arg(long, value_delimiter = ',', required = true)]
+        connect: Vec<String>,
+        /// This machine's name, as the dataflow file's `machine:` says it.
+        #[arg(long)]
+        machine: String,
+        /// Exit once the first run served has ended.
+        #[arg(long)]
+        once: bool,
     },
     /// A running dataflow's streams: `list`, `echo KEY`, `hz KEY`, `info KEY` (as `ros2 topic`).
     Topic {
@@ -197,6 +218,7 @@ fn run() -> anyhow::Result<u8> {
             timeout,
             zenoh_config,
             closed_scope,
+            listen,
             rerun,
             one_process,
             record,
@@ -211,8 +233,13 @@ fn run() -> anyhow::Result<u8> {
                 while df.node(&name).is_some() {
                     name.push('_');
                 }
+                // One process per machine.
                 for n in df.nodes.iter_mut() {
-                    n.group = n.can_share_a_process().then(|| name.clone());
+                    let group = match &n.machine {
+                        Some(m) => format!("{name}-{m}"),
+                        None => name.clone(),
+                    };
+                    n.group = n.can_share_a_process().then_some(group);
                 }
             }
             if let Some(mode) = &rerun {
@@ -227,9 +254,15 @@ fn run() -> anyhow::Result<u8> {
                 timeout,
                 zenoh_config,
                 closed_scope,
+                listen,
             };
             Ok(launcher::run(&file, df, opts)? as u8)
         }
+        Cmd::Daemon {
+            connect,
+            machine,
+            once,
+        } => daemon::run(connect, &machine, once),
         Cmd::Topic { run, cmd } => topic::run(cmd, run.as_deref()),
         Cmd::Replay {
             file,
@@ -286,6 +319,7 @@ fn run() -> anyhow::Result<u8> {
                 timeout,
                 zenoh_config: None,
                 closed_scope: false,
+                listen: Vec::new(),
             };
             Ok(launcher::run(&rec.file, df, opts)? as u8)
         }

@@ -17,44 +17,6 @@ use std::time::Duration;
 
 use common::*;
 
-/// Summary fields that measure the wall clock (or name a scratch path), not the run.
-const WALL: &[&str] = &[
-    "wall_s",
-    "real_time_factor",
-    "realtime_factor",
-    "tick_latency_us",
-    "elapsed_s",
-    "wall_time_s",
-    "saved",
-    "path",
-];
-
-fn sim_only(v: &mut serde_json::Value) {
-    match v {
-        serde_json::Value::Object(m) => {
-            m.retain(|k, _| !WALL.contains(&k.as_str()));
-            m.values_mut().for_each(sim_only);
-        }
-        serde_json::Value::Array(a) => a.iter_mut().for_each(sim_only),
-        _ => {}
-    }
-}
-
-/// The leaves where `a` and `b` differ, as `path: a ≠ b`.
-fn differences(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
-    match (a, b) {
-        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
-            for k in x.keys().chain(y.keys().filter(|k| !x.contains_key(*k))) {
-                let null = serde_json::Value::Null;
-                let (va, vb) = (x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null));
-                differences(&format!("{path}/{k}"), va, vb, out);
-            }
-        }
-        _ if a != b => out.push(format!("{path}: {a} ≠ {b}")),
-        _ => {}
-    }
-}
-
 /// Runs the shipped `name` in a new scratch folder with `args`; returns the folder.
 fn run(name: &str, args: &[&str]) -> Scratch {
     run_edited(name, args, |t| t)
@@ -75,37 +37,6 @@ fn run_edited(name: &str, args: &[&str], edit: impl Fn(String) -> String) -> Scr
     );
     s.write("stdout.log", &run.stdout());
     s
-}
-
-/// Compares the output files of two runs: `.tum`, `.pgm` and map `.yaml` byte for byte,
-/// `.json` summaries without their wall-clock fields. Returns how many were compared.
-fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize {
-    let mut compared = 0;
-    for file in expect {
-        let (x, y) = (a.path(file), b.path(file));
-        let (bx, by) = (
-            std::fs::read(&x).unwrap_or_else(|e| panic!("{}: {e}", x.display())),
-            std::fs::read(&y).unwrap_or_else(|e| panic!("{}: {e}", y.display())),
-        );
-        assert!(!bx.is_empty(), "{file} is empty");
-        if file.ends_with(".json") {
-            let mut jx: serde_json::Value = serde_json::from_slice(&bx).expect("json");
-            let mut jy: serde_json::Value = serde_json::from_slice(&by).expect("json");
-            sim_only(&mut jx);
-            sim_only(&mut jy);
-            let mut diff = Vec::new();
-            differences("", &jx, &jy, &mut diff);
-            assert!(
-                diff.is_empty(),
-                "{what}: {file} differs: {}",
-                diff.join("; ")
-            );
-        } else {
-            assert!(bx == by, "{what}: {file} differs");
-        }
-        compared += 1;
-    }
-    compared
 }
 
 /// Runs the shipped `name` twice as processes and twice in one process, and compares `files`

@@ -11,11 +11,12 @@
 //! credentials and access-control list, [`supervise`] runs one node, [`run_end`] says when
 //! the run is over and [`report`] tells what it did.
 
+pub(crate) mod remote;
 mod report;
 mod run_end;
 mod scope;
 pub mod secure;
-mod supervise;
+pub(crate) mod supervise;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -49,6 +50,8 @@ pub struct RunOptions {
     pub zenoh_config: Option<PathBuf>,
     /// Close the isolated scope: credentials and access control (`--closed-scope`).
     pub closed_scope: bool,
+    /// Where the isolated scope's router also listens, for other machines (`--listen`).
+    pub listen: Vec<String>,
 }
 
 /// Runs the dataflow at `path`; returns the process exit code.
@@ -73,10 +76,12 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     } else {
         None
     };
-    let (scope, session) = open_scope(zenoh_config, secrets.as_ref()).await?;
+    let own_scope = zenoh_config.is_none();
+    let (scope, session) = open_scope(zenoh_config, secrets.as_ref(), &opts.listen).await?;
     let scope_text = match &scope {
         ZenohScope::Connect(e) => format!("isolated zenoh scope {}", e.join(",")),
         ZenohScope::ConfigFile(p) => format!("zenoh config {p}"),
+        ZenohScope::Client(e) => format!("zenoh router {}", e.join(",")),
         ZenohScope::Default => "zenoh defaults".to_owned(),
     };
     println!(
@@ -263,6 +268,8 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         });
     }
 
+    let machines = remote::join(&session, &df, &opts.listen, secrets.is_some(), own_scope).await?;
+
     let width = df
         .nodes
         .iter()
@@ -344,15 +351,20 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             kinds.insert(m.id.clone(), m.kind_label().to_owned());
         }
         let ids: Vec<String> = members.iter().map(|m| m.id.clone()).collect();
+        // A node on another machine reaches the router where it listens for them.
+        let node_scope = match &decl.machine {
+            Some(_) => ZenohScope::Client(opts.listen.clone()),
+            None => scope_of(&secure::user_of(decl)),
+        };
         let mut plan = match &decl.group {
             Some(g) => {
                 println!(
                     "beamflow: group `{g}` runs {} in one process",
                     ids.join(", ")
                 );
-                df.plan_group(g, &members, &scope_of(&secure::user_of(decl)))
+                df.plan_group(g, &members, &node_scope)
             }
-            None => df.plan_node(decl, &scope_of(&secure::user_of(decl))),
+            None => df.plan_node(decl, &node_scope),
         }
         .with_context(|| format!("planning node `{}`", decl.id))?;
         plan.env.run_until_ns = duration.map(|d| d.as_nanos() as u64);
@@ -388,10 +400,11 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
             (Some(k), true) => k.clone(),
             _ => Stdin::Null,
         };
+        let remote = Some(machines.remote.clone());
         set.spawn(async move {
             (
                 ids,
-                supervise(plan, exe, base, node_stop, width, stdin).await,
+                supervise(plan, exe, base, node_stop, width, stdin, remote).await,
             )
         });
     }

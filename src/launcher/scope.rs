@@ -16,9 +16,13 @@ pub(super) fn free_port() -> anyhow::Result<u16> {
 ///
 /// With `secrets`, the router admits only the run's identities (user/password) and lets each
 /// touch only its keys (the generated access-control list): [`super::secure`].
+///
+/// With `listen`, the router also listens on those endpoints (reachable addresses), where the
+/// daemons of other machines and the nodes they start join the scope.
 pub(super) async fn open_scope(
     zenoh_config: Option<PathBuf>,
     secrets: Option<&super::secure::Secrets>,
+    listen: &[String],
 ) -> anyhow::Result<(ZenohScope, zenoh::Session)> {
     if let Some(path) = zenoh_config {
         let scope = ZenohScope::ConfigFile(path.to_string_lossy().into_owned());
@@ -35,10 +39,13 @@ pub(super) async fn open_scope(
                 .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
         };
         set(&mut config, "mode", "\"router\"")?;
+        let endpoints: Vec<&str> = std::iter::once(endpoint.as_str())
+            .chain(listen.iter().map(String::as_str))
+            .collect();
         set(
             &mut config,
             "listen/endpoints",
-            &format!("[\"{endpoint}\"]"),
+            &serde_json::to_string(&endpoints)?,
         )?;
         set(&mut config, "scouting/multicast/enabled", "false")?;
         beamflow_kit::tx_queue(&mut config)

@@ -28,10 +28,12 @@ pub(super) enum Stdin {
 }
 
 /// How long a node has to stop after SIGTERM before it is killed.
-const STOP_GRACE: Duration = Duration::from_secs(5);
+pub(crate) const STOP_GRACE: Duration = Duration::from_secs(5);
 /// First restart delay; doubles on each restart, up to [`MAX_RESTART_DELAY`].
 const FIRST_RESTART_DELAY: Duration = Duration::from_millis(200);
 const MAX_RESTART_DELAY: Duration = Duration::from_secs(5);
+/// How long a node's start waits for its machine's daemon to be in the scope.
+pub(super) const DAEMON_WAIT: Duration = Duration::from_secs(30);
 
 /// How a node's supervision ended.
 #[derive(Debug, Clone)]
@@ -62,31 +64,28 @@ impl Outcome {
     }
 }
 
-pub(super) fn command_for(
-    plan: &NodePlan,
-    exe: &Path,
-    base: &Path,
-    stdin: &Stdin,
-) -> anyhow::Result<Command> {
-    let mut cmd = match &plan.start {
-        Start::Builtin(_) if !plan.members.is_empty() => {
-            let mut c = Command::new(exe);
-            c.arg("group");
-            c
-        }
-        Start::Builtin(spec) => {
-            let mut c = Command::new(exe);
-            c.arg("node").arg(spec.kind);
-            c
-        }
+/// A node's process as started: the program (`None`: this `beamflow`), its arguments and its
+/// environment (the `BEAMFLOW_*` contract and the file's `env:`).
+pub(super) struct Launch {
+    pub program: Option<PathBuf>,
+    pub args: Vec<String>,
+    pub env: Vec<(String, String)>,
+}
+
+pub(super) fn launch_of(plan: &NodePlan, base: &Path) -> anyhow::Result<Launch> {
+    let (program, args) = match &plan.start {
+        Start::Builtin(_) if !plan.members.is_empty() => (None, vec!["group".to_owned()]),
+        Start::Builtin(spec) => (None, vec!["node".to_owned(), spec.kind.to_owned()]),
         Start::Command(argv) => {
             let program = argv.first().context("empty command")?;
             let path = resolve_program(program, base)
                 .with_context(|| format!("executable `{program}` not found"))?;
-            let mut c = Command::new(path);
             let dir = base.to_string_lossy();
-            c.args(argv[1..].iter().map(|a| a.replace("{dataflow_dir}", &dir)));
-            c
+            let args = argv[1..]
+                .iter()
+                .map(|a| a.replace("{dataflow_dir}", &dir))
+                .collect();
+            (Some(path), args)
         }
         Start::External => anyhow::bail!("external nodes are not started"),
     };
@@ -98,6 +97,7 @@ pub(super) fn command_for(
             .to_string_lossy()
             .into_owned(),
     );
+    let mut vars = Vec::new();
     if !plan.members.is_empty() {
         let members: Vec<NodeEnv> = plan
             .members
@@ -109,32 +109,53 @@ pub(super) fn command_for(
                 ..m.clone()
             })
             .collect();
-        cmd.env(
-            beamflow_kit::env_vars::GROUP,
+        vars.push((
+            beamflow_kit::env_vars::GROUP.to_owned(),
             serde_json::to_string(&members)?,
-        );
+        ));
     }
-    cmd.envs(env.to_vars())
-        .envs(&plan.extra_env)
-        .stdin(match stdin {
-            Stdin::Null => Stdio::null(),
-            Stdin::Inherit | Stdin::Keyboard(_) => Stdio::inherit(),
-        })
-        .stdout(Stdio::piped())
+    vars.extend(env.to_vars());
+    vars.extend(plan.extra_env.iter().map(|(k, v)| (k.clone(), v.clone())));
+    Ok(Launch {
+        program,
+        args,
+        env: vars,
+    })
+}
+
+pub(super) fn command_for(
+    plan: &NodePlan,
+    exe: &Path,
+    base: &Path,
+    stdin: &Stdin,
+) -> anyhow::Result<Command> {
+    let launch = launch_of(plan, base)?;
+    let mut cmd = Command::new(launch.program.as_deref().unwrap_or(exe));
+    cmd.args(&launch.args).envs(launch.env).stdin(match stdin {
+        Stdin::Null => Stdio::null(),
+        Stdin::Inherit | Stdin::Keyboard(_) => Stdio::inherit(),
+    });
+    let cpus = plan.cpu_affinity.as_deref().map(cpu_set);
+    guard(&mut cmd, cpus, matches!(stdin, Stdin::Keyboard(_)));
+    Ok(cmd)
+}
+
+/// Pipes the output of `cmd`, puts it in a process group of its own, and makes it die with
+/// this process (SIGTERM), on CPUs `cpus`, with the terminal's foreground if `foreground`.
+pub(crate) fn guard(cmd: &mut Command, cpus: Option<libc::cpu_set_t>, foreground: bool) {
+    cmd.stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .kill_on_drop(true)
         .process_group(0);
-    let launcher = std::process::id();
-    let cpus = plan.cpu_affinity.as_deref().map(cpu_set);
-    let foreground = matches!(stdin, Stdin::Keyboard(_));
+    let parent = std::process::id();
     // SAFETY: only async-signal-safe calls (prctl, getppid, sched_setaffinity, tcsetpgrp and
     // the signal mask, _exit) between fork and exec; the CPU set was built before the fork. The
     // child is already in its own process group (std sets it before the pre_exec hooks).
     unsafe {
         cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-            // The launcher may have died between fork and prctl.
-            if libc::getppid() as u32 != launcher {
+            // The parent may have died between fork and prctl.
+            if libc::getppid() as u32 != parent {
                 libc::_exit(1);
             }
             if let Some(set) = &cpus
@@ -148,11 +169,10 @@ pub(super) fn command_for(
             Ok(())
         });
     }
-    Ok(cmd)
 }
 
 /// A CPU set of `cpus` (indices past the set's size are left out; see [`missing_cpus`]).
-pub(super) fn cpu_set(cpus: &[usize]) -> libc::cpu_set_t {
+pub(crate) fn cpu_set(cpus: &[usize]) -> libc::cpu_set_t {
     // SAFETY: cpu_set_t is a plain bit array; all zeros is the empty set.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     for &c in cpus {
@@ -179,23 +199,36 @@ pub(super) fn missing_cpus(cpus: &[usize]) -> Vec<usize> {
         .collect()
 }
 
-pub(super) fn forward_lines<R>(reader: R, prefix: String, to_stderr: bool)
+/// Prints one line of a node's output after `prefix`.
+pub(crate) fn print_line(prefix: &str, line: &str, to_stderr: bool) {
+    if to_stderr {
+        let _ = writeln!(std::io::stderr().lock(), "{prefix} {line}");
+    } else {
+        let _ = writeln!(std::io::stdout().lock(), "{prefix} {line}");
+    }
+}
+
+/// Calls `each` with every line `reader` gives, on a task of its own.
+pub(crate) fn for_each_line<R>(reader: R, mut each: impl FnMut(String) + Send + 'static)
 where
     R: tokio::io::AsyncRead + Unpin + Send + 'static,
 {
     tokio::spawn(async move {
         let mut lines = BufReader::new(reader).lines();
         while let Ok(Some(line)) = lines.next_line().await {
-            if to_stderr {
-                let _ = writeln!(std::io::stderr().lock(), "{prefix} {line}");
-            } else {
-                let _ = writeln!(std::io::stdout().lock(), "{prefix} {line}");
-            }
+            each(line);
         }
     });
 }
 
-pub(super) fn signal_group(child: &Child, signal: libc::c_int) {
+pub(super) fn forward_lines<R>(reader: R, prefix: String, to_stderr: bool)
+where
+    R: tokio::io::AsyncRead + Unpin + Send + 'static,
+{
+    for_each_line(reader, move |line| print_line(&prefix, &line, to_stderr));
+}
+
+pub(crate) fn signal_group(child: &Child, signal: libc::c_int) {
     if let Some(pid) = child.id() {
         // SAFETY: kill has no memory-safety preconditions; the group id is the child's pid.
         unsafe {
@@ -204,7 +237,7 @@ pub(super) fn signal_group(child: &Child, signal: libc::c_int) {
     }
 }
 
-pub(super) async fn terminate(child: &mut Child) -> String {
+pub(crate) async fn terminate(child: &mut Child) -> String {
     signal_group(child, libc::SIGTERM);
     match tokio::time::timeout(STOP_GRACE, child.wait()).await {
         Ok(Ok(status)) if status.success() => "stopped".to_owned(),
@@ -217,6 +250,82 @@ pub(super) async fn terminate(child: &mut Child) -> String {
     }
 }
 
+/// Where a node runs when it is not here: the daemon of its machine, reached through the
+/// run's session.
+#[derive(Clone)]
+pub(super) struct Remote {
+    pub session: zenoh::Session,
+    /// The launcher's liveliness token (the daemon stops the node when it goes).
+    pub launcher: String,
+    /// Where daemons join the scope (for the hint while one is awaited).
+    pub endpoints: Vec<String>,
+}
+
+/// A node's running process, here or on another machine.
+enum Proc {
+    Local(Child),
+    Remote(super::remote::RemoteProc),
+}
+
+impl Proc {
+    async fn start(
+        plan: &NodePlan,
+        exe: &Path,
+        base: &Path,
+        stdin: &Stdin,
+        remote: Option<&Remote>,
+        prefix: &str,
+    ) -> anyhow::Result<Self> {
+        let (Some(machine), Some(r)) = (&plan.machine, remote) else {
+            let mut child = command_for(plan, exe, base, stdin)?
+                .spawn()
+                .with_context(|| format!("starting node `{}`", plan.id))?;
+            if let Some(out) = child.stdout.take() {
+                forward_lines(out, prefix.to_owned(), false);
+            }
+            if let Some(err) = child.stderr.take() {
+                forward_lines(err, prefix.to_owned(), true);
+            }
+            return Ok(Proc::Local(child));
+        };
+        // A restart after the machine was lost waits for its daemon to come back.
+        super::remote::wait_for_daemon(&r.session, machine, &r.endpoints, DAEMON_WAIT).await?;
+        let launch = launch_of(plan, base)?;
+        let req = super::remote::StartRequest {
+            launcher: r.launcher.clone(),
+            id: plan.id.clone(),
+            program: launch.program.map(|p| p.to_string_lossy().into_owned()),
+            args: launch.args,
+            env: launch.env,
+            cpu_affinity: plan.cpu_affinity.clone(),
+        };
+        let p =
+            super::remote::RemoteProc::start(&r.session, machine, &req, prefix.to_owned()).await?;
+        Ok(Proc::Remote(p))
+    }
+
+    fn pid(&self) -> u32 {
+        match self {
+            Proc::Local(c) => c.id().unwrap_or(0),
+            Proc::Remote(r) => r.pid,
+        }
+    }
+
+    async fn wait(&mut self) -> super::remote::ExitReport {
+        match self {
+            Proc::Local(c) => super::remote::ExitReport::of(c.wait().await),
+            Proc::Remote(r) => r.wait().await,
+        }
+    }
+
+    async fn terminate(&mut self) -> String {
+        match self {
+            Proc::Local(c) => terminate(c).await,
+            Proc::Remote(r) => r.terminate().await,
+        }
+    }
+}
+
 pub(super) async fn supervise(
     plan: NodePlan,
     exe: PathBuf,
@@ -224,15 +333,13 @@ pub(super) async fn supervise(
     stop: Shutdown,
     width: usize,
     stdin: Stdin,
+    remote: Option<Remote>,
 ) -> Outcome {
     let prefix = format!("[{:<width$}]", plan.id);
     let mut restarts = 0;
     let mut delay = FIRST_RESTART_DELAY;
     loop {
-        let spawned = command_for(&plan, &exe, &base, &stdin).and_then(|mut c| {
-            c.spawn()
-                .with_context(|| format!("starting node `{}`", plan.id))
-        });
+        let spawned = Proc::start(&plan, &exe, &base, &stdin, remote.as_ref(), &prefix).await;
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) => {
@@ -242,25 +349,25 @@ pub(super) async fn supervise(
                 };
             }
         };
+        let place = match &plan.machine {
+            Some(m) if remote.is_some() => format!(" on machine `{m}`"),
+            _ => String::new(),
+        };
         println!(
-            "beamflow: started node `{}` ({}), pid {}",
+            "beamflow: started node `{}` ({}){place}, pid {}",
             plan.id,
             plan.env.kind,
-            child.id().unwrap_or(0)
+            child.pid()
         );
-        if let (Stdin::Keyboard(k), Some(pid)) = (&stdin, child.id()) {
+        if let (Stdin::Keyboard(k), Proc::Local(c)) = (&stdin, &child)
+            && let Some(pid) = c.id()
+        {
             k.lent(pid as libc::pid_t);
         }
-        if let Some(out) = child.stdout.take() {
-            forward_lines(out, prefix.clone(), false);
-        }
-        if let Some(err) = child.stderr.take() {
-            forward_lines(err, prefix.clone(), true);
-        }
-        let status = tokio::select! {
+        let exit = tokio::select! {
             s = child.wait() => s,
             _ = stop.wait() => {
-                let how = terminate(&mut child).await;
+                let how = child.terminate().await;
                 if let Stdin::Keyboard(k) = &stdin {
                     k.take_back();
                 }
@@ -272,19 +379,11 @@ pub(super) async fn supervise(
         }
         // Ctrl-C reaches the node that holds the keyboard, not the launcher: its end, by
         // itself or by SIGINT, is the user's end of the run.
-        let user_left = plan.terminal
-            && status.as_ref().is_ok_and(|s| {
-                use std::os::unix::process::ExitStatusExt;
-                s.success() || s.signal() == Some(libc::SIGINT)
-            });
-        if user_left {
+        if plan.terminal && (exit.success || exit.sigint) {
             stop.trigger(format!("node `{}` has left the keyboard", plan.id));
             return Outcome::Finished { restarts };
         }
-        let (success, status) = match status {
-            Ok(s) => (s.success(), s.to_string()),
-            Err(e) => (false, e.to_string()),
-        };
+        let (success, status) = (exit.success, exit.status);
         let restart = match plan.restart {
             Restart::Never => false,
             Restart::OnFailure => !success,

@@ -77,8 +77,21 @@ impl Running {
 
     /// As [`Running::start`], with extra environment variables.
     pub fn start_env(file: &Path, args: &[&str], env: &[(&str, &str)]) -> Self {
-        let mut child = Command::new(beamflow())
-            .envs(env.iter().copied())
+        let mut cmd = Command::new(beamflow());
+        cmd.envs(env.iter().copied());
+        Self::start_with(cmd, file, args)
+    }
+
+    /// As [`Running::start`] in network namespace `netns` (`ip netns exec`, which execs).
+    pub fn start_in(netns: &str, file: &Path, args: &[&str]) -> Self {
+        let mut cmd = Command::new("ip");
+        cmd.args(["netns", "exec", netns, beamflow()]);
+        Self::start_with(cmd, file, args)
+    }
+
+    /// `cmd` (the `beamflow` to run) with `run FILE ARGS`, its output collected.
+    fn start_with(mut cmd: Command, file: &Path, args: &[&str]) -> Self {
+        let mut child = cmd
             .arg("run")
             .arg(file)
             .args(args)
@@ -404,4 +417,78 @@ pub fn python_tool(script: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
         String::from_utf8_lossy(&out.stderr)
     );
     out.stdout
+}
+
+/// Summary fields that measure the wall clock (or name a scratch path), not the run.
+pub const WALL: &[&str] = &[
+    "wall_s",
+    "real_time_factor",
+    "realtime_factor",
+    "tick_latency_us",
+    "elapsed_s",
+    "wall_time_s",
+    "saved",
+    "path",
+];
+
+pub fn sim_only(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.retain(|k, _| !WALL.contains(&k.as_str()));
+            m.values_mut().for_each(sim_only);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(sim_only),
+        _ => {}
+    }
+}
+
+/// The leaves where `a` and `b` differ, as `path: a ≠ b`.
+pub fn differences(
+    path: &str,
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    out: &mut Vec<String>,
+) {
+    match (a, b) {
+        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+            for k in x.keys().chain(y.keys().filter(|k| !x.contains_key(*k))) {
+                let null = serde_json::Value::Null;
+                let (va, vb) = (x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null));
+                differences(&format!("{path}/{k}"), va, vb, out);
+            }
+        }
+        _ if a != b => out.push(format!("{path}: {a} ≠ {b}")),
+        _ => {}
+    }
+}
+
+/// Compares the output files of two runs: `.tum`, `.pgm` and map `.yaml` byte for byte,
+/// `.json` summaries without their wall-clock fields. Returns how many were compared.
+pub fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize {
+    let mut compared = 0;
+    for file in expect {
+        let (x, y) = (a.path(file), b.path(file));
+        let (bx, by) = (
+            std::fs::read(&x).unwrap_or_else(|e| panic!("{}: {e}", x.display())),
+            std::fs::read(&y).unwrap_or_else(|e| panic!("{}: {e}", y.display())),
+        );
+        assert!(!bx.is_empty(), "{file} is empty");
+        if file.ends_with(".json") {
+            let mut jx: serde_json::Value = serde_json::from_slice(&bx).expect("json");
+            let mut jy: serde_json::Value = serde_json::from_slice(&by).expect("json");
+            sim_only(&mut jx);
+            sim_only(&mut jy);
+            let mut diff = Vec::new();
+            differences("", &jx, &jy, &mut diff);
+            assert!(
+                diff.is_empty(),
+                "{what}: {file} differs: {}",
+                diff.join("; ")
+            );
+        } else {
+            assert!(bx == by, "{what}: {file} differs");
+        }
+        compared += 1;
+    }
+    compared
 }

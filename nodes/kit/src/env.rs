@@ -29,6 +29,9 @@ pub mod env_vars {
     pub const ZENOH_CONNECT: &str = "BEAMFLOW_ZENOH_CONNECT";
     /// Path of a Zenoh config file to use instead (joining an existing Zenoh network).
     pub const ZENOH_CONFIG: &str = "BEAMFLOW_ZENOH_CONFIG";
+    /// Comma-separated endpoints of the run's router, joined as a Zenoh client (a node on
+    /// another machine, `machine:`).
+    pub const ZENOH_CLIENT: &str = "BEAMFLOW_ZENOH_CLIENT";
     /// Pid of the launcher: the node stops when its parent is no longer this process.
     pub const LAUNCHER_PID: &str = "BEAMFLOW_LAUNCHER_PID";
     /// Folder of the dataflow file: relative paths in parameters resolve against it.
@@ -141,6 +144,9 @@ impl NodeEnv {
             ZenohScope::Connect(endpoints) => {
                 vars.push((ZENOH_CONNECT.to_owned(), endpoints.join(",")))
             }
+            ZenohScope::Client(endpoints) => {
+                vars.push((ZENOH_CLIENT.to_owned(), endpoints.join(",")))
+            }
             ZenohScope::ConfigFile(path) => vars.push((ZENOH_CONFIG.to_owned(), path.clone())),
             ZenohScope::Default => {}
         }
@@ -209,6 +215,8 @@ impl NodeEnv {
             ZenohScope::ConfigFile(path)
         } else if let Some(endpoints) = get(ZENOH_CONNECT) {
             ZenohScope::Connect(endpoints.split(',').map(str::to_owned).collect())
+        } else if let Some(endpoints) = get(ZENOH_CLIENT) {
+            ZenohScope::Client(endpoints.split(',').map(str::to_owned).collect())
         } else {
             ZenohScope::Default
         };
@@ -284,6 +292,19 @@ mod tests {
         assert_eq!(vars["BEAMFLOW_OUTPUT_TRUTH"], "demo/target/truth");
         let back = NodeEnv::from_lookup(|k| vars.get(k).cloned()).expect("parse");
         assert_eq!(back, env);
+        // A node on another machine: a client of the run's router.
+        let remote = NodeEnv {
+            zenoh: ZenohScope::Client(vec!["tcp/10.0.0.1:7447".into(), "tcp/10.0.1.1:7447".into()]),
+            ..env
+        };
+        let vars: BTreeMap<String, String> = remote.to_vars().into_iter().collect();
+        assert_eq!(
+            vars["BEAMFLOW_ZENOH_CLIENT"],
+            "tcp/10.0.0.1:7447,tcp/10.0.1.1:7447"
+        );
+        assert!(!vars.contains_key("BEAMFLOW_ZENOH_CONNECT"));
+        let back = NodeEnv::from_lookup(|k| vars.get(k).cloned()).expect("parse");
+        assert_eq!(back, remote);
     }
 
     #[test]

@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 pub enum ZenohScope {
     /// The isolated scope of one run: connect to these loopback endpoints, no multicast.
     Connect(Vec<String>),
+    /// A client of the run's router at these endpoints: a node on another machine, whose
+    /// every sample goes through the router (peers would mesh over loopback addresses that
+    /// another machine cannot reach).
+    Client(Vec<String>),
     /// A user's Zenoh config file (an existing network, e.g. a `zenohd` router).
     ConfigFile(String),
     /// Zenoh's defaults (multicast scouting on the local network).
@@ -28,6 +32,14 @@ pub fn scope_config(scope: &ZenohScope) -> zenoh::Result<zenoh::Config> {
             config.insert_json5("mode", "\"peer\"")?;
             config.insert_json5("connect/endpoints", &serde_json::to_string(endpoints)?)?;
             config.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
+            config.insert_json5("scouting/multicast/enabled", "false")?;
+            tx_queue(&mut config)?;
+            Ok(config)
+        }
+        ZenohScope::Client(endpoints) => {
+            let mut config = zenoh::Config::default();
+            config.insert_json5("mode", "\"client\"")?;
+            config.insert_json5("connect/endpoints", &serde_json::to_string(endpoints)?)?;
             config.insert_json5("scouting/multicast/enabled", "false")?;
             tx_queue(&mut config)?;
             Ok(config)

@@ -1,0 +1,384 @@
+//! A dataflow spread over machines (issue 16): the launcher on one "host", `beamflow daemon`
+//! on another, each a Linux network namespace with its own address, joined by a veth pair
+//! that the test makes and removes. The controller's side of the tracking loop (joint-pid and
+//! ik-tracker, `machine: controller`) runs on the second host:
+//! - in lockstep it scores as on one host, to the last digit;
+//! - in real time a 2 s cut of the link (`ip link set … down`) is a safety stop of the arm
+//!   (beam off, braked, held) and a recovery, both in the run's summaries;
+//! - a machine whose daemon is killed is reported lost, its nodes restart once a daemon is
+//!   back, and a launcher that is killed takes its remote nodes with it.
+//!
+//! Nothing is left running in either namespace afterwards. Needs root (network namespaces);
+//! without it each test says so and passes nothing.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Where the launcher's router listens, inside host `a` (a namespace of the test's own, so the
+/// fixed port meets nothing else).
+const ENDPOINT: &str = "tcp/10.233.1.1:7447";
+
+static NEXT: AtomicU32 = AtomicU32::new(0);
+
+/// One test at a time: two of them run a 1 kHz loop in real time, and on a 2-core machine two
+/// such loops at once starve each other (missed deadlines by the thousand, not the link's).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn ip(args: &[&str]) -> String {
+    let out = Command::new("ip").args(args).output().expect("run ip");
+    assert!(
+        out.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Two hosts: namespaces `a` (10.233.1.1, the launcher's) and `b` (10.233.1.2), a veth pair
+/// between them; removed, with anything still in them, when dropped.
+struct Hosts {
+    a: String,
+    b: String,
+}
+
+impl Hosts {
+    fn new() -> Option<Self> {
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
+            eprintln!("SKIPPED: network namespaces need root");
+            return None;
+        }
+        let tag = format!(
+            "{}{}",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::SeqCst)
+        );
+        let (a, b) = (format!("bf{tag}a"), format!("bf{tag}b"));
+        let hosts = Hosts {
+            a: a.clone(),
+            b: b.clone(),
+        };
+        ip(&["netns", "add", &a]);
+        ip(&["netns", "add", &b]);
+        ip(&["link", "add", &a, "type", "veth", "peer", "name", &b]);
+        for (ns, addr) in [(&a, "10.233.1.1/24"), (&b, "10.233.1.2/24")] {
+            ip(&["link", "set", ns, "netns", ns]);
+            ip(&["-n", ns, "addr", "add", addr, "dev", ns]);
+            ip(&["-n", ns, "link", "set", "lo", "up"]);
+            ip(&["-n", ns, "link", "set", ns, "up"]);
+        }
+        Some(hosts)
+    }
+
+    /// Takes the link down on host `a`'s side for `d`, then up again.
+    fn cut(&self, d: Duration) {
+        ip(&["-n", &self.a, "link", "set", &self.a, "down"]);
+        std::thread::sleep(d);
+        ip(&["-n", &self.a, "link", "set", &self.a, "up"]);
+    }
+
+    /// The processes still running in namespace `ns`.
+    fn pids(ns: &str) -> Vec<u32> {
+        ip(&["netns", "pids", ns])
+            .split_whitespace()
+            .filter_map(|p| p.parse().ok())
+            .collect()
+    }
+
+    /// Waits (at most `limit`) until neither host runs anything; what is left if not.
+    fn empty_within(&self, limit: Duration) -> Vec<u32> {
+        let deadline = Instant::now() + limit;
+        loop {
+            let left: Vec<u32> = [&self.a, &self.b]
+                .iter()
+                .flat_map(|ns| Self::pids(ns))
+                .collect();
+            if left.is_empty() || Instant::now() > deadline {
+                return left;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in [&self.a, &self.b] {
+            for pid in Self::pids(ns) {
+                // SAFETY: kill has no memory-safety preconditions.
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            }
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// `beamflow daemon --machine controller --once` on host `b`, its output collected.
+struct Daemon {
+    child: Child,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Daemon {
+    fn start(hosts: &Hosts) -> Self {
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", &hosts.b, beamflow(), "daemon"])
+            .args(["--connect", ENDPOINT, "--machine", "controller", "--once"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn the daemon");
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        for stream in [
+            Box::new(child.stdout.take().expect("stdout")) as Box<dyn std::io::Read + Send>,
+            Box::new(child.stderr.take().expect("stderr")),
+        ] {
+            let sink = lines.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    sink.lock().expect("lines").push(line);
+                }
+            });
+        }
+        Daemon { child, lines }
+    }
+
+    fn output(&self) -> String {
+        self.lines.lock().expect("lines").join("\n")
+    }
+
+    /// Waits for the daemon to exit (at most `limit`): its exit code.
+    fn wait(&mut self, limit: Duration) -> Option<i32> {
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!(
+            "the daemon did not exit within {limit:?}:\n{}",
+            self.output()
+        );
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The shipped tracking file with the PID and the tracker on machine `controller` (and
+/// `extra` lines in each of their entries).
+fn split(text: &str, extra: &str) -> String {
+    let mut t = text.to_owned();
+    for kind in ["joint-pid", "ik-tracker"] {
+        let line = format!("    node: {kind}\n");
+        assert!(t.contains(&line), "{kind} in tracking.yaml");
+        t = t.replace(&line, &format!("{line}    machine: controller\n{extra}"));
+    }
+    t
+}
+
+fn realtime(text: &str) -> String {
+    assert!(text.contains("time: lockstep "));
+    text.replace("time: lockstep ", "time: realtime ")
+}
+
+fn json(s: &Scratch, f: &str) -> serde_json::Value {
+    let p = s.path(f);
+    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .expect("json")
+}
+
+#[test]
+fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = Hosts::new() else { return };
+    let one = Scratch::new();
+    let file = one.write("tracking.yaml", &shipped_dataflow_in(&one, "tracking.yaml"));
+    let args = ["--for", "3s", "--timeout", "120s"];
+    Running::to_end(&file, &args, Duration::from_secs(150));
+
+    let two = Scratch::new();
+    let file = two.write(
+        "tracking.yaml",
+        &split(&shipped_dataflow_in(&two, "tracking.yaml"), ""),
+    );
+    let mut daemon = Daemon::start(&hosts);
+    let mut run = Running::start_in(
+        &hosts.a,
+        &file,
+        &[&args[..], &["--listen", ENDPOINT]].concat(),
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(150)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let out = run.stdout();
+    for (id, kind) in [("pid", "joint-pid"), ("tracker", "ik-tracker")] {
+        let started = format!("started node `{id}` ({kind}) on machine `controller`");
+        assert!(out.contains(&started), "{started}:\n{out}");
+    }
+    assert_eq!(
+        daemon.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        daemon.output()
+    );
+    let files = [
+        "evaluation.json",
+        "tracking-summary.json",
+        "plant-summary.json",
+    ];
+    let n = the_same("split over two hosts against one host", &one, &two, &files);
+    assert_eq!(n, files.len());
+    let rms = json(&two, "evaluation.json")["beam_point_error_mm"]["rms"]
+        .as_f64()
+        .expect("rms");
+    assert!(rms > 0.0 && rms < 1.0, "beam-point error RMS {rms} mm");
+    let left = hosts.empty_within(Duration::from_secs(10));
+    assert!(left.is_empty(), "still running in the namespaces: {left:?}");
+}
+
+#[test]
+fn a_link_cut_for_2_s_is_a_safe_hold_and_the_loop_recovers() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = Hosts::new() else { return };
+    let s = Scratch::new();
+    let text = realtime(&split(&shipped_dataflow_in(&s, "tracking.yaml"), ""));
+    let file = s.write("tracking.yaml", &text);
+    let mut daemon = Daemon::start(&hosts);
+    let mut run = Running::start_in(
+        &hosts.a,
+        &file,
+        &["--for", "12s", "--timeout", "120s", "--listen", ENDPOINT],
+    );
+    run.wait_line(Duration::from_secs(60), |l| {
+        l.contains("started node `tracker`")
+    });
+    std::thread::sleep(Duration::from_secs(4));
+    hosts.cut(Duration::from_secs(2));
+    assert_eq!(
+        run.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert_eq!(
+        daemon.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        daemon.output()
+    );
+
+    let plant = json(&s, "plant-summary.json");
+    let safety = &plant["safety"];
+    eprintln!("plant: {}", plant["counters"]);
+    eprintln!("plant safety: {safety}");
+    assert!(
+        safety["stops"].as_u64() >= Some(1),
+        "no safety stop: {safety}"
+    );
+    assert_eq!(safety["final"], "ok", "not recovered: {safety}");
+    assert_eq!(plant["counters"]["stop_hits"], 0, "hard-stop hits: {plant}");
+    let eval = json(&s, "evaluation.json");
+    let losses = eval["controller_losses"].as_array().expect("losses");
+    assert!(!losses.is_empty(), "the evaluator saw no loss: {eval}");
+    // Every loss (a loaded machine may add short ones, late answers in real time) is safe:
+    // beam off while stopped, no joint at its limit, the beam point held.
+    for loss in losses {
+        eprintln!("controller loss: {loss}");
+        assert_eq!(loss["beam_on_while_stopped"], 0, "{loss}");
+        assert_eq!(loss["at_limit_states"], 0, "{loss}");
+        let drift = loss["max_beam_drift_mm"].as_f64().expect("drift");
+        assert!(drift < 5.0, "the beam point moved {drift} mm: {loss}");
+    }
+    // The cut's is the longest: the arm stopped within the command timeout and the loop
+    // came back after the link did.
+    let cut = losses
+        .iter()
+        .max_by(|a, b| {
+            let t = |l: &serde_json::Value| l["recovered_after_s"].as_f64().unwrap_or(f64::MAX);
+            t(a).total_cmp(&t(b))
+        })
+        .expect("a loss");
+    let timeout_ms = safety["command_timeout_ms"].as_f64().expect("timeout");
+    let off = cut["beam_off_after_ms"].as_f64().expect("beam off");
+    assert!(off <= timeout_ms + 1.0, "beam off after {off} ms: {cut}");
+    let back = cut["recovered_after_s"].as_f64().expect("recovered");
+    assert!(
+        (1.9..8.0).contains(&back),
+        "recovered after {back} s: {cut}"
+    );
+    let left = hosts.empty_within(Duration::from_secs(10));
+    assert!(left.is_empty(), "still running in the namespaces: {left:?}");
+}
+
+#[test]
+fn a_lost_machine_is_reported_and_restarted_and_a_lost_launcher_stops_its_remote_nodes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = Hosts::new() else { return };
+    let s = Scratch::new();
+    let text = realtime(&split(
+        &shipped_dataflow_in(&s, "tracking.yaml"),
+        "    restart: on-failure\n",
+    ));
+    let file = s.write("tracking.yaml", &text);
+    let first = Daemon::start(&hosts);
+    let mut run = Running::start_in(
+        &hosts.a,
+        &file,
+        &["--for", "60s", "--timeout", "120s", "--listen", ENDPOINT],
+    );
+    run.wait_line(Duration::from_secs(60), |l| {
+        l.contains("started node `tracker`")
+    });
+    std::thread::sleep(Duration::from_secs(1));
+    // SAFETY: kill has no memory-safety preconditions (`ip netns exec` has exec'd the daemon).
+    unsafe { libc::kill(first.child.id() as i32, libc::SIGKILL) };
+    run.wait_line(Duration::from_secs(20), |l| {
+        l.contains("waiting for machine `controller`")
+    });
+    assert!(
+        run.stderr().contains("machine `controller` lost"),
+        "{}",
+        run.stderr()
+    );
+    let mut second = Daemon::start(&hosts);
+    let mut restarted = std::collections::BTreeSet::new();
+    while restarted.len() < 2 {
+        let line = run.wait_line(Duration::from_secs(40), |l| {
+            l.contains("started node `") && l.contains("on machine `controller`")
+        });
+        restarted.insert(line.split('`').nth(1).unwrap_or_default().to_owned());
+    }
+    assert_eq!(restarted, ["pid".to_owned(), "tracker".to_owned()].into());
+    std::thread::sleep(Duration::from_secs(1));
+    run.child.kill().expect("kill the launcher");
+    assert_eq!(
+        second.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        second.output()
+    );
+    let said = second.output();
+    assert!(said.contains("has gone; stopping its nodes"), "{said}");
+    for id in ["pid", "tracker"] {
+        assert!(said.contains(&format!("`{id}` ended")), "{said}");
+    }
+    let left = hosts.empty_within(Duration::from_secs(10));
+    assert!(left.is_empty(), "still running in the namespaces: {left:?}");
+}
