@@ -45,9 +45,10 @@ async fn serve(connect: Vec<String>, machine: &str, once: bool) -> anyhow::Resul
             Err(e) => {
                 if !waiting {
                     println!(
-                        "beamflow daemon: machine `{machine}` waiting for a run at {} ({e})",
+                        "beamflow daemon: machine `{machine}` waiting for a run at {}",
                         connect.join(",")
                     );
+                    tracing::debug!("joining {}: {e}", connect.join(","));
                     waiting = true;
                 }
                 tokio::select! {
