@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 
 mod clock;
+mod decoded;
 mod env;
 mod inline;
 mod node;

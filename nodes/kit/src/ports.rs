@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use beamflow_messages::{DecodeError, MEDIA_TYPE, Message, PortStats, decode, encode_into};
+use beamflow_messages::{DecodeError, MEDIA_TYPE, Message, PortStats, encode_into};
 use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
@@ -117,24 +117,34 @@ pub(crate) struct Checker<M: Message> {
     node: String,
     counters: Arc<PortCounters>,
     log: BurstLog,
+    /// The encoding a valid sample carries, and its text (compared, not formatted, per sample).
+    expected: (Encoding, String),
     _message: PhantomData<fn() -> M>,
 }
 
 impl<M: Message> Checker<M> {
     pub(crate) fn new(node: &str, counters: Arc<PortCounters>) -> Self {
+        let text = format!("{MEDIA_TYPE};{}", M::SCHEMA);
         Self {
             node: node.to_owned(),
             counters,
             log: BurstLog::default(),
+            expected: (Encoding::from(text.clone()), text),
             _message: PhantomData,
         }
     }
 
     /// `Some` if `sample` is a valid `M`, else counted, logged and `None`.
     pub(crate) fn accept(&mut self, sample: &Sample) -> Option<M> {
-        let encoding = sample.encoding().to_string();
+        let other;
+        let encoding = if sample.encoding() == &self.expected.0 {
+            self.expected.1.as_str()
+        } else {
+            other = sample.encoding().to_string();
+            other.as_str()
+        };
         let payload = sample.payload().to_bytes();
-        match decode::<M>(&encoding, &payload) {
+        match crate::decoded::decode_shared::<M>(encoding, &payload) {
             Ok(message) => {
                 self.counters.received.fetch_add(1, Ordering::Relaxed);
                 Some(message)
