@@ -268,7 +268,10 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         });
     }
 
-    let machines = remote::join(&session, &df, &opts.listen, secrets.is_some(), own_scope).await?;
+    let machines = tokio::select! {
+        m = remote::join(&session, &df, &opts.listen, secrets.is_some(), own_scope) => m?,
+        _ = stop.wait() => anyhow::bail!("stopped while waiting for the machines ({})", stop.reason().unwrap_or_default()),
+    };
 
     let width = df
         .nodes

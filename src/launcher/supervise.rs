@@ -339,7 +339,11 @@ pub(super) async fn supervise(
     let mut restarts = 0;
     let mut delay = FIRST_RESTART_DELAY;
     loop {
-        let spawned = Proc::start(&plan, &exe, &base, &stdin, remote.as_ref(), &prefix).await;
+        // A start on another machine may wait for its daemon: the run's stop ends the wait.
+        let spawned = tokio::select! {
+            s = Proc::start(&plan, &exe, &base, &stdin, remote.as_ref(), &prefix) => s,
+            _ = stop.wait() => return Outcome::Stopped { restarts, how: "stopped before it started".into() },
+        };
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) => {
