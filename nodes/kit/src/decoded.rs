@@ -4,10 +4,13 @@
 //! The cache holds the last valid message of each type decoded on this thread, with the bytes
 //! it came from; a sample with the same bytes and encoding is that message again (decoding is
 //! a pure function of them), so a reader gets a clone instead of a second decode. Nothing is
-//! shared across threads, and a different payload is decoded as ever.
+//! shared across threads, and a different payload is decoded as ever. Only a process of
+//! several nodes (`run_group`) keeps the cache: alone, a node would pay a copy of every
+//! payload for nothing.
 
 use std::any::{Any, TypeId};
 use std::cell::RefCell;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use beamflow_messages::{DecodeError, Message, decode};
 
@@ -21,6 +24,14 @@ struct Entry {
 /// Types remembered per thread (the loop's state, effort, setpoint and status, and a few more).
 const ENTRIES: usize = 8;
 
+/// Whether this process shares decodes ([`share`]).
+static SHARED: AtomicBool = AtomicBool::new(false);
+
+/// Makes this process share (or not) the decodes of its readers.
+pub(crate) fn share(on: bool) {
+    SHARED.store(on, Ordering::Relaxed);
+}
+
 thread_local! {
     static LAST: RefCell<Vec<Entry>> = const { RefCell::new(Vec::new()) };
 }
@@ -30,6 +41,9 @@ pub(crate) fn decode_shared<M: Message + Clone + 'static>(
     encoding: &str,
     payload: &[u8],
 ) -> Result<M, DecodeError> {
+    if !SHARED.load(Ordering::Relaxed) {
+        return decode::<M>(encoding, payload);
+    }
     let ty = TypeId::of::<M>();
     let hit = LAST.with(|c| {
         c.borrow()
@@ -74,6 +88,7 @@ mod tests {
 
     #[test]
     fn the_same_bytes_give_the_same_message_and_other_bytes_their_own() {
+        share(true);
         let enc = format!("{MEDIA_TYPE};{}", JointState::SCHEMA);
         let (a, b) = (
             encode(&state(1, 0.1)).expect("valid"),

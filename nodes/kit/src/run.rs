@@ -39,6 +39,8 @@ pub fn run_node(spec: &'static KindSpec, env: NodeEnv) -> anyhow::Result<()> {
 /// member that failed, if any.
 pub fn run_group(members: Vec<(&'static KindSpec, NodeEnv)>) -> anyhow::Result<()> {
     anyhow::ensure!(!members.is_empty(), "a group of no nodes");
+    // Several readers of one sample here: they share its decode.
+    crate::decoded::share(members.len() > 1);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
