@@ -6,6 +6,11 @@
 //! streams their output back and says how each ended (the protocol: `launcher/remote.rs`).
 //! When the launcher's token goes, it stops that run's nodes, leaves the scope and waits for
 //! the next run at the same endpoint.
+//!
+//! With `--key` it serves closed runs only (`launcher/keys.rs`): it joins as
+//! `daemon.<machine>` with the password derived from the key, starts only requests signed with
+//! the key, and gives each node a Zenoh config file with its derived password, in a 0700
+//! folder of its own that goes with the daemon.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -18,34 +23,89 @@ use tokio::process::Command;
 use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
-use crate::launcher::remote::{ExitReport, StartRequest, Started, daemon_key};
+use crate::launcher::keys::{MachineKey, daemon_user};
+use crate::launcher::remote::{Credentials, ExitReport, StartRequest, Started, daemon_key};
+use crate::launcher::secure::{client_config, private_dir, write_private};
 use crate::launcher::supervise::{STOP_GRACE, cpu_set, for_each_line, guard};
 
 /// The daemon's running nodes: id → (pid, its launcher's token).
 type Children = Arc<Mutex<HashMap<String, (u32, String)>>>;
 
-/// Serves `machine` at `connect` until SIGINT or SIGTERM (or, with `once`, until a run ends).
-pub fn run(connect: Vec<String>, machine: &str, once: bool) -> anyhow::Result<u8> {
+/// `beamflow daemon`: run the nodes a launcher assigns this machine.
+#[derive(Debug, clap::Args)]
+pub struct DaemonArgs {
+    /// The launcher's endpoint(s), as given to `beamflow run --listen`.
+    #[arg(long, value_delimiter = ',', required = true)]
+    connect: Vec<String>,
+    /// This machine's name, as the dataflow file's `machine:` says it.
+    #[arg(long)]
+    machine: String,
+    /// This machine's key, copied from the launcher's machine: needed to join a closed
+    /// scope (`beamflow run --closed-scope`; README, "Several machines").
+    #[arg(long)]
+    key: Option<PathBuf>,
+    /// Exit once the first run served has ended.
+    #[arg(long)]
+    once: bool,
+}
+
+/// This machine in a closed scope: its key, and the folder of its nodes' Zenoh config files
+/// (removed when dropped).
+struct Keyed {
+    key: MachineKey,
+    dir: PathBuf,
+}
+
+impl Drop for Keyed {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Serves the machine until SIGINT or SIGTERM (or, with `--once`, until a run ends).
+pub fn run(args: DaemonArgs) -> anyhow::Result<u8> {
+    let keyed = match &args.key {
+        Some(path) => Some(Keyed {
+            key: MachineKey::read(path)?,
+            dir: private_dir(&crate::runs::dir())?,
+        }),
+        None => None,
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    runtime.block_on(serve(connect, machine, once))
+    runtime.block_on(serve(
+        args.connect,
+        &args.machine,
+        args.once,
+        keyed.as_ref(),
+    ))
 }
 
-async fn serve(connect: Vec<String>, machine: &str, once: bool) -> anyhow::Result<u8> {
+async fn serve(
+    connect: Vec<String>,
+    machine: &str,
+    once: bool,
+    keyed: Option<&Keyed>,
+) -> anyhow::Result<u8> {
     let stop = Shutdown::new();
     stop.install(None)?;
     let exe = std::env::current_exe().context("locating the beamflow executable")?;
     let mut waiting = false;
+    let login = keyed.map(|k| (daemon_user(machine), k.key.daemon_password(machine)));
     loop {
-        let session = match open_client(&connect).await {
+        let session = match open_client(&connect, login.as_ref()).await {
             Ok(s) => s,
             Err(e) => {
                 if !waiting {
+                    let which = match keyed {
+                        Some(_) => "a closed run (`--closed-scope`) that knows this machine's key",
+                        None => "a run",
+                    };
                     println!(
-                        "beamflow daemon: machine `{machine}` waiting for a run at {}",
+                        "beamflow daemon: machine `{machine}` waiting for {which} at {}",
                         connect.join(",")
                     );
                     tracing::debug!("joining {}: {e}", connect.join(","));
@@ -62,7 +122,7 @@ async fn serve(connect: Vec<String>, machine: &str, once: bool) -> anyhow::Resul
             "beamflow daemon: machine `{machine}` joined the scope at {}",
             connect.join(",")
         );
-        let served = serve_run(&session, machine, &exe, &stop).await;
+        let served = serve_run(&session, machine, &exe, &stop, keyed).await;
         let _ = session.close().await;
         match served {
             Err(e) => eprintln!("beamflow daemon: {e:#}"),
@@ -73,7 +133,10 @@ async fn serve(connect: Vec<String>, machine: &str, once: bool) -> anyhow::Resul
     }
 }
 
-async fn open_client(connect: &[String]) -> anyhow::Result<zenoh::Session> {
+async fn open_client(
+    connect: &[String],
+    login: Option<&(String, String)>,
+) -> anyhow::Result<zenoh::Session> {
     let mut config = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
@@ -86,6 +149,18 @@ async fn open_client(connect: &[String]) -> anyhow::Result<zenoh::Session> {
         &serde_json::to_string(connect)?,
     )?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
+    if let Some((user, password)) = login {
+        set(
+            &mut config,
+            "transport/auth/usrpwd/user",
+            &serde_json::to_string(user)?,
+        )?;
+        set(
+            &mut config,
+            "transport/auth/usrpwd/password",
+            &serde_json::to_string(password)?,
+        )?;
+    }
     zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
@@ -97,6 +172,7 @@ async fn serve_run(
     machine: &str,
     exe: &Path,
     stop: &Shutdown,
+    keyed: Option<&Keyed>,
 ) -> anyhow::Result<bool> {
     let base = daemon_key(machine);
     let err = |what: &str, e: zenoh::Error| anyhow::anyhow!("{what} {base}: {e}");
@@ -132,7 +208,7 @@ async fn serve_run(
                     .map(|p| p.to_bytes().into_owned())
                     .ok_or_else(|| anyhow::anyhow!("a start with no request"))
                     .and_then(|bytes| Ok(serde_json::from_slice::<StartRequest>(&bytes)?))
-                    .and_then(|req| start(session, &base, exe, req, &children));
+                    .and_then(|req| start(session, &base, exe, req, &children, keyed));
                 let sent = match answer {
                     Ok(pid) => query
                         .reply(query.key_expr().clone(), serde_json::to_vec(&Started { pid })?)
@@ -176,9 +252,37 @@ fn start(
     session: &zenoh::Session,
     base: &str,
     exe: &Path,
-    req: StartRequest,
+    mut req: StartRequest,
     children: &Children,
+    keyed: Option<&Keyed>,
 ) -> anyhow::Result<u32> {
+    if let Some(k) = keyed {
+        let signed = req.tag.as_deref().is_some_and(|tag| {
+            req.signed_bytes()
+                .is_ok_and(|bytes| k.key.verify(&bytes, tag))
+        });
+        if !signed {
+            anyhow::bail!(
+                "the start of `{}` is not signed with this machine's key: refused",
+                req.id
+            );
+        }
+    }
+    let config = match (&req.credentials, keyed) {
+        (Some(c), Some(k)) => Some(node_config(c, k, &req.id)?),
+        (Some(_), None) => anyhow::bail!(
+            "`{}` is to join a closed scope: this daemon needs the machine's key (--key FILE)",
+            req.id
+        ),
+        (None, _) => None,
+    };
+    if let Some(path) = &config {
+        use beamflow_kit::env_vars::{ZENOH_CLIENT, ZENOH_CONFIG, ZENOH_CONNECT};
+        req.env
+            .retain(|(k, _)| ![ZENOH_CLIENT, ZENOH_CONFIG, ZENOH_CONNECT].contains(&k.as_str()));
+        req.env
+            .push((ZENOH_CONFIG.to_owned(), path.to_string_lossy().into_owned()));
+    }
     let dir = req
         .env
         .iter()
@@ -252,6 +356,9 @@ fn start(
         if let Ok(mut c) = children.lock() {
             c.remove(&id);
         }
+        if let Some(path) = &config {
+            let _ = std::fs::remove_file(path);
+        }
         if let Ok(bytes) = serde_json::to_vec(&report) {
             let _ = session
                 .put(&key, bytes)
@@ -260,6 +367,17 @@ fn start(
         }
     });
     Ok(pid)
+}
+
+/// Writes the Zenoh config file of node `id` (a client of the run's router with the password
+/// derived from this machine's key) in the daemon's private folder.
+fn node_config(c: &Credentials, k: &Keyed, id: &str) -> anyhow::Result<PathBuf> {
+    let password = k.key.node_password(&c.nonce, &c.user);
+    let config = client_config(&c.endpoints, &c.user, &password);
+    let path = k.dir.join(format!("{id}.json5"));
+    let _ = std::fs::remove_file(&path);
+    write_private(&path, &serde_json::to_string_pretty(&config)?)?;
+    Ok(path)
 }
 
 trait Reader: tokio::io::AsyncRead + Unpin + Send {}

@@ -84,17 +84,7 @@ enum Cmd {
     /// launcher's `--listen` endpoint and start, supervise and stop the nodes it assigns to
     /// `--machine` (those with `machine: NAME`), streaming their output back. Waits for the
     /// next run when one ends; its nodes stop when their launcher goes.
-    Daemon {
-        /// The launcher's endpoint(s), as given to `beamflow run --listen`.
-        #[arg(long, value_delimiter = ',', required = true)]
-        connect: Vec<String>,
-        /// This machine's name, as the dataflow file's `machine:` says it.
-        #[arg(long)]
-        machine: String,
-        /// Exit once the first run served has ended.
-        #[arg(long)]
-        once: bool,
-    },
+    Daemon(daemon::DaemonArgs),
     /// A running dataflow's streams: `list`, `echo KEY`, `hz KEY`, `info KEY` (as `ros2 topic`).
     Topic {
         /// The run's namespace (needed when several dataflows are running).
@@ -258,11 +248,7 @@ fn run() -> anyhow::Result<u8> {
             };
             Ok(launcher::run(&file, df, opts)? as u8)
         }
-        Cmd::Daemon {
-            connect,
-            machine,
-            once,
-        } => daemon::run(connect, &machine, once),
+        Cmd::Daemon(args) => daemon::run(args),
         Cmd::Topic { run, cmd } => topic::run(cmd, run.as_deref()),
         Cmd::Replay {
             file,

@@ -6,7 +6,10 @@
 //! - in real time a 2 s cut of the link (`ip link set … down`) is a safety stop of the arm
 //!   (beam off, braked, held) and a recovery, both in the run's summaries;
 //! - a machine whose daemon is killed is reported lost, its nodes restart once a daemon is
-//!   back, and a launcher that is killed takes its remote nodes with it.
+//!   back, and a launcher that is killed takes its remote nodes with it;
+//! - a closed scope (`--closed-scope`) admits the daemon that holds the machine's key and the
+//!   nodes it starts, and no one else: not a daemon with a wrong key or none, not a stranger
+//!   on that host; and the daemon's own credentials read and put nothing of the run.
 //!
 //! Nothing is left running in either namespace afterwards. Needs root (network namespaces);
 //! without it each test says so and passes nothing.
@@ -129,9 +132,16 @@ struct Daemon {
 
 impl Daemon {
     fn start(hosts: &Hosts) -> Self {
+        Self::start_with(hosts, &[], &[])
+    }
+
+    /// With `args` added, and `env` in its environment.
+    fn start_with(hosts: &Hosts, args: &[&str], env: &[(&str, &std::path::Path)]) -> Self {
         let mut child = Command::new("ip")
             .args(["netns", "exec", &hosts.b, beamflow(), "daemon"])
             .args(["--connect", ENDPOINT, "--machine", "controller", "--once"])
+            .args(args)
+            .envs(env.iter().copied())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -379,6 +389,139 @@ fn a_lost_machine_is_reported_and_restarted_and_a_lost_launcher_stops_its_remote
     for id in ["pid", "tracker"] {
         assert!(said.contains(&format!("`{id}` ended")), "{said}");
     }
+    let left = hosts.empty_within(Duration::from_secs(10));
+    assert!(left.is_empty(), "still running in the namespaces: {left:?}");
+}
+
+/// A machine key file (64 hex digits, mode 0600) at `path`.
+fn key_file(path: &std::path::Path, hex: &str) {
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .expect("key file");
+    std::io::Write::write_all(&mut f, format!("{hex}\n").as_bytes()).expect("write key");
+}
+
+#[test]
+fn a_closed_scope_across_hosts_admits_the_keyed_daemon_and_no_one_else() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(hosts) = Hosts::new() else { return };
+    let s = Scratch::new();
+    let keys = s.path("keys");
+    std::fs::create_dir(&keys).expect("keys dir");
+    let key = keys.join("controller.key");
+    key_file(&key, &"5a".repeat(32));
+    let wrong = s.path("wrong.key");
+    key_file(&wrong, &"a5".repeat(32));
+    let daemon_runs = s.path("daemon-runs");
+    std::fs::create_dir(&daemon_runs).expect("daemon runs dir");
+    let text = realtime(&split(&shipped_dataflow_in(&s, "tracking.yaml"), ""));
+    let file = s.write("tracking.yaml", &text);
+    // Two impostors first: a daemon with another key, and one with none.
+    let wrong_key = wrong.to_string_lossy().into_owned();
+    let impostors = [
+        Daemon::start_with(&hosts, &["--key", &wrong_key], &[]),
+        Daemon::start_with(&hosts, &[], &[]),
+    ];
+    let key_arg = key.to_string_lossy().into_owned();
+    let mut daemon = Daemon::start_with(
+        &hosts,
+        &["--key", &key_arg],
+        &[("BEAMFLOW_RUNS_DIR", daemon_runs.as_path())],
+    );
+    let mut run = Running::start_in_env(
+        &hosts.a,
+        &[("BEAMFLOW_MACHINE_KEYS", keys.as_path())],
+        &file,
+        &[
+            "--for",
+            "12s",
+            "--timeout",
+            "120s",
+            "--closed-scope",
+            "--listen",
+            ENDPOINT,
+        ],
+    );
+    run.wait_line(Duration::from_secs(60), |l| {
+        l.contains("started node `tracker`")
+    });
+    // The PID's config file, as its daemon wrote it (the control of the intruder).
+    let pid_config = std::fs::read_dir(&daemon_runs)
+        .expect("daemon runs")
+        .flatten()
+        .map(|e| e.path().join("pid.json5"))
+        .find(|p| p.exists())
+        .expect("the PID's config file in the daemon's folder");
+    let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/intruder.py");
+    let out = Command::new("ip")
+        .args(["netns", "exec", &hosts.b, &python])
+        .arg(&script)
+        .args([ENDPOINT, "tracking", "controller", &key_arg, &wrong_key])
+        .arg(&pid_config)
+        .output()
+        .expect("run the intruder");
+    assert!(
+        out.status.success(),
+        "intruder.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&out.stdout).expect("intruder json");
+    eprintln!("intruder: {seen}");
+    assert_eq!(seen["stranger"], false, "a stranger joined: {seen}");
+    assert_eq!(seen["wrong_key"], false, "a wrong key joined: {seen}");
+    assert_eq!(seen["daemon"]["target"], 0, "{seen}");
+    assert_eq!(seen["daemon"]["state"], 0, "{seen}");
+    let control = seen["pid"]["state"].as_u64().expect("pid state");
+    assert!(control > 100, "the PID's credentials read {control} states");
+
+    assert_eq!(
+        run.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert_eq!(
+        daemon.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        daemon.output()
+    );
+    // The plant counted the control's 20 garbage efforts and none of the daemon's.
+    let report = run.stdout();
+    let plant = report
+        .lines()
+        .find(|l| l.trim_start().starts_with("plant ") && l.contains("effort ←"))
+        .expect("the plant's line in the report");
+    assert!(plant.contains(", 20 rejected"), "{plant}");
+    for (what, d) in [("another key", &impostors[0]), ("no key", &impostors[1])] {
+        let said = d.output();
+        assert!(
+            !said.contains("joined"),
+            "the daemon with {what} joined: {said}"
+        );
+        assert!(
+            !said.contains("started"),
+            "the daemon with {what} started: {said}"
+        );
+    }
+    drop(impostors);
+    let plant = json(&s, "plant-summary.json");
+    assert_eq!(plant["counters"]["stop_hits"], 0, "hard-stop hits: {plant}");
+    let rms = json(&s, "evaluation.json")["beam_point_error_mm"]["rms"]
+        .as_f64()
+        .expect("rms");
+    assert!(rms > 0.0 && rms < 1.0, "beam-point error RMS {rms} mm");
+    let left: Vec<_> = std::fs::read_dir(&daemon_runs)
+        .expect("daemon runs")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert!(left.is_empty(), "the daemon left credentials: {left:?}");
     let left = hosts.empty_within(Duration::from_secs(10));
     assert!(left.is_empty(), "still running in the namespaces: {left:?}");
 }

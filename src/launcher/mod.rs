@@ -11,6 +11,7 @@
 //! credentials and access-control list, [`supervise`] runs one node, [`run_end`] says when
 //! the run is over and [`report`] tells what it did.
 
+pub(crate) mod keys;
 pub(crate) mod remote;
 mod report;
 mod run_end;
@@ -72,7 +73,8 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
         .clone()
         .or_else(|| df.zenoh.as_ref().map(|z| base.join(z)));
     let secrets = if zenoh_config.is_none() && opts.closed_scope {
-        Some(secure::Secrets::create(&df, &crate::runs::dir())?)
+        let keys = keys::of_machines(&df, &keys::dir())?;
+        Some(secure::Secrets::create(&df, &crate::runs::dir(), keys)?)
     } else {
         None
     };
@@ -269,7 +271,7 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     }
 
     let machines = tokio::select! {
-        m = remote::join(&session, &df, &opts.listen, secrets.is_some(), own_scope) => m?,
+        m = remote::join(&session, &df, &opts.listen, secrets.as_ref(), own_scope) => m?,
         _ = stop.wait() => anyhow::bail!("stopped while waiting for the machines ({})", stop.reason().unwrap_or_default()),
     };
 

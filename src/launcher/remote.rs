@@ -6,7 +6,7 @@
 //!
 //! | key | from | what |
 //! |---|---|---|
-//! | `start` | launcher | a query: [`StartRequest`] (JSON); the reply is [`Started`] or an error |
+//! | `start` | launcher | a query: [`StartRequest`] (JSON; in a closed scope signed with the machine's key); the reply is [`Started`] or an error |
 //! | `stop/<id>` | launcher | SIGTERM to the process group, SIGKILL after the grace |
 //! | `out/<id>`, `err/<id>` | daemon | a line of the node's standard output or error |
 //! | `exit/<id>` | daemon | [`ExitReport`] (JSON), once the process has exited |
@@ -44,6 +44,34 @@ pub(crate) struct StartRequest {
     /// The node's environment (its `BEAMFLOW_*` contract and the file's `env:`).
     pub env: Vec<(String, String)>,
     pub cpu_affinity: Option<Vec<usize>>,
+    /// In a closed scope: who the node is, for the password the daemon derives from its
+    /// machine key (`launcher/keys.rs`); none crosses the link.
+    #[serde(default)]
+    pub credentials: Option<Credentials>,
+    /// In a closed scope: [`super::keys::MachineKey::sign`] of this request (with no tag),
+    /// which a daemon with the machine's key checks before it starts anything.
+    #[serde(default)]
+    pub tag: Option<String>,
+}
+
+impl StartRequest {
+    /// The bytes a tag covers: the request without its tag.
+    pub(crate) fn signed_bytes(&self) -> anyhow::Result<Vec<u8>> {
+        let mut plain = self.clone();
+        plain.tag = None;
+        Ok(serde_json::to_vec(&plain)?)
+    }
+}
+
+/// What a daemon needs to make a node's Zenoh config file in a closed scope.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct Credentials {
+    /// The node's Zenoh user name (its id, or `group.<name>`).
+    pub user: String,
+    /// The run's nonce.
+    pub nonce: String,
+    /// The router's endpoints the node connects to.
+    pub endpoints: Vec<String>,
 }
 
 /// A daemon's answer to a start.
@@ -94,6 +122,7 @@ pub(super) async fn wait_for_daemon(
     session: &zenoh::Session,
     machine: &str,
     endpoints: &[String],
+    key_file: Option<&std::path::Path>,
     limit: Duration,
 ) -> anyhow::Result<()> {
     let key = daemon_key(machine);
@@ -109,8 +138,11 @@ pub(super) async fn wait_for_daemon(
             return Ok(());
         }
         if !said {
+            let with_key = key_file
+                .map(|k| format!(" --key {} (that file, copied there)", k.display()))
+                .unwrap_or_default();
             println!(
-                "beamflow: waiting for machine `{machine}`: run `beamflow daemon --connect {} --machine {machine}` there",
+                "beamflow: waiting for machine `{machine}`: run `beamflow daemon --connect {} --machine {machine}{with_key}` there",
                 endpoints.join(",")
             );
             said = true;
@@ -247,7 +279,7 @@ pub(super) async fn join(
     session: &zenoh::Session,
     df: &crate::dataflow::Dataflow,
     listen: &[String],
-    closed: bool,
+    secrets: Option<&super::secure::Secrets>,
     own_scope: bool,
 ) -> anyhow::Result<Machines> {
     let mut names: Vec<&str> = df
@@ -261,6 +293,8 @@ pub(super) async fn join(
         session: session.clone(),
         launcher: launcher_key(&df.namespace),
         endpoints: listen.to_vec(),
+        nonce: secrets.map(|s| s.nonce.clone()),
+        keys: std::sync::Arc::new(secrets.map(|s| s.keys.clone()).unwrap_or_default()),
     };
     if names.is_empty() {
         return Ok(Machines {
@@ -274,18 +308,21 @@ pub(super) async fn join(
             names.join(", ")
         );
     }
-    if closed {
-        anyhow::bail!(
-            "--closed-scope does not yet reach other machines: the daemons would need the run's credentials"
-        );
-    }
     let token = session
         .liveliness()
         .declare_token(&remote.launcher)
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", remote.launcher))?;
     for m in &names {
-        wait_for_daemon(session, m, listen, super::supervise::DAEMON_WAIT).await?;
+        let key = secrets.map(|_| super::keys::path(&super::keys::dir(), m));
+        wait_for_daemon(
+            session,
+            m,
+            listen,
+            key.as_deref(),
+            super::supervise::DAEMON_WAIT,
+        )
+        .await?;
         println!("beamflow: machine `{m}` has joined the scope");
     }
     Ok(Machines {

@@ -25,7 +25,7 @@
 //! to the run's registry entry, removed at the end of the run) through `BEAMFLOW_ZENOH_CONFIG`.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
@@ -58,6 +58,12 @@ pub struct Grant {
     pub all: BTreeSet<String>,
     /// Node ids whose `@beamflow` keys are its own.
     pub selves: BTreeSet<String>,
+    /// Keys of its liveliness tokens (besides its nodes' `reads` tokens).
+    pub tokens: BTreeSet<String>,
+    /// Liveliness tokens it may watch (subscribe to, query).
+    pub watch: BTreeSet<String>,
+    /// Keys under which it hears of the others' subscribers and queryables (besides the run's).
+    pub hear: BTreeSet<String>,
 }
 
 /// The identities of a run: the user name of each process (a node, or a `group:` as one
@@ -100,6 +106,26 @@ pub fn grants(df: &Dataflow) -> BTreeMap<String, Grant> {
             }
             _ => {}
         }
+    }
+    // The daemon of each machine: its start queryable, its nodes' output and ends, its stop
+    // requests, its token, and the launcher's token (`launcher/remote.rs`).
+    let mut machines: Vec<&str> = df
+        .nodes
+        .iter()
+        .filter_map(|n| n.machine.as_deref())
+        .collect();
+    machines.sort_unstable();
+    machines.dedup();
+    for m in machines {
+        let base = super::remote::daemon_key(m);
+        let d = out.entry(super::keys::daemon_user(m)).or_default();
+        d.put
+            .extend(["out", "err", "exit"].map(|s| format!("{base}/{s}/**")));
+        d.read.insert(format!("{base}/stop/*"));
+        d.serve.insert(format!("{base}/start"));
+        d.tokens.insert(base.clone());
+        d.watch.insert("@beamflow/launcher/**".to_owned());
+        d.hear.insert(format!("{base}/**"));
     }
     let tools = out.entry(TOOLS.to_owned()).or_default();
     tools.read.extend(read_all.iter().cloned());
@@ -196,7 +222,26 @@ pub fn acl(namespace: &str, grants: &BTreeMap<String, Grant>) -> Value {
             g.selves
                 .iter()
                 .map(|id| format!("{ns}/@beamflow/{id}/reads/**"))
+                .chain(g.tokens.iter().cloned())
                 .collect(),
+        );
+        add(
+            format!("{user}:watch"),
+            &["declare_liveliness_subscriber", "liveliness_query"],
+            &["ingress"],
+            set(&g.watch),
+        );
+        add(
+            format!("{user}:watch-out"),
+            &["liveliness_token", "reply"],
+            &["egress"],
+            set(&g.watch),
+        );
+        add(
+            format!("{user}:hear"),
+            &["declare_subscriber", "declare_queryable"],
+            &["egress"],
+            set(&g.hear),
         );
         add(
             format!("{user}:serve"),
@@ -260,7 +305,7 @@ fn rule(id: &str, messages: &[&str], flows: &[&str], keys: &[String]) -> Value {
 }
 
 /// Writes `text` to a new file only its owner can read.
-fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+pub(crate) fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
     let mut f = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
@@ -273,43 +318,79 @@ fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
 
 /// 128 random bits from the kernel, as hex.
 fn password() -> anyhow::Result<String> {
-    let mut bytes = [0u8; 16];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut f| f.read_exact(&mut bytes))
-        .context("reading /dev/urandom")?;
-    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(super::keys::hex(&super::keys::random(16)?))
+}
+
+/// A new folder only its owner may enter, `<pid>.secrets` under `parent` (after sweeping the
+/// folders of dead processes there).
+pub(crate) fn private_dir(parent: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    sweep(parent);
+    let dir = parent.join(format!("{}.secrets", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::DirBuilder::new()
+        .mode(0o700)
+        .create(&dir)
+        .with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
 }
 
 /// A run's credentials on disk; the folder is removed when dropped.
 pub struct Secrets {
     dir: PathBuf,
     passwords: BTreeMap<String, String>,
+    /// Identities whose process runs on another machine (their password is derived there).
+    remote: BTreeSet<String>,
+    /// The run's nonce, from which the nodes on other machines derive their passwords.
+    pub nonce: String,
+    /// The key of each machine of the run.
+    pub keys: BTreeMap<String, super::keys::MachineKey>,
     /// The router's `access_control` block.
     pub acl: Value,
 }
 
 impl Secrets {
     /// Makes a password for every identity of `df` and writes the router's dictionary, in a
-    /// new private folder under `parent`.
-    pub fn create(df: &Dataflow, parent: &Path) -> anyhow::Result<Self> {
+    /// new private folder under `parent`. The identities of another machine (its daemon, the
+    /// nodes it runs) get the passwords derived from that machine's key in `keys`.
+    pub fn create(
+        df: &Dataflow,
+        parent: &Path,
+        keys: BTreeMap<String, super::keys::MachineKey>,
+    ) -> anyhow::Result<Self> {
         let grants = grants(df);
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("creating {}", parent.display()))?;
-        sweep(parent);
-        let dir = parent.join(format!("{}.secrets", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::DirBuilder::new()
-            .mode(0o700)
-            .create(&dir)
-            .with_context(|| format!("creating {}", dir.display()))?;
+        let dir = private_dir(parent)?;
+        let nonce = password()?;
+        let mut machine_of: BTreeMap<String, &str> = BTreeMap::new();
+        for d in &df.nodes {
+            if let Some(m) = &d.machine {
+                machine_of.insert(user_of(d), m);
+                machine_of.insert(super::keys::daemon_user(m), m);
+            }
+        }
         let mut passwords = BTreeMap::new();
         for user in grants.keys() {
-            passwords.insert(user.clone(), password()?);
+            let pw = match machine_of.get(user) {
+                Some(m) => {
+                    let key = keys
+                        .get(*m)
+                        .with_context(|| format!("no key for machine `{m}`"))?;
+                    match user.strip_prefix("daemon.") {
+                        Some(machine) if machine == *m => key.daemon_password(m),
+                        _ => key.node_password(&nonce, user),
+                    }
+                }
+                None => password()?,
+            };
+            passwords.insert(user.clone(), pw);
         }
         let secrets = Self {
             acl: acl(&df.namespace, &grants),
             dir,
             passwords,
+            remote: machine_of.keys().cloned().collect(),
+            nonce,
+            keys,
         };
         let dictionary: String = secrets
             .passwords
@@ -334,6 +415,9 @@ impl Secrets {
     /// with its user name and password.
     pub fn write_configs(&self, endpoints: &[String]) -> anyhow::Result<()> {
         for (user, password) in &self.passwords {
+            if self.remote.contains(user) {
+                continue;
+            }
             let config = client_config(endpoints, user, password);
             write_private(&self.config(user), &serde_json::to_string_pretty(&config)?)?;
         }
@@ -434,6 +518,48 @@ mod tests {
         sweep(parent.path());
         assert!(!dead.exists(), "a dead launcher's folder stays");
         assert!(live.exists() && other.exists());
+    }
+
+    #[test]
+    fn another_machines_identities_get_passwords_from_its_key_and_no_file_here() {
+        let yaml = "namespace: demo\nnodes:\n  - id: plant\n    node: arm-plant\n    inputs: { effort: pid/effort }\n  - id: pid\n    node: joint-pid\n    machine: controller\n    inputs: { state: plant/state, setpoint: tracker/setpoint }\n";
+        let df: Dataflow = serde_yaml_ng::from_str(yaml).expect("dataflow");
+        let g = grants(&df);
+        let d = &g["daemon.controller"];
+        assert!(d.serve.contains("@beamflow/daemon/controller/start"));
+        assert!(d.tokens.contains("@beamflow/daemon/controller"));
+        assert!(
+            d.put
+                .iter()
+                .all(|k| k.starts_with("@beamflow/daemon/controller/"))
+        );
+        assert!(
+            d.read
+                .iter()
+                .all(|k| k.starts_with("@beamflow/daemon/controller/"))
+        );
+        let keys_dir = tempfile::tempdir().expect("tempdir");
+        let key = super::super::keys::load_or_create(keys_dir.path(), "controller").expect("key");
+        let runs = tempfile::tempdir().expect("tempdir");
+        let s = Secrets::create(
+            &df,
+            runs.path(),
+            [("controller".to_owned(), key.clone())].into(),
+        )
+        .expect("secrets");
+        assert_eq!(s.passwords["pid"], key.node_password(&s.nonce, "pid"));
+        assert_eq!(
+            s.passwords["daemon.controller"],
+            key.daemon_password("controller")
+        );
+        assert_ne!(s.passwords["plant"], key.node_password(&s.nonce, "plant"));
+        s.write_configs(&["tcp/127.0.0.1:1".to_owned()])
+            .expect("configs");
+        assert!(s.config("plant").exists());
+        assert!(!s.config("pid").exists() && !s.config("daemon.controller").exists());
+        let a = acl(&df.namespace, &g);
+        let rules = a["rules"].as_array().expect("rules");
+        assert!(rules.iter().any(|r| r["id"] == "daemon.controller:watch"));
     }
 
     #[test]

@@ -259,6 +259,10 @@ pub(super) struct Remote {
     pub launcher: String,
     /// Where daemons join the scope (for the hint while one is awaited).
     pub endpoints: Vec<String>,
+    /// In a closed scope, the run's nonce (each remote node's password is derived from it).
+    pub nonce: Option<String>,
+    /// In a closed scope, each machine's key (start requests are signed with it).
+    pub keys: std::sync::Arc<std::collections::BTreeMap<String, super::keys::MachineKey>>,
 }
 
 /// A node's running process, here or on another machine.
@@ -289,16 +293,41 @@ impl Proc {
             return Ok(Proc::Local(child));
         };
         // A restart after the machine was lost waits for its daemon to come back.
-        super::remote::wait_for_daemon(&r.session, machine, &r.endpoints, DAEMON_WAIT).await?;
+        let key = r
+            .nonce
+            .as_ref()
+            .map(|_| super::keys::path(&super::keys::dir(), machine));
+        super::remote::wait_for_daemon(
+            &r.session,
+            machine,
+            &r.endpoints,
+            key.as_deref(),
+            DAEMON_WAIT,
+        )
+        .await?;
         let launch = launch_of(plan, base)?;
-        let req = super::remote::StartRequest {
+        let credentials = r.nonce.as_ref().map(|nonce| super::remote::Credentials {
+            user: if plan.members.is_empty() {
+                plan.id.clone()
+            } else {
+                format!("group.{}", plan.id)
+            },
+            nonce: nonce.clone(),
+            endpoints: r.endpoints.clone(),
+        });
+        let mut req = super::remote::StartRequest {
             launcher: r.launcher.clone(),
             id: plan.id.clone(),
             program: launch.program.map(|p| p.to_string_lossy().into_owned()),
             args: launch.args,
             env: launch.env,
             cpu_affinity: plan.cpu_affinity.clone(),
+            credentials,
+            tag: None,
         };
+        if let Some(key) = r.keys.get(machine) {
+            req.tag = Some(key.sign(&req.signed_bytes()?));
+        }
         let p =
             super::remote::RemoteProc::start(&r.session, machine, &req, prefix.to_owned()).await?;
         Ok(Proc::Remote(p))

@@ -84,8 +84,14 @@ impl Running {
 
     /// As [`Running::start`] in network namespace `netns` (`ip netns exec`, which execs).
     pub fn start_in(netns: &str, file: &Path, args: &[&str]) -> Self {
+        Self::start_in_env(netns, &[], file, args)
+    }
+
+    /// [`Running::start_in`] with `env` added to the launcher's environment.
+    pub fn start_in_env(netns: &str, env: &[(&str, &Path)], file: &Path, args: &[&str]) -> Self {
         let mut cmd = Command::new("ip");
-        cmd.args(["netns", "exec", netns, beamflow()]);
+        cmd.args(["netns", "exec", netns, beamflow()])
+            .envs(env.iter().copied());
         Self::start_with(cmd, file, args)
     }
 
