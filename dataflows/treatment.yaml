@@ -24,7 +24,7 @@ nodes:
       time: lockstep                           # starts at the model's home pose
       summary_path: ../out/treatment/plant-summary.json
     inputs:
-      effort: pid/effort
+      effort: { from: pid/effort, max_age: 20ms }   # no valid effort for 20 ms: the arm brakes
   - id: pid
     node: joint-pid
     cpu_affinity: [0]

@@ -423,6 +423,15 @@ fn semantic_checks(df: &Dataflow, pos: &Positions, base: &Path) -> Vec<Diagnosti
         for (port, input) in &n.inputs {
             let path = format!("nodes[{i}].inputs.{port}");
             let at = pos.value(&path).or_else(|| pos.key(&path));
+            if let Err(e) = input.max_age() {
+                out.push(
+                    Diagnostic::new(
+                        at,
+                        format!("input `{port}` of node `{}`: max_age {e}", n.id),
+                    )
+                    .hint("a duration, e.g. `max_age: 20ms`"),
+                );
+            }
             let from = input.from();
             let Some((src, output)) = from.split_once('/') else {
                 out.push(

@@ -121,6 +121,10 @@ pub enum InputDecl {
         /// The schema this input expects (checked against the output's).
         #[serde(default)]
         schema: Option<String>,
+        /// The stream's watchdog (`20ms`): past this age with no valid sample it is silent
+        /// (the kit counts it; the node takes it as its timeout for that stream).
+        #[serde(default)]
+        max_age: Option<String>,
     },
 }
 
@@ -130,6 +134,19 @@ impl InputDecl {
         match self {
             InputDecl::From(s) => s,
             InputDecl::Detailed { from, .. } => from,
+        }
+    }
+
+    /// The declared `max_age`, if any; an error says why it is not a positive duration.
+    pub fn max_age(&self) -> Result<Option<Duration>, String> {
+        match self {
+            InputDecl::Detailed {
+                max_age: Some(a), ..
+            } => match parse_duration(a)? {
+                d if d.is_zero() => Err(format!("`{a}` is not longer than zero")),
+                d => Ok(Some(d)),
+            },
+            _ => Ok(None),
         }
     }
 
@@ -328,6 +345,11 @@ impl Dataflow {
                 Some((port.clone(), self.key(node, output)))
             })
             .collect();
+        let max_age_ms = decl
+            .inputs
+            .iter()
+            .filter_map(|(port, i)| Some((port.clone(), i.max_age().ok()??.as_secs_f64() * 1e3)))
+            .collect();
         let outputs = decl
             .output_schemas()
             .into_keys()
@@ -353,6 +375,7 @@ impl Dataflow {
                 run_until_ns: None,
                 readers: self.readers_of(&decl.id),
                 reliable: self.is_lockstep(),
+                max_age_ms,
             },
             start,
             extra_env: decl.env.clone(),

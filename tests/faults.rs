@@ -47,11 +47,14 @@ fn json(s: &Scratch, name: &str) -> serde_json::Value {
 }
 
 /// Runs the flow for `seconds`, does `fault` to the PID 3 s in, and returns the evaluation,
-/// the plant's summary and the launcher's exit code.
+/// the plant's summary and the launcher's exit code; checks that the kit's watchdog on the
+/// plant's `effort` input (`max_age: 20ms` in the shipped file) saw the silence, of at least
+/// `gap_ms`, in the run's report.
 fn run_with_fault(
     s: &Scratch,
     restart: &str,
     seconds: u64,
+    gap_ms: f64,
     fault: impl FnOnce(i32),
 ) -> (serde_json::Value, serde_json::Value, Option<i32>) {
     let flow = realtime_flow(s, restart);
@@ -63,6 +66,33 @@ fn run_with_fault(
     std::thread::sleep(Duration::from_secs(3));
     fault(pids["pid"]);
     let code = run.wait(Duration::from_secs(120));
+    let report = run.stdout();
+    let line = report
+        .lines()
+        .find(|l| l.trim_start().starts_with("plant ") && l.contains("effort ←"))
+        .unwrap_or_else(|| panic!("no plant line in the report:\n{report}"));
+    let watched = line
+        .split("effort ← ")
+        .nth(1)
+        .expect("the effort port")
+        .split(';')
+        .next()
+        .expect("its entry");
+    println!("the kit's watch of the plant's effort: {watched}");
+    assert!(
+        watched.contains("silent ") && watched.contains("max_age 20 ms"),
+        "the watchdog saw no silence: {watched}"
+    );
+    let gap: f64 = watched
+        .split("longest gap ")
+        .nth(1)
+        .and_then(|g| g.split(' ').next())
+        .and_then(|g| g.parse().ok())
+        .expect("the longest gap");
+    assert!(
+        gap >= gap_ms,
+        "longest gap {gap} ms, less than {gap_ms}: {watched}"
+    );
     (
         json(s, "evaluation.json"),
         json(s, "plant-summary.json"),
@@ -140,7 +170,7 @@ fn assert_safe(case: &str, loss: &serde_json::Value, plant: &serde_json::Value) 
 fn sigkill_of_the_pid_in_realtime_brakes_the_arm_and_holds_it() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new();
-    let (eval, plant, code) = run_with_fault(&s, "never", 6, |pid| {
+    let (eval, plant, code) = run_with_fault(&s, "never", 6, 1500.0, |pid| {
         // SAFETY: kill has no memory-safety preconditions.
         unsafe { libc::kill(pid, libc::SIGKILL) };
     });
@@ -161,7 +191,7 @@ fn sigkill_of_the_pid_in_realtime_brakes_the_arm_and_holds_it() {
 fn a_restarted_pid_takes_the_braked_arm_over_without_a_jump() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new();
-    let (eval, plant, code) = run_with_fault(&s, "on-failure", 8, |pid| {
+    let (eval, plant, code) = run_with_fault(&s, "on-failure", 8, 100.0, |pid| {
         // SAFETY: kill has no memory-safety preconditions.
         unsafe { libc::kill(pid, libc::SIGKILL) };
     });
@@ -181,7 +211,7 @@ fn a_restarted_pid_takes_the_braked_arm_over_without_a_jump() {
 fn a_pid_frozen_for_500_ms_stops_the_arm_and_gets_it_back_when_it_thaws() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new();
-    let (eval, plant, code) = run_with_fault(&s, "never", 6, |pid| {
+    let (eval, plant, code) = run_with_fault(&s, "never", 6, 450.0, |pid| {
         // SAFETY: kill has no memory-safety preconditions.
         unsafe { libc::kill(pid, libc::SIGSTOP) };
         std::thread::sleep(Duration::from_millis(500));

@@ -404,53 +404,6 @@ impl OccupancyGrid {
     }
 }
 
-/// Counters of one node port, part of [`NodeStats`].
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct PortStats {
-    /// Port name as the node declares it.
-    pub port: String,
-    /// Zenoh key the port is mapped to.
-    pub key: String,
-    /// `input` or `output`.
-    pub direction: String,
-    /// Schema name.
-    pub schema: String,
-    /// Samples received and accepted (inputs).
-    pub received: u64,
-    /// Samples published (outputs).
-    pub published: u64,
-    /// Samples rejected (wrong schema, malformed, invalid values).
-    pub rejected: u64,
-    /// The last rejection's reason.
-    #[serde(default)]
-    pub last_error: Option<String>,
-}
-
-/// Per-node counters, published on `<ns>/@beamflow/<id>/stats` once a second.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct NodeStats {
-    /// Header; `stamp_ns` is wall time since the node started.
-    pub header: Header,
-    /// Node id.
-    pub node: String,
-    /// Node kind.
-    pub kind: String,
-    /// One entry per port.
-    pub ports: Vec<PortStats>,
-}
-message!(NodeStats, "beamflow/NodeStats/v1");
-
-impl NodeStats {
-    fn check_values(&self) -> Result<(), Invalid> {
-        Ok(())
-    }
-
-    /// The counters of port `port`, if the node has it.
-    pub fn port(&self, port: &str) -> Option<&PortStats> {
-        self.ports.iter().find(|p| p.port == port)
-    }
-}
-
 fn same_len(field: &str, len: usize, expected: usize) -> Result<(), Invalid> {
     if len == expected {
         Ok(())
@@ -484,6 +437,8 @@ pub const ALL_SCHEMAS: &[&str] = &[
 ];
 
 mod safety;
+mod stats;
 mod treatment;
 pub use safety::*;
+pub use stats::*;
 pub use treatment::*;

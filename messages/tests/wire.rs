@@ -107,6 +107,7 @@ fn samples() -> Vec<(&'static str, &'static str, Vec<u8>)> {
                 published: 100,
                 rejected: 0,
                 last_error: None,
+                ..Default::default()
             }],
         }),
         enc(&Proximity {

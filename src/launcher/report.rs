@@ -113,6 +113,13 @@ fn port_summary(stats: Option<&NodeStats>) -> String {
             if p.rejected > 0 {
                 s.push_str(&format!(", {} rejected", p.rejected));
             }
+            if let Some(age) = p.max_age_ms {
+                let gap = p.longest_gap_ms;
+                s.push_str(&match p.silences {
+                    0 => format!(", never silent (longest gap {gap:.1} ms, max_age {age} ms)"),
+                    n => format!(", silent {n}× (longest gap {gap:.0} ms, max_age {age} ms)"),
+                });
+            }
             s
         })
         .collect::<Vec<_>>()

@@ -352,7 +352,11 @@ fn percentile(sorted: &[u32], p: f64) -> u32 {
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
-    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // A `max_age` on the effort input is the command timeout (in simulated time).
+    if let Some(age) = node.max_age("effort") {
+        p.command_timeout_ms = (age.as_secs_f64() * 1e3).max(p.dt_s * 1e3);
+    }
     let model_path = node.env().resolve_path(&p.model);
     let model = load_model(&model_path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let q0 = match &p.q0_deg {

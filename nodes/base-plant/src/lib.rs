@@ -225,7 +225,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let lockstep = p.time == TimeMode::Lockstep && node.env().inputs.contains_key("cmd_vel");
     let config = BaseConfig {
         dt_ns: (p.dt_s * 1e9).round() as u64,
-        cmd_timeout_ns: (p.cmd_timeout_s * 1e9) as u64,
+        // A `max_age` on the command input is the command timeout (in simulated time).
+        cmd_timeout_ns: node
+            .max_age("cmd_vel")
+            .map_or((p.cmd_timeout_s * 1e9) as u64, |a| a.as_nanos() as u64),
         clock_every: ((0.1 / p.dt_s).round() as u64).max(1),
         traj_every: ((p.trajectory_period_s / p.dt_s).round() as u64).max(1),
         until_ns: node.env().run_until_ns,

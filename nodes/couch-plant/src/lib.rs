@@ -259,7 +259,11 @@ impl Step for Couch {
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
-    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // A `max_age` on the proximity input is its stale timeout (in simulated time).
+    if let Some(age) = node.max_age("proximity") {
+        p.proximity_stale_ms = (age.as_millis() as u64).max(1);
+    }
     let summary_path = p.summary_path.clone();
     let mut couch = Couch::new(p);
     if node.env().inputs.contains_key("proximity") {

@@ -445,7 +445,14 @@ impl Step for TrackerCore {
 }
 
 async fn run_node(node: Node) -> anyhow::Result<()> {
-    let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // A `max_age` on an input is that stream's stale timeout (in simulated time).
+    if let Some(age) = node.max_age("target") {
+        p.stale_timeout_s = age.as_secs_f64();
+    }
+    if let Some(age) = node.max_age("proximity") {
+        p.proximity_stale_s = age.as_secs_f64();
+    }
     let model =
         load_model(&node.env().resolve_path(&p.model)).map_err(|e| anyhow::anyhow!("{e}"))?;
     let summary_path = p.summary_path.clone();

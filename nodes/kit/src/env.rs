@@ -47,6 +47,9 @@ pub mod env_vars {
     /// `1` when the run is lockstep (no clock of the dataflow paced by the wall clock): every
     /// output then blocks on a full link queue instead of dropping the sample.
     pub const RELIABLE: &str = "BEAMFLOW_RELIABLE";
+    /// JSON object: input port → its `max_age` in ms, for the inputs the dataflow file gives
+    /// one (a watchdog on that stream).
+    pub const MAX_AGE_MS: &str = "BEAMFLOW_MAX_AGE_MS";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -90,6 +93,11 @@ pub struct NodeEnv {
     /// publisher: a sample waits at most 10 ms for room, then is dropped (`tx_queue`).
     #[serde(default)]
     pub reliable: bool,
+    /// Input port → the age (ms of the kit's clock) past which its stream counts as silent
+    /// (`max_age` in the dataflow file): the kit watches it ([`crate::Watch`]), and the node's
+    /// core takes it as its own timeout for that stream ([`crate::Node::max_age`]).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub max_age_ms: BTreeMap<String, f64>,
 }
 
 /// Why the environment could not be read.
@@ -168,6 +176,12 @@ impl NodeEnv {
                 serde_json::to_string(&self.readers).unwrap_or_else(|_| "{}".to_owned()),
             ));
         }
+        if !self.max_age_ms.is_empty() {
+            vars.push((
+                MAX_AGE_MS.to_owned(),
+                serde_json::to_string(&self.max_age_ms).unwrap_or_else(|_| "{}".to_owned()),
+            ));
+        }
         for (port, key) in &self.inputs {
             vars.push((port_var(INPUT_PREFIX, port), key.clone()));
         }
@@ -227,7 +241,14 @@ impl NodeEnv {
                 name: READERS,
                 reason: e.to_string(),
             })?;
+        let max_age_ms = serde_json::from_value(parse_json(MAX_AGE_MS, "{}")?).map_err(|e| {
+            EnvError::Invalid {
+                name: MAX_AGE_MS,
+                reason: e.to_string(),
+            }
+        })?;
         Ok(Self {
+            max_age_ms,
             readers,
             reliable: get(RELIABLE).is_some_and(|v| v == "1"),
             stats_key: get(STATS_KEY).unwrap_or_else(|| Self::stats_key_of(&namespace, &id)),
@@ -286,6 +307,7 @@ mod tests {
             run_until_ns: Some(150_000_000_000),
             readers: [("truth".to_owned(), vec!["tracker".to_owned()])].into(),
             reliable: true,
+            max_age_ms: [("clock".to_owned(), 20.0)].into(),
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

@@ -27,6 +27,7 @@ mod session;
 mod shutdown;
 mod spec;
 mod step;
+mod watch;
 
 pub use clock::{Clock, MockClock, WallClock};
 pub use env::{NodeEnv, env_vars};
@@ -42,6 +43,7 @@ pub use session::{
 pub use shutdown::Shutdown;
 pub use spec::{KindSpec, PortSpec, RunFn, RunFuture};
 pub use step::{CoreHandle, Driver, Feeder, Harness, Offer, OfferDue, Outbox, Step};
+pub use watch::{Watch, WatchEvent};
 
 /// How a plant paces its ticks (design, "Time"): the plant of each system is its clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]

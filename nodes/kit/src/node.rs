@@ -199,7 +199,7 @@ impl Node {
             .with(zenoh::handlers::FifoChannel::new(INPUT_QUEUE))
             .await
             .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
-        let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
+        let counters = self.input_counters(port, key, M::SCHEMA);
         self.register(&counters);
         self.declare_reading(key).await;
         Ok(Some(Input::new(&self.env.id, subscriber, counters)))
@@ -225,7 +225,7 @@ impl Node {
         let Some(key) = self.env.inputs.get(port) else {
             return Ok(None);
         };
-        let counters = Arc::new(PortCounters::new(port, key, "input", M::SCHEMA));
+        let counters = self.input_counters(port, key, M::SCHEMA);
         self.register(&counters);
         let handler = Arc::new(Mutex::new((
             Checker::<M>::new(&self.env.id, counters.clone()),

@@ -13,6 +13,8 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample;
 
+use crate::watch::Watch;
+
 /// Counters of one port, shared with the stats task.
 #[derive(Debug)]
 pub struct PortCounters {
@@ -24,6 +26,8 @@ pub struct PortCounters {
     published: AtomicU64,
     rejected: AtomicU64,
     last_error: Mutex<Option<String>>,
+    /// The input's watchdog (`max_age`), if it has one.
+    watch: Option<Arc<Watch>>,
 }
 
 impl PortCounters {
@@ -42,7 +46,14 @@ impl PortCounters {
             published: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
             last_error: Mutex::new(None),
+            watch: None,
         }
+    }
+
+    /// These counters with `watch` on the port's stream.
+    pub(crate) fn watched(mut self, watch: Option<Arc<Watch>>) -> Self {
+        self.watch = watch;
+        self
     }
 
     /// Samples accepted so far.
@@ -78,6 +89,12 @@ impl PortCounters {
             published: self.published(),
             rejected: self.rejected(),
             last_error: self.last_error.lock().ok().and_then(|e| e.clone()),
+            max_age_ms: self.watch.as_ref().map(|w| w.max_age().as_secs_f64() * 1e3),
+            silences: self.watch.as_ref().map_or(0, |w| w.counts().0),
+            longest_gap_ms: self
+                .watch
+                .as_ref()
+                .map_or(0.0, |w| w.counts().1.as_secs_f64() * 1e3),
         }
     }
 }
@@ -147,6 +164,11 @@ impl<M: Message> Checker<M> {
         match crate::decoded::decode_shared::<M>(encoding, &payload) {
             Ok(message) => {
                 self.counters.received.fetch_add(1, Ordering::Relaxed);
+                if let Some(w) = &self.counters.watch
+                    && let Some(event) = w.arrived(message.header().stamp_ns)
+                {
+                    crate::watch::say_back(&format!("{}.{}", self.node, self.counters.port), event);
+                }
                 Some(message)
             }
             Err(error) => {
