@@ -66,18 +66,7 @@ fn run_with_fault(
     std::thread::sleep(Duration::from_secs(3));
     fault(pids["pid"]);
     let code = run.wait(Duration::from_secs(120));
-    let report = run.stdout();
-    let line = report
-        .lines()
-        .find(|l| l.trim_start().starts_with("plant ") && l.contains("effort ←"))
-        .unwrap_or_else(|| panic!("no plant line in the report:\n{report}"));
-    let watched = line
-        .split("effort ← ")
-        .nth(1)
-        .expect("the effort port")
-        .split(';')
-        .next()
-        .expect("its entry");
+    let watched = report_entry(&run.stdout(), "plant", "effort ←");
     println!("the kit's watch of the plant's effort: {watched}");
     assert!(
         watched.contains("silent ") && watched.contains("max_age 20 ms"),

@@ -211,6 +211,22 @@ fn json(s: &Scratch, f: &str) -> serde_json::Value {
         .expect("json")
 }
 
+/// The run and its daemon both end with 0 (the daemon, `--once`, once the run has).
+fn both_end_well(run: &mut Running, daemon: &mut Daemon) {
+    assert_eq!(
+        run.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert_eq!(
+        daemon.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        daemon.output()
+    );
+}
+
 #[test]
 fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -281,18 +297,7 @@ fn a_link_cut_for_2_s_is_a_safe_hold_and_the_loop_recovers() {
     });
     std::thread::sleep(Duration::from_secs(4));
     hosts.cut(Duration::from_secs(2));
-    assert_eq!(
-        run.wait(Duration::from_secs(120)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
-    assert_eq!(
-        daemon.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        daemon.output()
-    );
+    both_end_well(&mut run, &mut daemon);
 
     let plant = json(&s, "plant-summary.json");
     let safety = &plant["safety"];
@@ -479,25 +484,10 @@ fn a_closed_scope_across_hosts_admits_the_keyed_daemon_and_no_one_else() {
     let control = seen["pid"]["state"].as_u64().expect("pid state");
     assert!(control > 100, "the PID's credentials read {control} states");
 
-    assert_eq!(
-        run.wait(Duration::from_secs(120)),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
-    assert_eq!(
-        daemon.wait(Duration::from_secs(20)),
-        Some(0),
-        "{}",
-        daemon.output()
-    );
+    both_end_well(&mut run, &mut daemon);
     // The plant counted the control's 20 garbage efforts and none of the daemon's.
-    let report = run.stdout();
-    let plant = report
-        .lines()
-        .find(|l| l.trim_start().starts_with("plant ") && l.contains("effort ←"))
-        .expect("the plant's line in the report");
-    assert!(plant.contains(", 20 rejected"), "{plant}");
+    let effort = report_entry(&run.stdout(), "plant", "effort ←");
+    assert!(effort.contains(", 20 rejected"), "{effort}");
     for (what, d) in [("another key", &impostors[0]), ("no key", &impostors[1])] {
         let said = d.output();
         assert!(

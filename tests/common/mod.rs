@@ -498,3 +498,18 @@ pub fn the_same(what: &str, a: &Scratch, b: &Scratch, expect: &[&str]) -> usize 
     }
     compared
 }
+
+/// The entry of port `port` (as the report writes it: `effort ←`, `state →`) in node `node`'s
+/// line of a run's final report: `"2997 received, silent 1× (…)"`.
+pub fn report_entry(report: &str, node: &str, port: &str) -> String {
+    let line = report
+        .lines()
+        .find(|l| l.trim_start().starts_with(&format!("{node} ")) && l.contains(port))
+        .unwrap_or_else(|| panic!("no `{node}` line with `{port}` in the report:\n{report}"));
+    line.split(&format!("{port} "))
+        .nth(1)
+        .and_then(|e| e.split(';').next())
+        .unwrap_or_default()
+        .trim()
+        .to_owned()
+}
