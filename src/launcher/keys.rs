@@ -165,13 +165,10 @@ pub fn of_machines(
     df: &crate::dataflow::Dataflow,
     dir: &Path,
 ) -> anyhow::Result<std::collections::BTreeMap<String, MachineKey>> {
-    let mut keys = std::collections::BTreeMap::new();
-    for m in df.nodes.iter().filter_map(|n| n.machine.as_deref()) {
-        if !keys.contains_key(m) {
-            keys.insert(m.to_owned(), load_or_create(dir, m)?);
-        }
-    }
-    Ok(keys)
+    crate::launcher::remote::machines(df)
+        .into_iter()
+        .map(|m| Ok((m.to_owned(), load_or_create(dir, m)?)))
+        .collect()
 }
 
 #[cfg(test)]

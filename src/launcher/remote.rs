@@ -26,6 +26,18 @@ pub(crate) fn daemon_key(machine: &str) -> String {
     format!("@beamflow/daemon/{machine}")
 }
 
+/// The machines the nodes of `df` name (`machine:`), each once, sorted.
+pub(crate) fn machines(df: &crate::dataflow::Dataflow) -> Vec<&str> {
+    let mut names: Vec<&str> = df
+        .nodes
+        .iter()
+        .filter_map(|n| n.machine.as_deref())
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    names
+}
+
 /// The liveliness token of the launcher of the run in `namespace`.
 pub(crate) fn launcher_key(namespace: &str) -> String {
     format!("@beamflow/launcher/{namespace}")
@@ -282,13 +294,7 @@ pub(super) async fn join(
     secrets: Option<&super::secure::Secrets>,
     own_scope: bool,
 ) -> anyhow::Result<Machines> {
-    let mut names: Vec<&str> = df
-        .nodes
-        .iter()
-        .filter_map(|n| n.machine.as_deref())
-        .collect();
-    names.sort_unstable();
-    names.dedup();
+    let names = machines(df);
     let remote = super::supervise::Remote {
         session: session.clone(),
         launcher: launcher_key(&df.namespace),

@@ -109,14 +109,7 @@ pub fn grants(df: &Dataflow) -> BTreeMap<String, Grant> {
     }
     // The daemon of each machine: its start queryable, its nodes' output and ends, its stop
     // requests, its token, and the launcher's token (`launcher/remote.rs`).
-    let mut machines: Vec<&str> = df
-        .nodes
-        .iter()
-        .filter_map(|n| n.machine.as_deref())
-        .collect();
-    machines.sort_unstable();
-    machines.dedup();
-    for m in machines {
+    for m in super::remote::machines(df) {
         let base = super::remote::daemon_key(m);
         let d = out.entry(super::keys::daemon_user(m)).or_default();
         d.put
