@@ -113,6 +113,9 @@ fn port_summary(stats: Option<&NodeStats>) -> String {
             if p.rejected > 0 {
                 s.push_str(&format!(", {} rejected", p.rejected));
             }
+            if p.lost > 0 {
+                s.push_str(&format!(", {} lost", p.lost));
+            }
             if let Some(age) = p.max_age_ms {
                 let gap = p.longest_gap_ms;
                 s.push_str(&match p.silences {

@@ -24,6 +24,10 @@ pub struct PortStats {
     pub published: u64,
     /// Samples rejected (wrong schema, malformed, invalid values).
     pub rejected: u64,
+    /// Samples an input never received: the gaps in its senders' `seq` (each output numbers
+    /// its samples 0, 1, 2, …; a restarted sender starts again from 0, which is no loss).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lost: u64,
     /// The last rejection's reason.
     #[serde(default)]
     pub last_error: Option<String>,

@@ -25,6 +25,8 @@ pub struct PortCounters {
     received: AtomicU64,
     published: AtomicU64,
     rejected: AtomicU64,
+    /// Samples the input never saw: the gaps in its senders' `seq` (see [`Checker`]).
+    lost: AtomicU64,
     last_error: Mutex<Option<String>>,
     /// The input's watchdog (`max_age`), if it has one.
     watch: Option<Arc<Watch>>,
@@ -45,6 +47,7 @@ impl PortCounters {
             received: AtomicU64::new(0),
             published: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
+            lost: AtomicU64::new(0),
             last_error: Mutex::new(None),
             watch: None,
         }
@@ -71,6 +74,11 @@ impl PortCounters {
         self.rejected.load(Ordering::Relaxed)
     }
 
+    /// Samples lost on the way so far (gaps in the stream's `seq`).
+    pub fn lost(&self) -> u64 {
+        self.lost.load(Ordering::Relaxed)
+    }
+
     fn reject(&self, reason: String) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
         if let Ok(mut last) = self.last_error.lock() {
@@ -88,6 +96,7 @@ impl PortCounters {
             received: self.received(),
             published: self.published(),
             rejected: self.rejected(),
+            lost: self.lost(),
             last_error: self.last_error.lock().ok().and_then(|e| e.clone()),
             max_age_ms: self.watch.as_ref().map(|w| w.max_age().as_secs_f64() * 1e3),
             silences: self.watch.as_ref().map_or(0, |w| w.counts().0),
@@ -136,6 +145,8 @@ pub(crate) struct Checker<M: Message> {
     log: BurstLog,
     /// The encoding a valid sample carries, and its text (compared, not formatted, per sample).
     expected: (Encoding, String),
+    /// The newest `seq` accepted.
+    last_seq: Option<u64>,
     _message: PhantomData<fn() -> M>,
 }
 
@@ -147,8 +158,24 @@ impl<M: Message> Checker<M> {
             counters,
             log: BurstLog::default(),
             expected: (Encoding::from(text.clone()), text),
+            last_seq: None,
             _message: PhantomData,
         }
+    }
+
+    /// Counts the samples between the last `seq` and `seq` as lost. Every output port numbers
+    /// its samples 0, 1, 2, … ([`Output::publish`]), and Zenoh delivers one publisher's samples
+    /// in order, so a jump forward is samples dropped on the way (a full queue, a cut link). A
+    /// `seq` at or below the last is a sender that started again (restarted: counted from its
+    /// 0), or a sample the sender repeated; neither is a loss.
+    fn sequence(&mut self, seq: u64) {
+        if let Some(last) = self.last_seq
+            && seq > last.saturating_add(1)
+        {
+            let gap = seq - last - 1;
+            self.counters.lost.fetch_add(gap, Ordering::Relaxed);
+        }
+        self.last_seq = Some(seq);
     }
 
     /// `Some` if `sample` is a valid `M`, else counted, logged and `None`.
@@ -164,6 +191,7 @@ impl<M: Message> Checker<M> {
         match crate::decoded::decode_shared::<M>(encoding, &payload) {
             Ok(message) => {
                 self.counters.received.fetch_add(1, Ordering::Relaxed);
+                self.sequence(message.header().seq);
                 if let Some(w) = &self.counters.watch
                     && let Some(event) = w.arrived(message.header().stamp_ns)
                 {
