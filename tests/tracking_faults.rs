@@ -43,11 +43,25 @@ fn when_the_target_stream_stops_the_tracker_goes_stale_and_the_arm_holds() {
     let v = summary(&s);
     let stale = v["status_s"]["stale"].as_f64().expect("stale");
     assert!(stale > 10.0, "stale for {stale} s of 30 s: {v}");
-    let drift = v["max_drift_while_stale_mm"].as_f64().expect("drift");
+    // How still the arm held, from the evaluator (the streams), not from the tracker.
+    let eval: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(s.path("evaluation.json")).expect("evaluation"),
+    )
+    .expect("json");
+    let holds = &eval["holds"];
+    let longest = holds["longest_s"].as_f64().expect("longest hold");
+    let drift = holds["max_drift_mm"].as_f64().expect("drift");
     println!(
-        "target killed: stale for {stale:.1} s, the beam point drifted {drift:.4} mm while holding"
+        "target killed: stale for {stale:.1} s, the longest hold {longest:.1} s, the beam point \
+         drifted {drift:.4} mm while holding"
     );
-    assert!(drift < 1.0, "the arm moved {drift} mm while holding");
+    assert!(longest > 10.0, "{holds}");
+    assert!(
+        drift < 1.0,
+        "the arm moved {drift} mm while holding: {holds}"
+    );
+    assert_eq!(holds["at_limit_states"], 0, "{holds}");
+    assert_eq!(eval["beam"]["beam_on_over_limit"], 0, "{}", eval["beam"]);
     assert_eq!(v["limit_violations"], 0, "{v}");
 }
 

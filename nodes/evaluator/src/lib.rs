@@ -14,7 +14,8 @@ use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, Outbox, ParamError, PortSpec, Step, parse_params};
 use beamflow_messages::{
-    BeamState, JointEffort, JointSetpoint, JointState, Message, Target, TrackingStatus,
+    BeamState, JointEffort, JointSetpoint, JointState, Message, Target, TrackingCode,
+    TrackingStatus,
 };
 use beamflow_robots::arm::load_model;
 use serde::Deserialize;
@@ -34,7 +35,8 @@ pub struct Params {
     /// States before this time (s) are not scored.
     #[serde(default = "default_after")]
     pub score_after_s: f64,
-    /// With the treatment's `beam` wired: the bound on the true error of a beam-on state, mm.
+    /// The bound on the true error of a beam-on state (the treatment's `beam`, else the
+    /// tracker's flag), mm.
     #[serde(default = "default_beam_limit")]
     pub beam_limit_mm: f64,
     /// With `beam` wired: the dose rate the MU are integrated at, MU/min.
@@ -175,10 +177,16 @@ impl Step for EvalCore {
                 self.evaluator.on_beam(b.header.stamp_ns, b.beam_on);
                 self.beams.on_beam(b.header.stamp_ns, b.beam_on, b.beam);
             }
-            EvalIn::Status(st) if !self.beam_wired => {
-                self.evaluator.on_beam(st.header.stamp_ns, st.beam_on);
+            EvalIn::Status(st) => {
+                let holding = matches!(st.status, TrackingCode::Stale | TrackingCode::Holding);
+                self.evaluator.on_status(st.header.stamp_ns, holding);
+                // Without the treatment's beam, the tracker's flag is the beam: a beam-on
+                // state's true error is then scored as a treatment's would be.
+                if !self.beam_wired {
+                    self.evaluator.on_beam(st.header.stamp_ns, st.beam_on);
+                    self.beams.on_beam(st.header.stamp_ns, st.beam_on, 0);
+                }
             }
-            EvalIn::Status(_) => {}
         }
     }
 }

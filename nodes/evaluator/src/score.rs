@@ -7,7 +7,8 @@
 //! error is the distance from the beam point to the target; the off-axis distance is the
 //! target's distance from the beam's line (what a dose sees). A state waits for the truth sample
 //! after it; states newer than the last truth at the end are scored by extrapolating that truth
-//! with its velocity, and counted.
+//! with its velocity, and counted. A state with no truth within 50 ms around it (the target's
+//! node dead or frozen) is not scored, and counted: its truth would be made up.
 //!
 //! Limits are checked on what was *commanded* (every effort on the effort stream, every
 //! setpoint's position and velocity) and on the measured state, each against the model's
@@ -116,6 +117,9 @@ pub struct Evaluation {
     pub scored: u64,
     /// Of those, scored by extrapolating the last truth (no truth after them).
     pub scored_by_extrapolation: u64,
+    /// States not scored: no truth within [`MAX_TRUTH_GAP_S`] around them (the target's node
+    /// dead or frozen). A beam on for one counts as `beam.beam_on_unscored`.
+    pub unscored_truth_gap: u64,
     /// Beam point to target, mm.
     pub beam_point_error_mm: Option<Stats>,
     /// Target's distance from the beam's line, mm.
@@ -128,15 +132,25 @@ pub struct Evaluation {
     pub setpoint_velocity: LimitCheck,
     /// Measured positions, speeds and torques against the limits.
     pub state_limits: LimitCheck,
+    /// States with a joint at (within 1 µrad of) a position limit: the arm on a hard stop,
+    /// seen from outside the plant.
+    pub at_limit_states: u64,
     /// Samples that did not fit the model (wrong joint count).
     pub malformed: u64,
     /// Silences of the effort stream (a controller lost) and what the arm did in each.
     pub controller_losses: Vec<crate::stops::Loss>,
+    /// The tracker's holds (its status `Stale` or `Holding`, or silent) and how still the
+    /// arm was in each, when its status is wired.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub holds: Option<crate::stops::Holds>,
     /// With the treatment's beam stream wired: the true error on beam-on states and the MU
     /// from the beam-on periods.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub beam: Option<crate::beam::BeamScore>,
 }
+
+/// The widest gap of the truth a state is scored across, s: five periods of the 100 Hz truth.
+pub const MAX_TRUTH_GAP_S: f64 = 0.05;
 
 /// The most truth samples kept while no state says which are still needed.
 const MAX_TRUTH: usize = 1000;
@@ -146,9 +160,9 @@ pub struct Evaluator {
     model: ArmModel,
     config: Config,
     truth: VecDeque<Target>,
-    /// Measured states waiting for a truth sample at or after their stamp: (t, beam point,
-    /// beam axis, stamp).
-    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>, u64)>,
+    /// Measured states waiting for a truth sample at or after their stamp: (t, beam source,
+    /// beam axis, stamp, whether it is in the statistics).
+    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>, u64, bool)>,
     /// The error of each scored state by its stamp, m.
     by_stamp: BTreeMap<u64, f64>,
     last_seq: Option<u64>,
@@ -157,6 +171,8 @@ pub struct Evaluator {
     errors: Vec<f64>,
     off_axis: Vec<f64>,
     stops: crate::stops::Stops,
+    /// Tracker statuses received.
+    statuses: u64,
     out: Evaluation,
 }
 
@@ -174,6 +190,7 @@ impl Evaluator {
             errors: Vec::new(),
             off_axis: Vec::new(),
             stops: Default::default(),
+            statuses: 0,
             out: Evaluation::default(),
         }
     }
@@ -211,16 +228,17 @@ impl Evaluator {
             violated |= c.check("torque", t, &j.name, tau, l.effort_nm);
         }
         self.out.state_limits.count(violated);
+        self.out.at_limit_states += u64::from(at_limit);
         let tool = forward(&self.model, &q).world_from_tool;
         let axis: Vector3<f64> = tool.rotation.column(2).into_owned();
         let beam_point = tool.translation + axis * self.config.sad_m;
         self.stops
             .on_state(s.header.stamp_ns, beam_point, s.safety, at_limit);
-        if t < self.config.score_after_s {
-            return;
-        }
+        // Every state's error is kept by stamp (a beam on during the settling is scored too);
+        // only those from `score_after_s` on are in the tracking statistics.
+        let counted = t >= self.config.score_after_s;
         self.pending
-            .push_back((t, tool.translation, axis, s.header.stamp_ns));
+            .push_back((t, tool.translation, axis, s.header.stamp_ns, counted));
         self.score_pending(false);
     }
 
@@ -262,6 +280,12 @@ impl Evaluator {
         self.stops.on_beam(stamp_ns, on);
     }
 
+    /// The tracker's status for the state at `stamp_ns`: whether it holds the arm still.
+    pub fn on_status(&mut self, stamp_ns: u64, holding: bool) {
+        self.statuses += 1;
+        self.stops.on_status(stamp_ns, holding);
+    }
+
     /// A commanded setpoint.
     pub fn on_setpoint(&mut self, sp: &JointSetpoint) {
         let n = self.model.dof();
@@ -292,6 +316,18 @@ impl Evaluator {
         self.out.setpoint_velocity.count(bad_v);
     }
 
+    /// Whether the truth samples around `t` are at most [`MAX_TRUTH_GAP_S`] apart (or, past
+    /// the last one or before the first, that close to it).
+    fn truth_near(&self, t: f64) -> bool {
+        let after = self.truth.iter().position(|s| s.header.stamp_s() >= t);
+        let gap = match after {
+            Some(0) => self.truth.front().map(|s| s.header.stamp_s() - t),
+            Some(i) => Some(self.truth[i].header.stamp_s() - self.truth[i - 1].header.stamp_s()),
+            None => self.truth.back().map(|s| t - s.header.stamp_s()),
+        };
+        gap.is_some_and(|g| g <= MAX_TRUTH_GAP_S)
+    }
+
     /// The target at `t` from the truth around it, and whether it was extrapolated.
     fn target_at(&self, t: f64) -> Option<(Vector3<f64>, bool)> {
         let after = self.truth.iter().position(|s| s.header.stamp_s() >= t);
@@ -315,7 +351,7 @@ impl Evaluator {
 
     /// Scores the pending states that have a truth sample after them (all of them at the end).
     fn score_pending(&mut self, at_end: bool) {
-        while let Some(&(t, source, axis, stamp)) = self.pending.front() {
+        while let Some(&(t, source, axis, stamp, counted)) = self.pending.front() {
             let covered = self.truth.back().is_some_and(|b| b.header.stamp_s() >= t);
             // At the end, a state past the last truth is scored along its velocity.
             let extrapolate = at_end && !self.truth.is_empty();
@@ -326,10 +362,19 @@ impl Evaluator {
             let Some((target, extrapolated)) = self.target_at(t) else {
                 break;
             };
+            // No truth near the state (the target's node dead or frozen): not scored, rather
+            // than scored against a truth made up across the gap.
+            if !self.truth_near(t) {
+                self.out.unscored_truth_gap += 1;
+                continue;
+            }
             let beam_point = source + axis * self.config.sad_m;
             let error = (beam_point - target).norm();
-            self.errors.push(error);
             self.by_stamp.insert(stamp, error);
+            if !counted {
+                continue;
+            }
+            self.errors.push(error);
             let rel = target - source;
             self.off_axis.push((rel - axis * rel.dot(&axis)).norm());
             self.out.scored += 1;
@@ -349,7 +394,8 @@ impl Evaluator {
         }
     }
 
-    /// The true error (m) of every scored state, by stamp.
+    /// The true error (m) of every state with a truth around it (from the start, not only
+    /// from `score_after_s`), by stamp.
     pub fn errors_by_stamp(&self) -> &BTreeMap<u64, f64> {
         &self.by_stamp
     }
@@ -366,6 +412,7 @@ impl Evaluator {
         out.beam_point_error_mm = Stats::of(&self.errors);
         out.off_axis_mm = Stats::of(&self.off_axis);
         out.controller_losses = self.stops.losses();
+        out.holds = (self.statuses > 0).then(|| self.stops.holds());
         out
     }
 }
@@ -466,14 +513,17 @@ mod tests {
         let tool = forward(&m, &m.jvec(&q).expect("q")).world_from_tool;
         let bp = tool.translation + tool.rotation.column(2).into_owned() * 0.8;
         let mut e = Evaluator::new(m, CFG);
-        // The target moves 10 mm/s along x; the arm stands still: 1 mm off after 0.1 s.
+        // The target moves 10 mm/s along x; the arm stands still: 0.4 mm off after 40 ms.
         e.on_truth(&truth(0, bp, Vector3::new(0.01, 0.0, 0.0)));
-        e.on_state(&state(1, 100_000_000, &q));
-        e.on_state(&state(4, 100_000_000, &q));
+        e.on_state(&state(1, 40_000_000, &q));
+        e.on_state(&state(4, 40_000_000, &q));
+        // 100 ms past the last truth (the target's node gone): no truth near, not scored.
+        e.on_state(&state(5, 100_000_000, &q));
         let out = e.finish();
         assert_eq!((out.scored, out.scored_by_extrapolation), (2, 2));
+        assert_eq!(out.unscored_truth_gap, 1);
         assert_eq!(out.states_missing, 2);
-        assert_relative_eq!(out.beam_point_error_mm.expect("e").max, 1.0, epsilon = 1e-9);
+        assert_relative_eq!(out.beam_point_error_mm.expect("e").max, 0.4, epsilon = 1e-9);
     }
 
     #[test]

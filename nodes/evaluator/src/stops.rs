@@ -45,7 +45,56 @@ pub struct Loss {
     pub beam_on_while_stopped: u64,
 }
 
-/// A measured state, as much of it as the losses need (24 bytes: a whole run is kept).
+/// A silence of the tracker's status this long (simulated time) is a hold by the PID, ns
+/// (fifty periods of the 1 kHz loop: a tracker late under load is not a hold).
+pub const STATUS_SILENCE_NS: u64 = 50_000_000;
+
+/// Holds most kept in the list (the counts cover them all).
+const MAX_HOLDS_LISTED: usize = 20;
+
+/// One hold of the arm (see [`Stops::holds`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Hold {
+    /// `tracker holds` (its status said `Stale` or `Holding`) or `status silent`.
+    pub cause: &'static str,
+    /// The stamp of its first state, s.
+    pub start_s: f64,
+    /// To its last held state, s.
+    pub duration_s: f64,
+    /// The furthest the beam point got from where it was at the start, mm.
+    pub max_drift_mm: f64,
+    /// States with a joint at a position limit during it.
+    pub at_limit_states: u64,
+}
+
+/// The holds of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Holds {
+    /// Holds found.
+    pub count: u64,
+    /// The longest, s.
+    pub longest_s: f64,
+    /// The largest drift of any, mm.
+    pub max_drift_mm: f64,
+    /// States at a position limit in any.
+    pub at_limit_states: u64,
+    /// The first [`MAX_HOLDS_LISTED`].
+    pub list: Vec<Hold>,
+}
+
+impl Holds {
+    fn push(&mut self, h: Hold) {
+        self.count += 1;
+        self.longest_s = self.longest_s.max(h.duration_s);
+        self.max_drift_mm = self.max_drift_mm.max(h.max_drift_mm);
+        self.at_limit_states += h.at_limit_states;
+        if self.list.len() < MAX_HOLDS_LISTED {
+            self.list.push(h);
+        }
+    }
+}
+
+/// A measured state, as much of it as the losses need (32 bytes: a whole run is kept).
 #[derive(Debug, Clone, Copy)]
 struct Rec {
     stamp: u64,
@@ -56,6 +105,8 @@ struct Rec {
     at_limit: bool,
     /// The beam sample for this state: none yet, off, on.
     beam: Option<bool>,
+    /// The tracker's status for this state: none yet, moving the arm, holding it still.
+    hold: Option<bool>,
 }
 
 /// Finds and scores controller losses. Everything depends on the stamps alone, not on the
@@ -69,6 +120,8 @@ pub struct Stops {
     states: Vec<Rec>,
     /// Beam samples whose state has not come yet.
     early_beams: BTreeMap<u64, bool>,
+    /// Tracker statuses (holding or not) whose state has not come yet.
+    early_holds: BTreeMap<u64, bool>,
 }
 
 impl Stops {
@@ -110,27 +163,88 @@ impl Stops {
             braked: safety == Some(SafetyCode::Braked),
             at_limit,
             beam: self.early_beams.remove(&stamp_ns),
+            hold: self.early_holds.remove(&stamp_ns),
         });
+    }
+
+    /// The state at `stamp_ns`, if it came. States come in stamp order from their one
+    /// publisher: the newest are searched first.
+    fn rec_at(states: &mut [Rec], stamp_ns: u64) -> Option<&mut Rec> {
+        let recent = states
+            .iter()
+            .rev()
+            .take(64)
+            .position(|r| r.stamp == stamp_ns);
+        let i = match recent {
+            Some(back) => states.len() - 1 - back,
+            None => states.partition_point(|r| r.stamp < stamp_ns),
+        };
+        states.get_mut(i).filter(|r| r.stamp == stamp_ns)
+    }
+
+    /// The tracker's status for the state at `stamp_ns`: whether it holds the arm still
+    /// (`Stale`, `Holding`) or moves it.
+    pub fn on_status(&mut self, stamp_ns: u64, holding: bool) {
+        match Self::rec_at(&mut self.states, stamp_ns) {
+            Some(r) => r.hold = Some(holding),
+            None if self.early_holds.len() < MAX_EARLY_BEAMS => {
+                self.early_holds.insert(stamp_ns, holding);
+            }
+            None => {}
+        }
+    }
+
+    /// Every hold of the arm by its tracker, and how still it was: the states the tracker's
+    /// status says it holds (`Stale`, `Holding`), and those in a silence of the status of
+    /// [`STATUS_SILENCE_NS`] or more (a dead or frozen tracker: the PID holds its last
+    /// setpoint). The drift of a hold is the furthest the beam point got from where it was at
+    /// the hold's start (the last state with a status, for a silence).
+    pub fn holds(&mut self) -> Holds {
+        self.states.sort_by_key(|r| r.stamp);
+        let mut out = Holds::default();
+        let mut open: Option<Hold> = None;
+        let mut anchor = [0.0f32; 3];
+        let mut last_status: Option<&Rec> = None;
+        for r in &self.states {
+            let silent = r.hold.is_none()
+                && last_status.is_some_and(|l| r.stamp >= l.stamp + STATUS_SILENCE_NS);
+            let held = r.hold == Some(true) || silent;
+            if held && open.is_none() {
+                let (from, cause) = match (r.hold, last_status) {
+                    (None, Some(l)) => (l, "status silent"),
+                    _ => (r, "tracker holds"),
+                };
+                anchor = from.point;
+                open = Some(Hold {
+                    cause,
+                    start_s: from.stamp as f64 * 1e-9,
+                    ..Default::default()
+                });
+            }
+            if let Some(h) = open.as_mut() {
+                if held {
+                    h.duration_s = r.stamp as f64 * 1e-9 - h.start_s;
+                    let d: f32 = (0..3).map(|k| (r.point[k] - anchor[k]).powi(2)).sum();
+                    h.max_drift_mm = h.max_drift_mm.max(f64::from(d.sqrt()) * 1e3);
+                    h.at_limit_states += u64::from(r.at_limit);
+                } else if r.hold == Some(false) {
+                    out.push(open.take().expect("open"));
+                }
+            }
+            if r.hold.is_some() {
+                last_status = Some(r);
+            }
+        }
+        if let Some(h) = open {
+            out.push(h);
+        }
+        out
     }
 
     /// A beam sample (the tracker's status or the treatment's beam) for the state at
     /// `stamp_ns`.
     pub fn on_beam(&mut self, stamp_ns: u64, on: bool) {
-        // States come in stamp order from their one publisher: the newest first.
-        let found = self
-            .states
-            .iter_mut()
-            .rev()
-            .take(64)
-            .find(|r| r.stamp == stamp_ns);
-        let found = match found {
-            Some(r) => Some(r),
-            None => {
-                let i = self.states.partition_point(|r| r.stamp < stamp_ns);
-                self.states.get_mut(i).filter(|r| r.stamp == stamp_ns)
-            }
-        };
-        match found {
+        match Self::rec_at(&mut self.states, stamp_ns) {
             Some(r) => r.beam = Some(on),
             None if self.early_beams.len() < MAX_EARLY_BEAMS => {
                 self.early_beams.insert(stamp_ns, on);
@@ -347,5 +461,52 @@ mod tests {
         assert_eq!(l[0].kind, "arm stop");
         assert_eq!(l[0].last_effort_s, 0.199);
         assert!((l[0].recovered_after_s.expect("back") - 0.061).abs() < 1e-9);
+    }
+
+    #[test]
+    fn holds_by_status_and_by_silence_are_found_with_their_drift() {
+        let mut s = Stops::default();
+        let p = |mm: f64| Vector3::new(0.0, mm * 1e-3, 0.0);
+        // Tracking: moving, never a hold.
+        for k in 0..100 {
+            s.on_state(k * MS, p(k as f64), None, false);
+            s.on_status(k * MS, false);
+        }
+        // The tracker holds (stale) from 100 ms to 199 ms, creeping 0.5 mm; the status of some
+        // states comes before them.
+        for k in 100..200 {
+            if k % 2 == 0 {
+                s.on_status(k * MS, true);
+            }
+            s.on_state(k * MS, p(100.0 + (k - 100) as f64 * 0.005), None, false);
+            if k % 2 == 1 {
+                s.on_status(k * MS, true);
+            }
+        }
+        // Tracking again, then the status stops at 299 ms: a late status under 50 ms is no
+        // hold, a silence of 50 ms or more is one from the last status on.
+        for k in 200..300 {
+            s.on_state(k * MS, p(k as f64), None, false);
+            if k % 40 != 0 {
+                s.on_status(k * MS, false);
+            }
+        }
+        for k in 300..500 {
+            s.on_state(k * MS, p(299.0 + (k - 300) as f64 * 0.001), None, k == 450);
+        }
+        let h = s.holds();
+        assert_eq!(h.count, 2, "{h:?}");
+        let (a, b) = (&h.list[0], &h.list[1]);
+        assert_eq!(a.cause, "tracker holds");
+        assert!((a.start_s - 0.100).abs() < 1e-9 && (a.duration_s - 0.099).abs() < 1e-9);
+        assert!((a.max_drift_mm - 0.495).abs() < 1e-4, "{a:?}");
+        assert_eq!(b.cause, "status silent");
+        assert!((b.start_s - 0.299).abs() < 1e-9, "{b:?}");
+        assert!((b.duration_s - 0.200).abs() < 1e-9, "{b:?}");
+        assert!((b.max_drift_mm - 0.199).abs() < 1e-3, "{b:?}");
+        assert_eq!(h.at_limit_states, 1);
+        assert!(
+            (h.longest_s - 0.2).abs() < 1e-9 && (h.max_drift_mm - a.max_drift_mm).abs() < 1e-12
+        );
     }
 }
