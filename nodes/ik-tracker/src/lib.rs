@@ -66,6 +66,13 @@ pub struct Params {
     /// Predict this far past the current state's time (the controller's pipeline), s.
     #[serde(default = "default_lookahead")]
     pub lookahead_s: f64,
+    /// An observation acquired longer ago than this (its stamp, simulation time) is stale
+    /// however lately it arrived, s: the imaging latency (0.115 s in the shipped files), a
+    /// period of the 26 Hz observations and `stale_timeout_s`, with a margin. A target node
+    /// frozen for 500 ms in lockstep fell 2 s behind and sent its backlog; the tracker
+    /// extrapolated it 2 s ahead and kept the beam on at a true error of up to 7.9 mm.
+    #[serde(default = "default_max_obs_age")]
+    pub max_observation_age_s: f64,
     /// No observation for this long (simulation time) → hold still, s.
     #[serde(default = "default_stale")]
     pub stale_timeout_s: f64,
@@ -92,6 +99,18 @@ pub struct Params {
     /// The beam is on only while the error to the predicted target is below this, m.
     #[serde(default = "default_gate")]
     pub beam_gate_m: f64,
+    /// And only once the target has been observed without a break for this long, s: the
+    /// predictor's axis window (its model of the breathing) full, as Synchrony builds its
+    /// correlation model before the beam is enabled (Ozhasoglu et al. 2008, Med. Dosim.
+    /// 33:117). A stale target starts it again.
+    #[serde(default = "default_axis_window")]
+    pub beam_warmup_s: f64,
+    /// And only once the error has stayed below the gate this long, s: on the way back to the
+    /// target after a hold, the estimate crosses the gate while the pose loop (time constant
+    /// 1/`position_gain`, 33 ms) is still closing, and the true error was then up to 2.5 mm
+    /// (the fault suite). Once on, the beam stays on while the error is in the gate.
+    #[serde(default = "default_settle")]
+    pub beam_settle_s: f64,
     /// With the `proximity` port wired, no word from the monitor for this long (simulation
     /// time) holds the arm, s.
     #[serde(default = "default_proximity_stale")]
@@ -155,8 +174,21 @@ fn default_posture() -> f64 {
 fn default_proximity_stale() -> f64 {
     0.05
 }
+fn default_max_obs_age() -> f64 {
+    0.3
+}
+fn default_settle() -> f64 {
+    0.05
+}
 fn default_gate() -> f64 {
     0.002
+}
+
+/// How long (s) `t_ns` is into the current run of `on` (its first stamp kept in `since`), or
+/// −∞ when `on` is false (which ends the run).
+pub(crate) fn run_of(since: &mut Option<u64>, on: bool, t_ns: u64) -> f64 {
+    *since = if on { since.or(Some(t_ns)) } else { None };
+    since.map_or(f64::NEG_INFINITY, |s| t_ns.saturating_sub(s) as f64 * 1e-9)
 }
 
 impl Params {
@@ -169,14 +201,17 @@ impl Params {
             && p.speed_fraction > 0.0
             && p.speed_fraction <= 1.0
             && p.stale_timeout_s > 0.0
+            && p.max_observation_age_s > 0.0
             && p.lookahead_s >= 0.0
+            && p.beam_warmup_s >= 0.0
+            && p.beam_settle_s >= 0.0
             && p.proximity_stale_s > 0.0
             && p.lockstep_wait_ms > 0.0)
         {
             return Err(ParamError::at(
                 "",
-                "sad_m ≥ 0, predictor_window_s > 0, predictor_still_m ≥ 0, 0 < speed_fraction ≤ 1, stale_timeout_s > 0, \
-                 lookahead_s ≥ 0, proximity_stale_s > 0, lockstep_wait_ms > 0",
+                "sad_m ≥ 0, predictor_window_s > 0, predictor_still_m ≥ 0, 0 < speed_fraction ≤ 1, stale_timeout_s > 0, max_observation_age_s > 0, \
+                 lookahead_s ≥ 0, beam_warmup_s ≥ 0, beam_settle_s ≥ 0, proximity_stale_s > 0, lockstep_wait_ms > 0",
             ));
         }
         if !(p.position_gain > 0.0 && p.orientation_gain > 0.0) {

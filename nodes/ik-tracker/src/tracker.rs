@@ -29,9 +29,6 @@ struct Scores {
     states: u64,
     max_speed_ratio: f64,
     max_torque_ratio: f64,
-    /// Beam point when the input went stale, and the largest drift from it while stale, m.
-    stale_anchor: Option<Vector3<f64>>,
-    max_stale_drift: f64,
 }
 
 /// The pure tracker.
@@ -42,7 +39,12 @@ pub struct Tracker {
     predictor: PrincipalAxisPredictor,
     q_cmd: JVec,
     start: Option<Pose>,
-    last_obs_arrival_ns: Option<u64>,
+    /// The newest observation: when it arrived, and when it was acquired (its stamp).
+    last_obs_ns: Option<(u64, u64)>,
+    /// The first state of the current unbroken run of fresh observations (the beam's warm-up),
+    /// and of the current run of states within the beam's gate (its settling).
+    fresh_since_ns: Option<u64>,
+    gate_since_ns: Option<u64>,
     last_stamp_ns: Option<u64>,
     /// The answer to the state at `last_stamp_ns`.
     last_answer: Option<(JointSetpoint, TrackingStatus)>,
@@ -106,7 +108,9 @@ impl Tracker {
             ik: None,
             q_cmd: JVec::zeros(),
             start: None,
-            last_obs_arrival_ns: None,
+            last_obs_ns: None,
+            fresh_since_ns: None,
+            gate_since_ns: None,
             last_stamp_ns: None,
             last_answer: None,
             truth: None,
@@ -219,7 +223,11 @@ impl Tracker {
     pub fn observe(&mut self, target: &Target, now_ns: u64) {
         self.predictor
             .observe(target.header.stamp_s(), Vector3::from(target.position));
-        self.last_obs_arrival_ns = Some(now_ns);
+        let newest = self
+            .last_obs_ns
+            .map_or(0, |(_, s)| s)
+            .max(target.header.stamp_ns);
+        self.last_obs_ns = Some((now_ns, newest));
     }
 
     /// The newest true target (evaluation only).
@@ -276,9 +284,13 @@ impl Tracker {
         let interlocked = self.interlocked(t_ns) || arm_stopped;
 
         // Where the target is now (predicted), or stale.
-        let fresh = self
-            .last_obs_arrival_ns
-            .is_some_and(|a| t_ns.saturating_sub(a) as f64 * 1e-9 <= self.p.stale_timeout_s);
+        // Fresh: an observation came lately, and what it saw is recent (a backlog of old
+        // observations arriving late, after the target's node was frozen, is not).
+        let age = |ns: u64| t_ns.saturating_sub(ns) as f64 * 1e-9;
+        let fresh = self.last_obs_ns.is_some_and(|(a, s)| {
+            age(a) <= self.p.stale_timeout_s && age(s) <= self.p.max_observation_age_s
+        });
+        let warm = crate::run_of(&mut self.fresh_since_ns, fresh, t_ns) >= self.p.beam_warmup_s;
         let predicted = if !fresh {
             None
         } else if self.p.prediction {
@@ -377,15 +389,6 @@ impl Tracker {
             let p = Vector3::from(tr.position) + Vector3::from(tr.velocity) * dt_truth;
             (beam_point - p).norm()
         });
-        if code == TrackingCode::Stale {
-            let anchor = *self.scores.stale_anchor.get_or_insert(beam_point);
-            self.scores.max_stale_drift = self
-                .scores
-                .max_stale_drift
-                .max((beam_point - anchor).norm());
-        } else {
-            self.scores.stale_anchor = None;
-        }
         let cmd_beam = self.beam_point(&forward(&self.model, &self.q_cmd).world_from_tool);
         let prediction_error = predicted.zip(self.truth.as_ref()).map(|((p, _), tr)| {
             let p_true =
@@ -400,15 +403,15 @@ impl Tracker {
             s.command_error.extend(command_error);
         }
         self.score(state, t, code, dt, error, error_to_truth);
+        let gated = code == TrackingCode::Tracking && warm && error < self.p.beam_gate_m;
+        let settled = crate::run_of(&mut self.gate_since_ns, gated, t_ns) >= self.p.beam_settle_s;
         let status = TrackingStatus {
             header: Header::new(t_ns, "world"),
             error_m: if error.is_finite() { error } else { 0.0 },
             error_to_truth_m: error_to_truth,
             status: code,
             condition_number: cond,
-            beam_on: code == TrackingCode::Tracking
-                && error.is_finite()
-                && error < self.p.beam_gate_m,
+            beam_on: settled,
             aim_seq: self.aim.as_ref().map(|a| a.seq),
         };
         let setpoint = JointSetpoint {
@@ -485,7 +488,6 @@ impl Tracker {
             },
             "status_s": s.status_s,
             "limit_violations": s.limit_violations,
-            "max_drift_while_stale_mm": s.max_stale_drift * 1e3,
             "max_speed_fraction_of_limit": s.max_speed_ratio,
             "max_torque_fraction_of_limit": s.max_torque_ratio,
             "prediction": self.p.prediction,
