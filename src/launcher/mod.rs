@@ -423,10 +423,11 @@ async fn run_async(path: &Path, df: Dataflow, opts: RunOptions) -> anyhow::Resul
     while !set.is_empty() {
         tokio::select! {
             Some(done) = set.join_next() => {
-                if let Ok((ids, outcome)) = done {
-                    for id in ids {
-                        outcomes.insert(id, outcome.clone());
+                for (id, outcome) in done.iter().flat_map(|(ids, o)| ids.iter().map(move |i| (i, o))) {
+                    if let Some(why) = run_end::clock_lost(&clock_ids, id, outcome) {
+                        stop.trigger(why);
                     }
+                    outcomes.insert(id.clone(), outcome.clone());
                 }
                 let finished = outcomes.keys().filter(|id| !recorders.contains(id)).count();
                 if started_others > 0 && finished == started_others {

@@ -6,6 +6,8 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use super::supervise::Outcome;
+
 /// When the run ends by itself: every clock at the duration or released by a done node.
 #[derive(Debug)]
 pub(super) struct RunEnd {
@@ -80,9 +82,35 @@ impl RunEnd {
     }
 }
 
+/// Why the run ends now that node `id` ended with `outcome`, if it was a clock that failed for
+/// good (no restart, or none left): simulated time stops for every node that reads it, so no
+/// one could reach `--for` and the run would wait out its `--timeout`.
+pub(super) fn clock_lost(clocks: &[String], id: &str, outcome: &Outcome) -> Option<String> {
+    match outcome {
+        Outcome::Failed { status, .. } if clocks.iter().any(|c| c == id) => Some(format!(
+            "the clock `{id}` failed ({status}) and is not restarted: simulated time cannot go on"
+        )),
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::RunEnd;
+    use super::{Outcome, RunEnd, clock_lost};
+
+    #[test]
+    fn a_clock_that_failed_for_good_ends_the_run_and_nothing_else_does() {
+        let clocks = vec!["plant".to_owned()];
+        let failed = Outcome::Failed {
+            restarts: 0,
+            status: "signal 9".into(),
+        };
+        let why = clock_lost(&clocks, "plant", &failed).expect("ends");
+        assert!(why.contains("`plant` failed (signal 9)"), "{why}");
+        assert_eq!(clock_lost(&clocks, "pid", &failed), None);
+        let finished = Outcome::Finished { restarts: 0 };
+        assert_eq!(clock_lost(&clocks, "plant", &finished), None);
+    }
 
     #[test]
     fn every_clock_must_reach_the_duration_or_be_released() {
