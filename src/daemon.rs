@@ -283,6 +283,9 @@ fn start(
         req.env
             .push((ZENOH_CONFIG.to_owned(), path.to_string_lossy().into_owned()));
     }
+    // The launcher's folder for what a node keeps across restarts is on its own machine.
+    req.env
+        .retain(|(k, _)| k != beamflow_kit::env_vars::STATE_DIR);
     let dir = req
         .env
         .iter()

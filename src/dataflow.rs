@@ -376,6 +376,7 @@ impl Dataflow {
                 readers: self.readers_of(&decl.id),
                 reliable: self.is_lockstep(),
                 max_age_ms,
+                state_dir: None,
             },
             start,
             extra_env: decl.env.clone(),

@@ -59,7 +59,15 @@ pub struct Registered(PathBuf);
 impl Drop for Registered {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
+        let _ = std::fs::remove_dir_all(self.0.with_extension("state"));
     }
+}
+
+/// The folder node `id` of this launcher's run keeps what it needs across its restarts in
+/// (`BEAMFLOW_STATE_DIR`, `beamflow_kit::Keep`): `<dir>/<pid>.state/<id>`, removed with the
+/// run's entry.
+pub fn state_dir(id: &str) -> PathBuf {
+    dir().join(format!("{}.state", std::process::id())).join(id)
 }
 
 /// Writes this launcher's entry (best effort: a run goes on without one, with a warning).
@@ -114,6 +122,7 @@ pub fn list() -> Vec<RunEntry> {
             runs.push(entry);
         } else {
             let _ = std::fs::remove_file(&path);
+            let _ = std::fs::remove_dir_all(path.with_extension("state"));
         }
     }
     runs.sort_by_key(|r| r.pid);

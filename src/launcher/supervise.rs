@@ -91,6 +91,11 @@ pub(super) fn launch_of(plan: &NodePlan, base: &Path) -> anyhow::Result<Launch> 
     };
     let mut env = plan.env.clone();
     env.launcher_pid = Some(std::process::id());
+    env.state_dir = Some(
+        crate::runs::state_dir(&plan.id)
+            .to_string_lossy()
+            .into_owned(),
+    );
     env.dataflow_dir = Some(
         std::fs::canonicalize(base)
             .unwrap_or_else(|_| base.to_path_buf())
@@ -106,6 +111,7 @@ pub(super) fn launch_of(plan: &NodePlan, base: &Path) -> anyhow::Result<Launch> 
                 launcher_pid: env.launcher_pid,
                 dataflow_dir: env.dataflow_dir.clone(),
                 run_until_ns: env.run_until_ns,
+                state_dir: Some(crate::runs::state_dir(&m.id).to_string_lossy().into_owned()),
                 ..m.clone()
             })
             .collect();

@@ -50,6 +50,9 @@ pub mod env_vars {
     /// JSON object: input port → its `max_age` in ms, for the inputs the dataflow file gives
     /// one (a watchdog on that stream).
     pub const MAX_AGE_MS: &str = "BEAMFLOW_MAX_AGE_MS";
+    /// A folder of the node's own for this run, kept across its restarts and removed when the
+    /// run ends ([`crate::Keep`]: a simulated plant's physical state).
+    pub const STATE_DIR: &str = "BEAMFLOW_STATE_DIR";
     /// Prefix of the per-port convenience variables `BEAMFLOW_INPUT_<PORT>=key`.
     pub const INPUT_PREFIX: &str = "BEAMFLOW_INPUT_";
     /// Prefix of the per-port convenience variables `BEAMFLOW_OUTPUT_<PORT>=key`.
@@ -98,6 +101,9 @@ pub struct NodeEnv {
     /// core takes it as its own timeout for that stream ([`crate::Node::max_age`]).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub max_age_ms: BTreeMap<String, f64>,
+    /// The node's folder for what it keeps across its restarts in this run ([`crate::Keep`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_dir: Option<String>,
 }
 
 /// Why the environment could not be read.
@@ -170,6 +176,9 @@ impl NodeEnv {
         if self.reliable {
             vars.push((RELIABLE.to_owned(), "1".to_owned()));
         }
+        if let Some(dir) = &self.state_dir {
+            vars.push((STATE_DIR.to_owned(), dir.clone()));
+        }
         if !self.readers.is_empty() {
             vars.push((
                 READERS.to_owned(),
@@ -189,6 +198,11 @@ impl NodeEnv {
             vars.push((port_var(OUTPUT_PREFIX, port), key.clone()));
         }
         vars
+    }
+
+    /// What the node keeps across its restarts ([`crate::Keep`]).
+    pub fn keep(&self) -> crate::Keep {
+        crate::Keep::new(self.state_dir.as_ref().map(std::path::PathBuf::from))
     }
 
     /// A path from the parameters: absolute as is, relative to the dataflow file's folder.
@@ -262,6 +276,7 @@ impl NodeEnv {
             launcher_pid,
             dataflow_dir: get(DATAFLOW_DIR),
             run_until_ns,
+            state_dir: get(STATE_DIR),
         })
     }
 }
@@ -308,6 +323,7 @@ mod tests {
             readers: [("truth".to_owned(), vec!["tracker".to_owned()])].into(),
             reliable: true,
             max_age_ms: [("clock".to_owned(), 20.0)].into(),
+            state_dir: Some("/run/beamflow/runs/7.state/target".into()),
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

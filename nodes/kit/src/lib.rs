@@ -17,6 +17,7 @@ mod clock;
 mod decoded;
 mod env;
 mod inline;
+mod keep;
 mod node;
 mod offer;
 mod params;
@@ -31,6 +32,7 @@ mod watch;
 
 pub use clock::{Clock, MockClock, WallClock};
 pub use env::{NodeEnv, env_vars};
+pub use keep::Keep;
 pub use node::{ClockOut, Node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters, RawOutput};
