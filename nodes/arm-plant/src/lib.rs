@@ -28,6 +28,7 @@ pub use beamflow_kit::TimeMode;
 
 mod lockstep;
 mod realtime;
+pub mod resume;
 pub mod safety;
 
 pub use lockstep::{CLOCK_DECIMATION, Lockstep, OFFER_EVERY, PlantOut};
@@ -163,6 +164,9 @@ pub struct PlantCounters {
     pub stop_hits: u64,
     /// Ticks that reused the last effort (late or missing).
     pub missed: u64,
+    /// Real time: wall time the plant was so far behind (frozen, starved) that it paused
+    /// simulated time rather than catch up, ms.
+    pub paused_ms: u64,
 }
 
 /// The pure plant.
@@ -376,6 +380,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             .and_then(|h| model.jvec(h))
             .unwrap_or_else(JVec::zeros),
     };
+    // A restart goes on where the arm is (`resume`), braked.
+    let keeper = resume::Keeper::new(node.env().keep());
+    let tick_wall_ns = (p.time == TimeMode::Realtime).then(|| (p.dt_s / p.speed * 1e9) as u64);
+    let (q0, k0) = keeper.restart(q0, |q| model.jvec(q), tick_wall_ns);
     let plant = ArmPlant::new(
         model,
         q0,
@@ -407,10 +415,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         let left = startup
             .saturating_sub(waited.elapsed())
             .max(OFFER_EVERY * 5);
-        let core = Lockstep::new(plant, dt_ns, node.env().run_until_ns, timeout, left);
+        let core =
+            Lockstep::new(plant, dt_ns, node.env().run_until_ns, timeout, left).from_tick(k0);
         let (mut state_out, mut safety_out, clock) = (state_out, safety_out, node.clock_out());
         let mut driver = node.driver(core, move |o| match o {
-            PlantOut::State(mut s) => state_out.publish_now(&mut s),
+            PlantOut::State(mut s) => {
+                state_out.publish_now(&mut s)?;
+                keeper.note(s.header.stamp_ns / dt_ns.max(1), &s);
+                Ok(())
+            }
             PlantOut::Safety(mut s) => safety_out.publish_now(&mut s),
             PlantOut::Clock(t) => {
                 clock.publish(t);
@@ -432,11 +445,13 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             state: state_out,
             safety: safety_out,
             clock: node.clock_out(),
+            keeper,
         };
         let tick_ns = (p.dt_s / p.speed * 1e9).round() as u64;
         let stop_flag = stop.clone();
-        let ticker =
-            std::thread::spawn(move || realtime::run(plant, outs, slot, dt_ns, tick_ns, stop_flag));
+        let ticker = std::thread::spawn(move || {
+            realtime::run(plant, outs, slot, dt_ns, tick_ns, k0, stop_flag)
+        });
         stop.wait().await;
         ticker
             .join()
@@ -454,7 +469,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     });
 
     let wall_s = started.elapsed().as_secs_f64();
-    let sim_s = k as f64 * p.dt_s;
+    let sim_s = (k - k0) as f64 * p.dt_s;
     latencies_us.sort_unstable();
     let summary = serde_json::json!({
         "node": node.id(),

@@ -73,7 +73,13 @@ impl Lockstep {
         }
     }
 
-    /// Ticks sent after state 0.
+    /// Starts at tick `k` instead of 0 (a restarted plant, [`crate::resume`]).
+    pub fn from_tick(mut self, k: u64) -> Self {
+        self.k = k;
+        self
+    }
+
+    /// The current tick.
     pub fn ticks(&self) -> u64 {
         self.k
     }

@@ -12,6 +12,10 @@ use beamflow_messages::{JointEffort, JointState, SafetyState};
 
 use crate::{ArmPlant, CLOCK_DECIMATION};
 
+/// Ticks behind the wall clock past which the plant pauses simulated time instead of catching
+/// up (the command timeout's twenty periods at 1 kHz).
+const PAUSE_AFTER_TICKS: u64 = 20;
+
 /// The answer to the current realtime tick, filled by the effort callback.
 pub struct Slot {
     expect_stamp: u64,
@@ -49,21 +53,27 @@ pub struct Outs {
     pub safety: Output<SafetyState>,
     /// The launcher's clock.
     pub clock: ClockOut,
+    /// Keeps the state for a restart.
+    pub keeper: crate::resume::Keeper,
 }
 
-/// Runs the ticks until `stop`: `tick_ns` of wall time per `dt_ns` of simulation. Returns the
-/// plant, the ticks run and the answers' latencies, µs.
+/// Runs the ticks from tick `k0` until `stop`: `tick_ns` of wall time per `dt_ns` of
+/// simulation. Returns the plant, the last tick and the answers' latencies, µs.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     mut plant: ArmPlant,
     mut outs: Outs,
     slot: Arc<Mutex<Slot>>,
     dt_ns: u64,
     tick_ns: u64,
+    k0: u64,
     stop: Shutdown,
 ) -> anyhow::Result<(ArmPlant, u64, Vec<u32>)> {
     let mut latencies_us: Vec<u32> = Vec::new();
-    let mut k: u64 = 0;
-    let t0 = Instant::now();
+    let mut k: u64 = k0;
+    // The deadline of tick k is t0 + (k + 1) ticks: from now on for a plant that goes on.
+    let mut t0 = Instant::now() - Duration::from_nanos(tick_ns * k0);
+    let behind_limit = Duration::from_nanos(tick_ns * PAUSE_AFTER_TICKS);
     loop {
         let stamp = k * dt_ns;
         let mut st = plant.state_message(k);
@@ -77,6 +87,7 @@ pub fn run(
             outs.safety.publish_now(&mut plant.safety.message(k))?;
         }
         outs.state.publish_now(&mut st)?;
+        outs.keeper.note(k, &st);
         if k.is_multiple_of(CLOCK_DECIMATION) {
             outs.clock.publish(stamp);
         }
@@ -84,6 +95,13 @@ pub fn run(
         let now = Instant::now();
         if deadline > now {
             std::thread::sleep(deadline - now);
+        } else if now - deadline > behind_limit {
+            // Far behind the wall clock (the process was frozen or starved): the world
+            // paused with it. Simulated time goes on from here rather than running the lost
+            // ticks at once, uncontrolled, while no controller could answer them.
+            let behind = now - deadline;
+            t0 += behind;
+            plant.counters.paused_ms += behind.as_millis() as u64;
         }
         let answer = {
             let mut s = slot.lock().map_err(|_| anyhow::anyhow!("slot poisoned"))?;

@@ -34,6 +34,8 @@ pub enum BaseOut {
     TruthTum(String),
     /// A line of the odometry's TUM file (odometry composed onto the start pose).
     OdomTum(String),
+    /// The state to keep for a restart, every [`crate::resume::KEEP_EVERY`] ticks.
+    Keep(crate::resume::Kept),
 }
 
 /// How ticks are paced.
@@ -145,6 +147,12 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
         }
     }
 
+    /// Starts at tick `k` instead of 0 (a restarted base, [`crate::resume`]).
+    pub fn from_tick(mut self, k: u64) -> Self {
+        self.k = k;
+        self
+    }
+
     /// The current tick's simulated time, ns.
     pub fn t_ns(&self) -> u64 {
         self.k * self.config.dt_ns
@@ -183,6 +191,15 @@ impl<R: rand::Rng + Send + 'static> BaseCore<R> {
         out.emit(BaseOut::Truth(self.truth()));
         if self.k.is_multiple_of(self.config.clock_every) || self.at_end() {
             out.emit(BaseOut::Clock(t));
+        }
+        if self.k.is_multiple_of(crate::resume::KEEP_EVERY) {
+            out.emit(BaseOut::Keep(crate::resume::Kept {
+                tick: self.k,
+                truth: self.base.truth.to_array(),
+                odom: self.base.odom.to_array(),
+                contacts: self.base.contacts,
+                wall_ns: 0,
+            }));
         }
         if self.k.is_multiple_of(self.config.traj_every) {
             let s = t as f64 * 1e-9;

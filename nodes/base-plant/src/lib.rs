@@ -25,6 +25,7 @@ use serde::Deserialize;
 pub use beamflow_kit::TimeMode;
 
 mod core;
+pub mod resume;
 
 pub use core::{BaseConfig, BaseCore, BaseCounters, BaseIn, BaseOut, OFFER_EVERY, Pacing};
 
@@ -180,16 +181,24 @@ struct Summary {
 
 type TumFile = Arc<Mutex<Option<std::io::BufWriter<std::fs::File>>>>;
 
+/// The TUM file at `path`: new, or appended to by a restarted base (`append`).
 fn tum_writer(
     node: &Node,
     path: &Option<String>,
+    append: bool,
 ) -> anyhow::Result<Option<std::io::BufWriter<std::fs::File>>> {
     let Some(path) = path else { return Ok(None) };
     let path = node.env().resolve_path(path);
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let f = std::fs::File::create(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(append)
+        .truncate(!append)
+        .open(&path)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(Some(std::io::BufWriter::new(f)))
 }
 
@@ -215,13 +224,25 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         start.y,
         world_path.display()
     );
-    let base = BaseSim::new(p.burger, start, p.odom_noise);
+    let mut base = BaseSim::new(p.burger, start, p.odom_noise);
+    // A restart goes on where the base is (`resume`), stopped.
+    let keeper = resume::Keeper::new(node.env().keep());
+    let kept = keeper.load();
+    if let Some(k) = &kept {
+        (base.truth, base.odom) = (Pose2::from_array(k.truth), Pose2::from_array(k.odom));
+        base.contacts = k.contacts;
+    }
     let rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
     let mut odom_out = node.output::<Odometry>("odom").await?;
     let mut truth_out = node.output::<Pose2D>("truth").await?;
     let clock = node.clock_out();
-    let truth_tum: TumFile = Arc::new(Mutex::new(tum_writer(&node, &p.trajectory_path)?));
-    let odom_tum: TumFile = Arc::new(Mutex::new(tum_writer(&node, &p.odom_trajectory_path)?));
+    let again = kept.is_some();
+    let truth_tum: TumFile = Arc::new(Mutex::new(tum_writer(&node, &p.trajectory_path, again)?));
+    let odom_tum: TumFile = Arc::new(Mutex::new(tum_writer(
+        &node,
+        &p.odom_trajectory_path,
+        again,
+    )?));
     let lockstep = p.time == TimeMode::Lockstep && node.env().inputs.contains_key("cmd_vel");
     let config = BaseConfig {
         dt_ns: (p.dt_s * 1e9).round() as u64,
@@ -242,7 +263,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         },
     };
     let started = Instant::now();
-    let core = BaseCore::new(base, start, world, rng, config);
+    let paced = (!lockstep).then(|| (p.dt_s / p.speed * 1e9) as u64);
+    let k0 = kept.map_or(0, |k| resume::next_tick(&k, paced, resume::wall_ns()));
+    if k0 > 0 {
+        println!("base-plant: restarted: on from tick {k0} where the base was kept, stopped");
+    }
+    let core = BaseCore::new(base, start, world, rng, config).from_tick(k0);
     // The route writes the TUM lines; an error writing them stops the node.
     let (truth_file, odom_file) = (truth_tum.clone(), odom_tum.clone());
     let mut driver = node.driver(core, move |o| {
@@ -252,6 +278,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             BaseOut::Clock(t) => clock.publish(t),
             BaseOut::TruthTum(line) => write_line(&truth_file, &line)?,
             BaseOut::OdomTum(line) => write_line(&odom_file, &line)?,
+            BaseOut::Keep(k) => keeper.store(k),
         }
         Ok(())
     });
