@@ -210,6 +210,14 @@ pub struct Slam {
 }
 
 impl Slam {
+    /// A SLAM that goes on from `pose` (frame `map`) seen at odometry `odom`, with a new graph:
+    /// a restarted node's. Its first scan is placed by the odometry since `odom`.
+    pub fn resumed(cfg: SlamConfig, pose: Pose2, odom: Pose2) -> Self {
+        let mut s = Self::new(cfg, pose);
+        s.last_odom = Some(odom);
+        s
+    }
+
     /// A SLAM whose map frame puts the first pose at `initial`.
     pub fn new(cfg: SlamConfig, initial: Pose2) -> Self {
         Self {

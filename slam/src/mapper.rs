@@ -178,6 +178,14 @@ impl Mapper {
         }
     }
 
+    /// A mapper that goes on from `pose` (frame `map`) seen at odometry `odom`, with a new map:
+    /// a restarted node's. Its first scan is placed by the odometry since `odom`.
+    pub fn resumed(cfg: MapperConfig, pose: Pose2, odom: Pose2) -> Self {
+        let mut m = Self::new(cfg, pose);
+        m.last_odom = Some(odom);
+        m
+    }
+
     /// The finest grid: the map.
     pub fn map(&self) -> &LogOddsGrid {
         &self.levels[0]

@@ -39,6 +39,13 @@ pub enum MapperOut {
     Map(OccupancyGrid),
     /// A line of the estimated trajectory's TUM file.
     Tum(String),
+    /// To keep for a restart: the scan's pose (frame `map`) and its odometry.
+    Keep {
+        /// The pose, x, y (m), θ (rad).
+        pose: [f64; 3],
+        /// The odometry it was seen at.
+        odom: [f64; 3],
+    },
 }
 
 /// Counters of the pairing.
@@ -180,6 +187,10 @@ impl MapperCore {
             y: pose.y,
             theta: pose.theta,
         }));
+        out.emit(MapperOut::Keep {
+            pose: pose.to_array(),
+            odom: odom.to_array(),
+        });
         // The graph's trajectory is written once optimised, at the end (`Slam::trajectory`).
         if matches!(self.engine, Engine::Scan(_)) {
             out.emit(MapperOut::Tum(tum_line(t as f64 * 1e-9, &pose)));

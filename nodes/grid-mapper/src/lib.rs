@@ -215,11 +215,27 @@ struct Summary {
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let start = Pose2::from_array(p.initial_pose);
+    // A restarted mapper goes on from its last pose, with a new map: the base has moved since
+    // the start. The map itself is not kept (yet).
+    let keep = node.env().keep();
+    let kept: Option<([f64; 3], [f64; 3])> = keep.load("pose");
+    if let Some((pose, _)) = kept {
+        println!("grid-mapper: restarted: on from its last pose {pose:?}, with a new map");
+    }
+    let (pose, odom) = kept.map_or((start, None), |(p, o)| {
+        (Pose2::from_array(p), Some(Pose2::from_array(o)))
+    });
     let engine = if p.loop_closure {
         let cfg = p.slam_config().map_err(|e| anyhow::anyhow!("{e}"))?;
-        Engine::Graph(Box::new(Slam::new(cfg, start)))
+        Engine::Graph(Box::new(match odom {
+            Some(o) => Slam::resumed(cfg, pose, o),
+            None => Slam::new(cfg, pose),
+        }))
     } else {
-        Engine::Scan(Box::new(Mapper::new(p.mapper, start)))
+        Engine::Scan(Box::new(match odom {
+            Some(o) => Mapper::resumed(p.mapper, pose, o),
+            None => Mapper::new(p.mapper, pose),
+        }))
     };
     let mut map_out = node.output::<OccupancyGrid>("map").await?;
     let mut pose_out = node.output::<Pose2D>("pose").await?;
@@ -235,8 +251,14 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             if let Some(dir) = path.parent() {
                 std::fs::create_dir_all(dir)?;
             }
+            // Appended to by a restarted mapper.
             Some(std::io::BufWriter::new(
-                std::fs::File::create(&path)
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .write(true)
+                    .append(kept.is_some())
+                    .truncate(kept.is_none())
+                    .open(&path)
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
             ))
         }
@@ -258,6 +280,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         match o {
             MapperOut::Pose(mut m) => pose_out.publish_now(&mut m)?,
             MapperOut::Map(mut m) => map_out.publish_now(&mut m)?,
+            // Best effort: a full disk costs the resume, not the run.
+            MapperOut::Keep { pose, odom } => {
+                let _ = keep.store("pose", &(pose, odom));
+            }
             MapperOut::Tum(line) => {
                 if let Ok(mut guard) = tum.lock()
                     && let Some(w) = guard.as_mut()
