@@ -11,11 +11,13 @@
 //! the map is complete, and tells the launcher it is done (the run ends once every clock is
 //! released or at its duration).
 
+mod config;
 mod core;
 mod node;
 pub mod plan;
 pub mod sim;
 
+pub use config::{ExplorerConfig, ExplorerCounts};
 pub use core::{ExplorerCore, ExplorerIn, ExplorerOut, WaitsGivenUp};
 pub use node::{Params, SPEC};
 
@@ -23,58 +25,8 @@ use std::collections::VecDeque;
 
 use beamflow_messages::{LaserScan, OccupancyGrid};
 use beamflow_robots::base::{Pose2, wrap};
-use serde::Deserialize;
 
 use crate::plan::{PlanConfig, PlanGrid};
-
-/// Controller and behaviour settings.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ExplorerConfig {
-    /// Cruise speed, m/s.
-    pub max_v: f64,
-    /// Largest turn rate commanded, rad/s.
-    pub max_omega: f64,
-    /// Pure-pursuit look-ahead, m.
-    pub lookahead_m: f64,
-    /// Turn in place when the heading error is above this, rad.
-    pub turn_in_place_rad: f64,
-    /// A path end this close is reached, m.
-    pub reached_m: f64,
-    /// Stop when an obstacle ahead is this close to the footprint, m.
-    pub stop_gap_m: f64,
-    /// Slow down from this gap ahead, m.
-    pub slow_gap_m: f64,
-    /// A goal without 0.1 m of progress in this long is given up, s.
-    pub stuck_s: f64,
-    /// Radius around a given-up goal where frontiers are ignored, m.
-    pub blacklist_m: f64,
-    /// Laser pose in the base frame (x, y, yaw), to place the scan's points.
-    pub laser_pose: [f64; 3],
-    /// Pose of the base at the start, in `map` (used until the mapper's first pose).
-    pub initial_pose: [f64; 3],
-    /// Explore when no goal is given.
-    pub explore: bool,
-}
-
-impl Default for ExplorerConfig {
-    fn default() -> Self {
-        Self {
-            max_v: 0.2,
-            max_omega: 1.5,
-            lookahead_m: 0.3,
-            turn_in_place_rad: 0.7,
-            reached_m: 0.12,
-            stop_gap_m: 0.06,
-            slow_gap_m: 0.45,
-            stuck_s: 12.0,
-            blacklist_m: 0.5,
-            laser_pose: [-0.032, 0.0, 0.0],
-            initial_pose: [0.0; 3],
-            explore: true,
-        }
-    }
-}
 
 /// What the explorer is doing.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,21 +43,6 @@ pub enum Mode {
     Done,
 }
 
-/// Counters.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct ExplorerCounts {
-    /// Plans made.
-    pub plans: u64,
-    /// Frontier goals reached.
-    pub reached: u64,
-    /// Goals given up (stuck or unseeable).
-    pub given_up: u64,
-    /// Goals given up when stuck, tried once more when nothing else was left.
-    pub retried: u64,
-    /// Ticks the scan guard stopped forward motion.
-    pub guard_stops: u64,
-}
-
 /// The explorer's state (pure: time comes with the messages).
 #[derive(Debug, Clone)]
 pub struct Explorer {
@@ -118,6 +55,8 @@ pub struct Explorer {
     odoms: VecDeque<(u64, Pose2)>,
     /// The newest scan's returns, odometry frame.
     scan_pts: Vec<[f64; 2]>,
+    /// The newest scan's stamp, once a scan is expected (`needs_scans`).
+    last_scan_ns: Option<Option<u64>>,
     path: Vec<[f64; 2]>,
     path_idx: usize,
     /// Current mode.
@@ -149,6 +88,7 @@ impl Explorer {
             map_odom: Pose2::from_array(cfg.initial_pose),
             odoms: VecDeque::new(),
             scan_pts: Vec::new(),
+            last_scan_ns: None,
             path: Vec::new(),
             path_idx: 0,
             mode: Mode::Waiting,
@@ -186,10 +126,19 @@ impl Explorer {
         }
     }
 
+    /// Scans are wired: without a recent one the base stops (`scan_timeout_s`).
+    pub fn needs_scans(mut self) -> Self {
+        self.last_scan_ns = Some(None);
+        self
+    }
+
     /// The newest scan (laser frame). Its points are kept in the odometry frame, at the
     /// odometry of the scan's stamp, so that the guard sees them where they are after the
     /// base has moved or turned since (a scan is 0.2 s old when the next comes).
     pub fn on_scan(&mut self, scan: &LaserScan) {
+        if let Some(last) = self.last_scan_ns.as_mut() {
+            *last = Some(last.unwrap_or(0).max(scan.header.stamp_ns));
+        }
         let laser = Pose2::from_array(self.cfg.laser_pose);
         let at = self.odom_at(scan.header.stamp_ns).unwrap_or_default();
         let to_odom = at.compose(&laser);
@@ -336,6 +285,12 @@ impl Explorer {
         let Some(&end) = self.path.last() else {
             return (0.0, 0.0);
         };
+        if let Some(last) = self.last_scan_ns
+            && last.is_none_or(|s| t.saturating_sub(s) as f64 * 1e-9 > self.cfg.scan_timeout_s)
+        {
+            self.counts.blind_stops += 1;
+            return (0.0, 0.0);
+        }
         let p = [self.pose.x, self.pose.y];
         let dist = |a: [f64; 2]| (a[0] - p[0]).hypot(a[1] - p[1]);
         let d_end = dist(end);

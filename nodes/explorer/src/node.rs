@@ -130,11 +130,12 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let wait = env
         .reliable
         .then(|| Duration::from_secs_f64(p.lockstep_wait_ms * 1e-3));
-    let mut core = ExplorerCore::new(
-        Explorer::new(p.explorer, p.planner),
-        env.inputs.contains_key("scan"),
-        wait,
-    );
+    let scan_wired = env.inputs.contains_key("scan");
+    let mut explorer = Explorer::new(p.explorer, p.planner);
+    if scan_wired {
+        explorer = explorer.needs_scans();
+    }
+    let mut core = ExplorerCore::new(explorer, scan_wired, wait);
     if env.inputs.contains_key("pose") {
         core = core.expect_pose();
     }
