@@ -155,6 +155,10 @@ pub const MAX_TRUTH_GAP_S: f64 = 0.05;
 /// The most truth samples kept while no state says which are still needed.
 const MAX_TRUTH: usize = 1000;
 
+/// A measured state waiting for its truth: (t, beam source, beam axis, stamp, whether it is
+/// in the statistics).
+type Pending = (f64, Vector3<f64>, Vector3<f64>, u64, bool);
+
 /// Scores a tracking run from its streams.
 pub struct Evaluator {
     model: ArmModel,
@@ -162,7 +166,7 @@ pub struct Evaluator {
     truth: VecDeque<Target>,
     /// Measured states waiting for a truth sample at or after their stamp: (t, beam source,
     /// beam axis, stamp, whether it is in the statistics).
-    pending: VecDeque<(f64, Vector3<f64>, Vector3<f64>, u64, bool)>,
+    pending: VecDeque<Pending>,
     /// The error of each scored state by its stamp, m.
     by_stamp: BTreeMap<u64, f64>,
     last_seq: Option<u64>,
