@@ -22,22 +22,11 @@ const TIMEOUT_MS: f64 = 20.0;
 /// `dataflows/tracking.yaml` in real time (the plant paced by the wall clock, the PID and the
 /// tracker answering what they have), with the PID's restart policy `restart`.
 fn realtime_flow(s: &Scratch, restart: &str) -> std::path::PathBuf {
-    let text = shipped_dataflow_in(s, "tracking.yaml")
-        .replace("time: lockstep", "time: realtime")
-        .replace(
-            "      omega_rad_s: 100\n",
-            "      omega_rad_s: 100\n      lockstep: false\n",
-        )
-        .replace(
-            "      position_gain: 30 ",
-            "      lockstep: false\n      position_gain: 30 ",
-        )
-        .replace(
-            "    node: joint-pid\n",
-            &format!("    node: joint-pid\n    restart: {restart}\n"),
-        );
-    assert_eq!(text.matches("lockstep: false").count(), 2, "{text}");
-    assert!(text.contains("time: realtime") && text.contains("restart: "));
+    let text = realtime_tracking(&shipped_dataflow_in(s, "tracking.yaml")).replace(
+        "    node: joint-pid\n",
+        &format!("    node: joint-pid\n    restart: {restart}\n"),
+    );
+    assert!(text.contains("restart: "));
     s.write("flow.yaml", &text)
 }
 

@@ -383,6 +383,24 @@ pub fn shipped_dataflow_in(s: &Scratch, name: &str) -> String {
     out
 }
 
+/// `text`, the shipped tracking dataflow, in real time: the plant paced by the wall clock, the
+/// PID and the tracker answering what they have (`lockstep: false`).
+pub fn realtime_tracking(text: &str) -> String {
+    let text = text
+        .replace("time: lockstep", "time: realtime")
+        .replace(
+            "      omega_rad_s: 100\n",
+            "      omega_rad_s: 100\n      lockstep: false\n",
+        )
+        .replace(
+            "      position_gain: 30 ",
+            "      lockstep: false\n      position_gain: 30 ",
+        );
+    assert_eq!(text.matches("lockstep: false").count(), 2, "{text}");
+    assert!(text.contains("time: realtime"));
+    text
+}
+
 /// `text` (a dataflow file) without node `id`'s entry (from its `  - id:` line to the next).
 pub fn without_node(text: &str, id: &str) -> String {
     let start = text
