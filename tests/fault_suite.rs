@@ -52,6 +52,17 @@ struct Case {
 
 impl Case {
     fn name(&self) -> String {
+        let (fault, mode) = self.words();
+        format!(
+            "{} {} {fault} {mode} restart {}",
+            self.flow(),
+            self.node,
+            self.restart
+        )
+    }
+
+    /// The fault and the mode, as the table writes them.
+    fn words(&self) -> (&'static str, &'static str) {
         let fault = match self.fault {
             Fault::Kill => "SIGKILL",
             Fault::Freeze => "SIGSTOP 500 ms",
@@ -60,12 +71,7 @@ impl Case {
             Mode::Realtime => "realtime",
             Mode::Lockstep => "lockstep",
         };
-        format!(
-            "{} {} {fault} {mode} restart {}",
-            self.flow(),
-            self.node,
-            self.restart
-        )
+        (fault, mode)
     }
 
     fn flow(&self) -> &'static str {
@@ -413,14 +419,7 @@ fn every_node_of_both_dataflows_killed_and_frozen_in_each_mode_and_policy() {
                 continue;
             }
         };
-        let fault = match case.fault {
-            Fault::Kill => "SIGKILL",
-            Fault::Freeze => "SIGSTOP 500 ms",
-        };
-        let mode = match case.mode {
-            Mode::Realtime => "realtime",
-            Mode::Lockstep => "lockstep",
-        };
+        let (fault, mode) = case.words();
         writeln!(
             table,
             "| {} | {} | {fault} | {mode} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |",

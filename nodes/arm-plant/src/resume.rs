@@ -6,9 +6,7 @@
 //! since. Without this, a restarted plant was a new arm at its home pose at time 0: every
 //! reader saw the world jump and time run backwards.
 
-use std::time::{SystemTime, UNIX_EPOCH};
-
-use beamflow_kit::Keep;
+use beamflow_kit::{Keep, next_tick, wall_ns};
 use beamflow_messages::JointState;
 use serde::{Deserialize, Serialize};
 
@@ -25,12 +23,6 @@ pub struct Kept {
     pub q: Vec<f64>,
     /// When it was kept, ns since the Unix epoch.
     pub wall_ns: u64,
-}
-
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Keeps the plant's state.
@@ -74,7 +66,7 @@ impl Keeper {
         let Some((kept, q)) = self.load().and_then(|k| jvec(&k.q).map(|q| (k, q))) else {
             return (q0, 0);
         };
-        let k0 = next_tick(&kept, tick_wall_ns, wall_ns());
+        let k0 = next_tick(kept.tick, kept.wall_ns, tick_wall_ns, wall_ns());
         println!(
             "arm-plant: restarted: on from tick {k0} at the joints kept at tick {}, braked",
             kept.tick
@@ -83,33 +75,12 @@ impl Keeper {
     }
 }
 
-/// The tick a restarted plant goes on from: the next after the kept one, and in real time
-/// (`tick_wall_ns` of wall time per tick) also past the ticks the wall clock has run since.
-pub fn next_tick(kept: &Kept, tick_wall_ns: Option<u64>, now_wall_ns: u64) -> u64 {
-    let since = match tick_wall_ns {
-        Some(t) if t > 0 => now_wall_ns.saturating_sub(kept.wall_ns) / t,
-        _ => 0,
-    };
-    kept.tick + 1 + since
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn a_restart_goes_on_from_the_kept_tick_and_in_real_time_from_the_clock() {
-        let kept = Kept {
-            tick: 3000,
-            q: vec![0.1; 6],
-            wall_ns: 1_000_000_000,
-        };
-        // Lockstep: time stood still while no plant ran.
-        assert_eq!(next_tick(&kept, None, 9_000_000_000), 3001);
-        // Real time at 1 ms a tick: 250 ms later is 250 ticks on.
-        assert_eq!(next_tick(&kept, Some(1_000_000), 1_250_000_000), 3251);
-        // A wall clock set back: no time passed.
-        assert_eq!(next_tick(&kept, Some(1_000_000), 0), 3001);
+    fn the_joints_are_kept_every_ten_ticks_and_a_restart_goes_on_after_them() {
         let dir = std::env::temp_dir().join(format!("beamflow-arm-keep-{}", std::process::id()));
         let keeper = Keeper::new(Keep::new(Some(dir.clone())));
         let mut st = JointState {
@@ -122,7 +93,10 @@ mod tests {
         st.position = vec![0.7; 6];
         keeper.note(25, &st);
         let back = keeper.load().expect("kept");
-        assert_eq!((back.tick, back.q), (20, vec![0.5; 6]));
+        assert_eq!((back.tick, back.q.clone()), (20, vec![0.5; 6]));
+        // Lockstep: on from the next tick, at the kept joints.
+        let (q, k0) = keeper.restart(vec![0.0; 6], |q| Some(q.to_vec()), None);
+        assert_eq!((q, k0), (vec![0.5; 6], 21));
         std::fs::remove_dir_all(&dir).expect("clean");
     }
 }

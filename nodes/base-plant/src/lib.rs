@@ -264,7 +264,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     };
     let started = Instant::now();
     let paced = (!lockstep).then(|| (p.dt_s / p.speed * 1e9) as u64);
-    let k0 = kept.map_or(0, |k| resume::next_tick(&k, paced, resume::wall_ns()));
+    let now = beamflow_kit::wall_ns();
+    let k0 = kept.map_or(0, |k| {
+        beamflow_kit::next_tick(k.tick, k.wall_ns, paced, now)
+    });
     if k0 > 0 {
         println!("base-plant: restarted: on from tick {k0} where the base was kept, stopped");
     }

@@ -6,9 +6,7 @@
 //! lockstep at the next tick, paced at the tick the wall clock has reached since. Its TUM
 //! files are then appended to, and its summary counts the contacts of every life.
 
-use std::time::{SystemTime, UNIX_EPOCH};
-
-use beamflow_kit::Keep;
+use beamflow_kit::{Keep, wall_ns};
 use serde::{Deserialize, Serialize};
 
 /// Ticks between two kept states (0.2 s at 50 Hz).
@@ -27,13 +25,6 @@ pub struct Kept {
     pub contacts: u64,
     /// When it was kept, ns since the Unix epoch.
     pub wall_ns: u64,
-}
-
-/// Now, ns since the Unix epoch.
-pub fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Keeps the base's state: the core says what ([`crate::core::BaseOut::Keep`]), this
@@ -62,16 +53,6 @@ impl Keeper {
     }
 }
 
-/// The tick a restarted base goes on from: the next after the kept one, and when paced
-/// (`tick_wall_ns` of wall time a tick) also past the ticks the wall clock has run since.
-pub fn next_tick(kept: &Kept, tick_wall_ns: Option<u64>, now_wall_ns: u64) -> u64 {
-    let since = match tick_wall_ns {
-        Some(t) if t > 0 => now_wall_ns.saturating_sub(kept.wall_ns) / t,
-        _ => 0,
-    };
-    kept.tick + 1 + since
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,12 +75,10 @@ mod tests {
             (kept.tick, kept.truth, kept.odom, kept.contacts),
             (30, [1.0, 2.0, 0.5], [0.1, 0.2, 0.3], 2)
         );
-        assert_eq!(next_tick(&kept, None, kept.wall_ns + 10_000_000_000), 31);
-        // Paced at 20 ms a tick, 1 s later: 50 ticks on.
-        assert_eq!(
-            next_tick(&kept, Some(20_000_000), kept.wall_ns + 1_000_000_000),
-            81
-        );
+        // Paced at 20 ms a tick, 1 s later: 50 ticks on (the kit's `next_tick`).
+        let later = kept.wall_ns + 1_000_000_000;
+        let at = beamflow_kit::next_tick(kept.tick, kept.wall_ns, Some(20_000_000), later);
+        assert_eq!(at, 81);
         std::fs::remove_dir_all(&dir).expect("clean");
     }
 }

@@ -48,9 +48,41 @@ impl Keep {
     }
 }
 
+/// Now, ns since the Unix epoch: the stamp of a kept state, read by a later life.
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The tick a restarted clock goes on from, its state kept at `tick` at `kept_wall_ns`: the
+/// next tick, and when paced (`tick_wall_ns` of wall time a tick) also past the ticks the wall
+/// clock has run since (`now_wall_ns`). In lockstep, time stood still while nothing ran.
+pub fn next_tick(tick: u64, kept_wall_ns: u64, tick_wall_ns: Option<u64>, now_wall_ns: u64) -> u64 {
+    let since = match tick_wall_ns {
+        Some(t) if t > 0 => now_wall_ns.saturating_sub(kept_wall_ns) / t,
+        _ => 0,
+    };
+    tick + 1 + since
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_restart_goes_on_from_the_kept_tick_and_when_paced_from_the_clock() {
+        // Lockstep: time stood still while no plant ran.
+        assert_eq!(next_tick(3000, 1_000_000_000, None, 9_000_000_000), 3001);
+        // Paced at 1 ms a tick: 250 ms later is 250 ticks on.
+        assert_eq!(
+            next_tick(3000, 1_000_000_000, Some(1_000_000), 1_250_000_000),
+            3251
+        );
+        // A wall clock set back: no time passed.
+        assert_eq!(next_tick(3000, 1_000_000_000, Some(1_000_000), 0), 3001);
+        assert!(wall_ns() > 1_700_000_000_000_000_000);
+    }
 
     #[test]
     fn a_kept_value_is_found_by_the_next_life_and_nothing_without_a_folder() {

@@ -32,7 +32,7 @@ mod watch;
 
 pub use clock::{Clock, MockClock, WallClock};
 pub use env::{NodeEnv, env_vars};
-pub use keep::Keep;
+pub use keep::{Keep, next_tick, wall_ns};
 pub use node::{ClockOut, Node};
 pub use params::{ParamError, parse_params};
 pub use ports::{CallbackInput, Input, Output, PortCounters, RawOutput};
