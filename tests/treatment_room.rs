@@ -69,10 +69,20 @@ fn when_the_plant_dies_the_state_goes_stale_and_the_interlock_rises() {
     let pids = run.wait_started(6);
     std::thread::sleep(Duration::from_secs(3));
     let pid = pids["plant"];
+    // The plant freezes, then dies: its state goes stale past the monitor's lockstep watchdog
+    // (`lockstep_stale_ms`, 2 s of wall time), then the loop's clock is gone for good and the
+    // run ends at once (a dead clock ends it), reporting the dead plant.
     // SAFETY: kill has no memory-safety preconditions.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(2600));
+    // SAFETY: as above.
     unsafe { libc::kill(pid, libc::SIGKILL) };
-    // The loop's clock is gone: the run ends at its --timeout, reporting the dead plant.
     assert_eq!(run.wait(Duration::from_secs(120)), Some(1));
+    assert!(
+        run.stdout().contains("the clock `plant` failed"),
+        "{}",
+        run.stdout()
+    );
     let monitor = json(&s, "proximity-summary.json");
     println!("plant killed: {monitor}");
     assert!(
