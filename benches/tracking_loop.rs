@@ -1,7 +1,8 @@
 //! The tumour-tracking loop over Zenoh in lockstep, end to end, as shipped (four loop nodes and
-//! the passive evaluator), each node its own process, then the same in a closed scope
-//! (`--closed-scope`: mTLS and access control, every node a client of the launcher's router),
-//! then all in one process (`--one-process`), back to back.
+//! the passive evaluator), each node its own process in an open scope (`--open-scope`: no
+//! credentials, the nodes linked peer to peer), then the same in the default closed scope (a
+//! password per process and access control, every node a client of the launcher's router),
+//! then all in one process (`--one-process`, closed), back to back.
 //!
 //! `cargo bench --bench tracking_loop`
 //!
@@ -65,11 +66,11 @@ fn main() {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(30));
     for (name, extra) in [
-        ("4 processes + evaluator", &[][..]),
         (
-            "4 processes + evaluator, closed scope (--closed-scope)",
-            &["--closed-scope"][..],
+            "4 processes + evaluator, open scope (--open-scope)",
+            &["--open-scope"][..],
         ),
+        ("4 processes + evaluator, closed scope (default)", &[][..]),
         ("one process (--one-process)", &["--one-process"][..]),
     ] {
         let mut summaries = Vec::new();

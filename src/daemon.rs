@@ -101,8 +101,8 @@ async fn serve(
             Err(e) => {
                 if !waiting {
                     let which = match keyed {
-                        Some(_) => "a closed run (`--closed-scope`) that knows this machine's key",
-                        None => "a run",
+                        Some(_) => "a closed run (the default) that knows this machine's key",
+                        None => "an open run (`--open-scope`)",
                     };
                     println!(
                         "beamflow daemon: machine `{machine}` waiting for {which} at {}",

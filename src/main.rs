@@ -55,8 +55,13 @@ enum Cmd {
         /// Join the Zenoh network of this config file instead of an isolated scope.
         #[arg(long)]
         zenoh_config: Option<PathBuf>,
-        /// Close the isolated scope: a password per process, every node a client of the
-        /// router, and an access-control list from the wiring (README, "A closed scope").
+        /// Open the isolated scope: no credentials, no access control, the nodes linked peer
+        /// to peer (faster: README, "A closed scope"). By default the scope is closed: a
+        /// password per process, every node a client of the router, and an access-control
+        /// list from the wiring.
+        #[arg(long, conflicts_with = "closed_scope")]
+        open_scope: bool,
+        /// The default, said aloud: close the isolated scope.
         #[arg(long, conflicts_with = "zenoh_config")]
         closed_scope: bool,
         /// Also listen on these Zenoh endpoints (e.g. tcp/192.168.1.10:7447, an address the
@@ -126,6 +131,9 @@ enum Cmd {
         /// Record the replay too.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Open the replay's scope (as for `run`; closed by default).
+        #[arg(long)]
+        open_scope: bool,
         /// Where the Rerun mirror of the recorded dataflow sends its recording (as for `run`).
         #[arg(long, value_parser = rerun_mode::parse)]
         rerun: Option<rerun_mode::RerunMode>,
@@ -207,7 +215,8 @@ fn run() -> anyhow::Result<u8> {
             duration,
             timeout,
             zenoh_config,
-            closed_scope,
+            open_scope,
+            closed_scope: _,
             listen,
             rerun,
             one_process,
@@ -243,7 +252,7 @@ fn run() -> anyhow::Result<u8> {
                 duration,
                 timeout,
                 zenoh_config,
-                closed_scope,
+                closed_scope: !open_scope,
                 listen,
             };
             Ok(launcher::run(&file, df, opts)? as u8)
@@ -258,6 +267,7 @@ fn run() -> anyhow::Result<u8> {
             timeout,
             record,
             rerun,
+            open_scope,
         } => {
             let bytes =
                 std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
@@ -304,7 +314,7 @@ fn run() -> anyhow::Result<u8> {
                     .map(std::time::Duration::from_nanos)),
                 timeout,
                 zenoh_config: None,
-                closed_scope: false,
+                closed_scope: !open_scope,
                 listen: Vec::new(),
             };
             Ok(launcher::run(&rec.file, df, opts)? as u8)

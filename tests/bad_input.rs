@@ -39,7 +39,10 @@ nodes:
 "#,
     );
     let run = Running::start(&file, &["--for", "60s", "--timeout", "90s"]);
-    let session = join_scope(&run.endpoint()).await;
+    // In the (default) closed scope the test puts with the external arm's credentials and
+    // reads with the tools'.
+    let session = join_with(&run.tools_config()).await;
+    let arm = join_with(&run.external_config("arm")).await;
     let targets = session
         .declare_subscriber("bad/target/truth")
         .await
@@ -50,10 +53,9 @@ nodes:
         .expect("sub");
     let good = format!("application/cbor;{}", JointState::SCHEMA);
     let put = |bytes: Vec<u8>, encoding: String| {
-        let session = session.clone();
+        let arm = arm.clone();
         async move {
-            session
-                .put("bad/arm/state", bytes)
+            arm.put("bad/arm/state", bytes)
                 .encoding(encoding)
                 .await
                 .expect("put")

@@ -419,7 +419,7 @@ fn a_zenoh_query_saves_the_map_and_shutdown_saves_it_again() {
     let mut run = Running::start(&file, &["--timeout", "120s"]);
     let rt = tokio::runtime::Runtime::new().expect("rt");
     let (reply, bad) = rt.block_on(async {
-        let session = join_scope(&run.endpoint()).await;
+        let session = join_with(&run.tools_config()).await;
         let poses = session
             .declare_subscriber("savetest/mapper/pose")
             .await
@@ -499,17 +499,17 @@ fn a_mapper_that_subscribes_late_still_gets_the_first_scan() {
     let file = s.write(
         "late.yaml",
         &format!(
-            "namespace: latemap\nnodes:\n  - id: replay\n    node: carmen-replay\n    params: {{ log: {}, speed: 0 }}\n    inputs: {{ pose: mapper/pose }}\n  - id: mapper\n    external: true\n    outputs: {{ pose: {} }}\n",
+            "namespace: latemap\nnodes:\n  - id: replay\n    node: carmen-replay\n    params: {{ log: {}, speed: 0 }}\n    inputs: {{ pose: mapper/pose }}\n  - id: mapper\n    external: true\n    inputs: {{ scan: replay/scan }}\n    outputs: {{ pose: {} }}\n",
             root().join("data/carmen/aces-corrected.log.gz").display(),
             Pose2D::SCHEMA
         ),
     );
     let mut run = Running::start(&file, &["--timeout", "120s"]);
-    let endpoint = run.endpoint();
+    let config = run.external_config("mapper");
     run.wait_line(Duration::from_secs(60), |l| l.contains("scans from"));
     let rt = tokio::runtime::Runtime::new().expect("rt");
     let (stamps, distinct) = rt.block_on(async {
-        let session = join_scope(&endpoint).await;
+        let session = join_with(&config).await;
         // The replay waits 300 ms for subscribers, then publishes its first scan: be later.
         tokio::time::sleep(Duration::from_millis(1500)).await;
         let scans = session

@@ -7,7 +7,7 @@
 //!   (beam off, braked, held) and a recovery, both in the run's summaries;
 //! - a machine whose daemon is killed is reported lost, its nodes restart once a daemon is
 //!   back, and a launcher that is killed takes its remote nodes with it;
-//! - a closed scope (`--closed-scope`) admits the daemon that holds the machine's key and the
+//! - a closed scope (the default) admits the daemon that holds the machine's key and the
 //!   nodes it starts, and no one else: not a daemon with a wrong key or none, not a stranger
 //!   on that host; and the daemon's own credentials read and put nothing of the run.
 //!
@@ -46,10 +46,13 @@ fn ip(args: &[&str]) -> String {
 }
 
 /// Two hosts: namespaces `a` (10.233.1.1, the launcher's) and `b` (10.233.1.2), a veth pair
-/// between them; removed, with anything still in them, when dropped.
+/// between them; removed, with anything still in them, when dropped. The scope is closed by
+/// default, so machine `controller` has a key: in the launcher's keys folder (`keys`) and given
+/// to its daemon (`--key`), as a user copies it.
 struct Hosts {
     a: String,
     b: String,
+    keys: Scratch,
 }
 
 impl Hosts {
@@ -68,7 +71,9 @@ impl Hosts {
         let hosts = Hosts {
             a: a.clone(),
             b: b.clone(),
+            keys: Scratch::new(),
         };
+        key_file(&hosts.key(), &"3c".repeat(32));
         ip(&["netns", "add", &a]);
         ip(&["netns", "add", &b]);
         ip(&["link", "add", &a, "type", "veth", "peer", "name", &b]);
@@ -79,6 +84,21 @@ impl Hosts {
             ip(&["-n", ns, "link", "set", ns, "up"]);
         }
         Some(hosts)
+    }
+
+    /// Machine `controller`'s key, in the launcher's keys folder.
+    fn key(&self) -> std::path::PathBuf {
+        self.keys.path("controller.key")
+    }
+
+    /// `beamflow run FILE ARGS` on host `a`, with the keys folder.
+    fn run(&self, file: &std::path::Path, args: &[&str]) -> Running {
+        Running::start_in_env(
+            &self.a,
+            &[("BEAMFLOW_MACHINE_KEYS", &self.keys.path(""))],
+            file,
+            args,
+        )
     }
 
     /// Takes the link down on host `a`'s side for `d`, then up again.
@@ -131,8 +151,10 @@ struct Daemon {
 }
 
 impl Daemon {
+    /// With the machine's key.
     fn start(hosts: &Hosts) -> Self {
-        Self::start_with(hosts, &[], &[])
+        let key = hosts.key().to_string_lossy().into_owned();
+        Self::start_with(hosts, &["--key", &key], &[])
     }
 
     /// With `args` added, and `env` in its environment.
@@ -242,11 +264,7 @@ fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
         &split(&shipped_dataflow_in(&two, "tracking.yaml"), ""),
     );
     let mut daemon = Daemon::start(&hosts);
-    let mut run = Running::start_in(
-        &hosts.a,
-        &file,
-        &[&args[..], &["--listen", ENDPOINT]].concat(),
-    );
+    let mut run = hosts.run(&file, &[&args[..], &["--listen", ENDPOINT]].concat());
     assert_eq!(
         run.wait(Duration::from_secs(150)),
         Some(0),
@@ -287,8 +305,7 @@ fn a_link_cut_for_2_s_is_a_safe_hold_and_the_loop_recovers() {
     let text = realtime(&split(&shipped_dataflow_in(&s, "tracking.yaml"), ""));
     let file = s.write("tracking.yaml", &text);
     let mut daemon = Daemon::start(&hosts);
-    let mut run = Running::start_in(
-        &hosts.a,
+    let mut run = hosts.run(
         &file,
         &["--for", "12s", "--timeout", "120s", "--listen", ENDPOINT],
     );
@@ -353,8 +370,7 @@ fn a_lost_machine_is_reported_and_restarted_and_a_lost_launcher_stops_its_remote
     ));
     let file = s.write("tracking.yaml", &text);
     let first = Daemon::start(&hosts);
-    let mut run = Running::start_in(
-        &hosts.a,
+    let mut run = hosts.run(
         &file,
         &["--for", "60s", "--timeout", "120s", "--listen", ENDPOINT],
     );

@@ -40,13 +40,8 @@ nodes:
 "#,
     );
     let mut run = Running::start(&file, &["--for", "5s", "--timeout", "60s"]);
-    let endpoint = run.endpoint();
-    let config = s.path("zenoh.json5");
-    std::fs::write(
-        &config,
-        format!(r#"{{ mode: "peer", connect: {{ endpoints: ["{endpoint}"] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"#),
-    )
-    .expect("config");
+    // The external node's Zenoh config file, with its credentials, as the launcher prints it.
+    let config = run.external_config("target");
     let mut node = Command::new(beamflow())
         .args(["node", "target-motion", "--dataflow"])
         .arg(&node_file)

@@ -45,7 +45,7 @@ nodes:
         ),
     );
     let run = Running::start(&file, &["--for", "60s", "--timeout", "90s"]);
-    let session = join_scope(&run.endpoint()).await;
+    let session = join_with(&run.tools_config()).await;
     let sub = session
         .declare_subscriber("py/target/truth")
         .await

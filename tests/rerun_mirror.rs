@@ -90,7 +90,9 @@ async fn the_mirror_records_every_stream_and_the_rrd_reads_back() {
     let rrd = s.path("beamflow.rrd");
     let summary_path = s.path("mirror-summary.json");
     let file = s.write("flow.yaml", &text);
-    let mut run = Running::start(&file, &["--for", "5s", "--timeout", "300s"]);
+    // Open: the test plays a stranger that publishes a schema the mirror does not know, which
+    // a closed scope (the default) would refuse (tests/security.rs).
+    let mut run = Running::start(&file, &["--for", "5s", "--timeout", "300s", "--open-scope"]);
     let session = join_scope(&run.endpoint()).await;
     // The plant's last state, as a subscriber of its own sees it.
     let last_state: std::sync::Arc<std::sync::Mutex<Option<JointState>>> = Default::default();

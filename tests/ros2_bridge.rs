@@ -51,13 +51,14 @@ fn a_ros2_program_reads_the_bridged_topics_and_drives_the_base_through_cmd_vel()
     );
     let (vectors, js) = joint_state_vectors(&s);
     let mut run = Running::start(&file, &["--timeout", "120s"]);
-    let endpoint = run.endpoint();
+    // The ROS 2 programs' credentials in the (default) closed scope.
+    let endpoint = run.config_of("ros2").into_os_string();
     run.wait_started(4);
     std::thread::sleep(Duration::from_secs(2));
     let out = python_tool(
         "ros2_bridge_check.py",
         &[
-            endpoint.as_ref(),
+            endpoint.as_os_str(),
             "rosb".as_ref(),
             "4".as_ref(),
             vectors.as_os_str(),

@@ -69,7 +69,12 @@ fn when_the_target_stream_stops_the_tracker_goes_stale_and_the_arm_holds() {
 async fn garbage_and_nan_on_effort_and_target_are_counted_and_ignored() {
     let _guard = SERIAL.lock().await;
     let s = Scratch::new();
-    let run = Running::start(&flow(&s), &["--for", "20s", "--timeout", "300s"]);
+    // Open: the test plays a stranger on the plant's and the tracker's keys, which a closed
+    // scope (the default) would refuse (tests/security.rs).
+    let run = Running::start(
+        &flow(&s),
+        &["--for", "20s", "--timeout", "300s", "--open-scope"],
+    );
     let session = join_scope(&run.endpoint()).await;
     let plant_stats = session
         .declare_subscriber("tracking/@beamflow/plant/stats")
@@ -176,7 +181,7 @@ async fn a_torque_over_its_limit_is_caught_on_the_command_though_the_plant_clamp
         text.find("  - id: tracker\n").expect("tracker"),
     );
     let text = format!(
-        "{}  - id: pid\n    external: true\n    outputs: {{ effort: beamflow/JointEffort/v1 }}\n{}",
+        "{}  - id: pid\n    external: true\n    inputs: {{ state: plant/state }}\n    outputs: {{ effort: beamflow/JointEffort/v1 }}\n{}",
         &text[..a],
         &text[b..]
     );
@@ -184,7 +189,7 @@ async fn a_torque_over_its_limit_is_caught_on_the_command_though_the_plant_clamp
         &s.write("flow.yaml", &text),
         &["--for", "2s", "--timeout", "120s"],
     );
-    let session = join_scope(&run.endpoint()).await;
+    let session = join_with(&run.external_config("pid")).await;
     let states = session
         .declare_subscriber("tracking/plant/state")
         .await

@@ -319,7 +319,7 @@ pub async fn join_with(config: &Path) -> zenoh::Session {
     zenoh::open(config).await.expect("open zenoh")
 }
 
-/// A Zenoh session of the test itself, joined to a run's isolated scope (not `--closed-scope`).
+/// A Zenoh session of the test itself, joined to a run's open scope (`--open-scope`).
 pub async fn join_scope(endpoint: &str) -> zenoh::Session {
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").expect("mode");
