@@ -15,7 +15,15 @@ use common::*;
 fn aces_with_drifting_odometry_closes_its_loops_and_evo_scores_it() {
     let s = Scratch::new();
     let file = s.write("slam.yaml", &shipped_dataflow_in(&s, "slam-carmen.yaml"));
-    let stdout = Running::to_end(&file, &["--timeout", "300s"], Duration::from_secs(300)).stdout();
+    // With the Rerun mirror saving its recording: the pose graph is drawn there.
+    let rrd = s.path("slam.rrd");
+    let rerun = format!("save:{}", rrd.display());
+    let stdout = Running::to_end(
+        &file,
+        &["--timeout", "300s", "--rerun", &rerun],
+        Duration::from_secs(300),
+    )
+    .stdout();
     assert!(
         stdout.contains("replayed 440 of 440 scans (0 unanswered)"),
         "{stdout}"
@@ -68,4 +76,30 @@ fn aces_with_drifting_odometry_closes_its_loops_and_evo_scores_it() {
         "{ours:?} against {evo}"
     );
     assert!(s.path("map.pgm").exists() && s.path("map.yaml").exists());
+
+    // The recording holds the final graph: as many closures drawn, kept and switched off, as
+    // the summary lists (read back with the Rerun SDK, `tests/py/rrd_last.py`).
+    let off = mapper["closures"]
+        .as_array()
+        .expect("closures")
+        .iter()
+        .filter(|c| c["outlier"] == true)
+        .count() as f64;
+    let drawn: serde_json::Value = serde_json::from_slice(&python_tool(
+        "rrd_last.py",
+        &[rrd.as_os_str(), "/mapper/graph/count/".as_ref()],
+    ))
+    .expect("rrd json");
+    println!("drawn: {drawn}");
+    let last = |e: &str| {
+        drawn[e]["value"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{e}: {drawn}"))
+    };
+    assert_eq!(last("/mapper/graph/count/closures"), closures as f64 - off);
+    assert_eq!(last("/mapper/graph/count/closures_off"), off);
+    assert!(
+        drawn["/mapper/graph/count/closures"]["rows"].as_u64() >= Some(5),
+        "a graph after each optimisation: {drawn}"
+    );
 }

@@ -37,6 +37,7 @@ pub fn json_schema(schema: &str) -> Option<String> {
         Proximity,
         DoseGrid,
         SafetyState,
+        PoseGraph,
     );
     None
 }

@@ -437,8 +437,10 @@ pub const ALL_SCHEMAS: &[&str] = &[
 ];
 
 mod safety;
+mod slam;
 mod stats;
 mod treatment;
 pub use safety::*;
+pub use slam::*;
 pub use stats::*;
 pub use treatment::*;

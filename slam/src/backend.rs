@@ -132,7 +132,7 @@ struct Node {
 /// A closure found: for the summary and the recording.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Closure {
-    /// The submap's first node.
+    /// The submap's node nearest the match.
     pub from: usize,
     /// The node matched.
     pub to: usize,

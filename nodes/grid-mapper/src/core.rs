@@ -17,7 +17,9 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use beamflow_kit::{Outbox, Step};
-use beamflow_messages::{Header, LaserScan, OccupancyGrid, Odometry, Pose2D};
+use beamflow_messages::{
+    GraphClosure, Header, LaserScan, OccupancyGrid, Odometry, Pose2D, PoseGraph,
+};
 use beamflow_robots::base::{Pose2, tum_line, wrap};
 use beamflow_slam::{LogOddsGrid, Mapper, Slam, grid_message_of, scan_in};
 
@@ -39,6 +41,8 @@ pub enum MapperOut {
     Map(OccupancyGrid),
     /// A line of the estimated trajectory's TUM file.
     Tum(String),
+    /// The pose graph, after each optimisation (with loop closure only).
+    Graph(PoseGraph),
     /// To keep for a restart: the scan's pose (frame `map`) and its odometry.
     Keep {
         /// The pose, x, y (m), θ (rad).
@@ -69,12 +73,40 @@ pub enum Engine {
 }
 
 impl Engine {
-    /// One scan with the odometry pose at its stamp: the base's pose in `map`.
-    pub fn on_scan(&mut self, scan: &LaserScan, odom: Pose2) -> Pose2 {
+    /// One scan with the odometry pose at its stamp: the base's pose in `map`, and whether
+    /// the graph was optimised after it.
+    pub fn on_scan(&mut self, scan: &LaserScan, odom: Pose2) -> (Pose2, bool) {
         match self {
-            Engine::Scan(m) => m.on_scan(&scan_in(scan), odom).pose,
-            Engine::Graph(s) => s.on_scan(&scan_in(scan), odom, scan.header.stamp_ns).pose,
+            Engine::Scan(m) => (m.on_scan(&scan_in(scan), odom).pose, false),
+            Engine::Graph(s) => {
+                let o = s.on_scan(&scan_in(scan), odom, scan.header.stamp_ns);
+                (o.pose, o.optimized)
+            }
         }
+    }
+
+    /// The pose graph as a message at `stamp_ns` (`None` without loop closure).
+    pub fn graph(&self, stamp_ns: u64) -> Option<PoseGraph> {
+        let Engine::Graph(s) = self else {
+            return None;
+        };
+        let poses = &s.graph().poses;
+        Some(PoseGraph {
+            header: Header::new(stamp_ns, "map"),
+            x: poses.iter().map(|p| p.x).collect(),
+            y: poses.iter().map(|p| p.y).collect(),
+            theta: poses.iter().map(|p| p.theta).collect(),
+            closures: s
+                .closures()
+                .iter()
+                .map(|c| GraphClosure {
+                    from: c.from as u32,
+                    to: c.to as u32,
+                    score: c.score,
+                    outlier: c.outlier,
+                })
+                .collect(),
+        })
     }
 
     /// The map as it stands (the graph's submaps laid in at their optimised places).
@@ -169,8 +201,11 @@ impl MapperCore {
     fn map_scan(&mut self, scan: &LaserScan, odom: Pose2, out: &mut Outbox<MapperOut>) {
         let t = scan.header.stamp_ns;
         self.last_stamp = Some(t);
-        let pose = self.engine.on_scan(scan, odom);
+        let (pose, optimized) = self.engine.on_scan(scan, odom);
         self.odom.trim(t);
+        if optimized && let Some(g) = self.engine.graph(t) {
+            out.emit(MapperOut::Graph(g));
+        }
         // The map before the pose it goes with: a reader that has the pose expects the map.
         if self.last_map_ns.is_none_or(|m| t >= m + self.map_period_ns) {
             if self.last_map_ns.is_none() {
@@ -236,6 +271,9 @@ impl Step for MapperCore {
             s.finish();
         }
         if let Some(t) = self.last_stamp {
+            if let Some(g) = self.engine.graph(t) {
+                out.emit(MapperOut::Graph(g));
+            }
             self.send_map(t, None, out);
         }
     }
@@ -358,6 +396,64 @@ mod tests {
         out.iter()
             .filter(|o| matches!(o, MapperOut::Map(_)))
             .count()
+    }
+
+    #[test]
+    fn with_loop_closure_the_graph_goes_out_after_an_optimisation_and_at_the_end() {
+        use beamflow_messages::Message;
+        let slam = Slam::new(beamflow_slam::SlamConfig::default(), Pose2::default());
+        let mut h = Harness::new(MapperCore::new(
+            Engine::Graph(Box::new(slam)),
+            true,
+            500 * MS,
+            Duration::from_secs(1),
+        ));
+        let graphs = |out: &[MapperOut]| -> Vec<PoseGraph> {
+            out.iter()
+                .filter_map(|o| match o {
+                    MapperOut::Graph(g) => Some(g.clone()),
+                    _ => None,
+                })
+                .collect()
+        };
+        // 1.35 m across the round room: a node per scan, no closure, so no optimisation.
+        for k in 0..10u64 {
+            let (t, x) = (k * S / 5, k as f64 * 0.15);
+            h.input(odom(t, x));
+            assert!(graphs(&h.input(scan(t, x))).is_empty(), "scan {k}");
+        }
+        let Engine::Graph(s) = &mut h.core.engine else {
+            unreachable!()
+        };
+        let n = s.graph().poses.len();
+        assert!(n >= 5, "{n} nodes");
+        // A closure (a wrong one: 0.3 m off), then the end: the last optimisation's graph.
+        s.inject_closure(0, n - 1, Pose2::new(0.3, 0.0, 0.0));
+        let out = h.stop();
+        let g = graphs(&out);
+        assert_eq!(g.len(), 1, "one graph at the end");
+        let g = &g[0];
+        g.check().expect("a valid message");
+        assert_eq!((g.x.len(), g.header.stamp_ns), (n, 9 * S / 5));
+        assert_eq!(g.closures.len(), 1);
+        let c = &g.closures[0];
+        assert_eq!((c.from, c.to), (0, n as u32 - 1));
+        let Engine::Graph(s) = &h.core.engine else {
+            unreachable!()
+        };
+        for (i, p) in s.graph().poses.iter().enumerate() {
+            assert_eq!(
+                [g.x[i], g.y[i], g.theta[i]],
+                [p.x, p.y, p.theta],
+                "node {i}"
+            );
+        }
+        assert_eq!(c.outlier, s.closures()[0].outlier);
+        let at = |f: fn(&MapperOut) -> bool| out.iter().position(f).expect("in the output");
+        assert!(
+            at(|o| matches!(o, MapperOut::Graph(_))) < at(|o| matches!(o, MapperOut::Map(_))),
+            "the graph before the final map"
+        );
     }
 
     #[test]

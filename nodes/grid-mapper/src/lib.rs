@@ -28,7 +28,7 @@
 use std::io::Write;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{LaserScan, Message, OccupancyGrid, Odometry, Pose2D};
+use beamflow_messages::{LaserScan, Message, OccupancyGrid, Odometry, Pose2D, PoseGraph};
 use beamflow_robots::base::Pose2;
 use beamflow_robots::mapfile::save_map;
 use serde::Deserialize;
@@ -174,6 +174,12 @@ pub static SPEC: KindSpec = KindSpec {
             required: false,
             doc: "estimated base pose in map, one per scan",
         },
+        PortSpec {
+            name: "graph",
+            schema: PoseGraph::SCHEMA,
+            required: false,
+            doc: "with loop_closure: the pose graph (nodes, closures) after each optimisation and at the end",
+        },
     ],
     clock: None,
     recorder: false,
@@ -239,6 +245,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     };
     let mut map_out = node.output::<OccupancyGrid>("map").await?;
     let mut pose_out = node.output::<Pose2D>("pose").await?;
+    let mut graph_out = match &engine {
+        Engine::Graph(_) => Some(node.output::<PoseGraph>("graph").await?),
+        Engine::Scan(_) => None,
+    };
     let save_key = format!("{}/{}/save", node.env().namespace, node.id());
     let queryable = node
         .session()
@@ -280,6 +290,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         match o {
             MapperOut::Pose(mut m) => pose_out.publish_now(&mut m)?,
             MapperOut::Map(mut m) => map_out.publish_now(&mut m)?,
+            MapperOut::Graph(mut m) => {
+                if let Some(g) = graph_out.as_mut() {
+                    g.publish_now(&mut m)?;
+                }
+            }
             // Best effort: a full disk costs the resume, not the run.
             MapperOut::Keep { pose, odom } => {
                 let _ = keep.store("pose", &(pose, odom));

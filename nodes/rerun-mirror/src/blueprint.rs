@@ -142,6 +142,7 @@ pub fn default_blueprint(v: Views) -> rerun::blueprint::Blueprint {
                     "+ /base/truth/**",
                     "+ /base/odom/**",
                     "+ /mapper/pose/**",
+                    "+ /mapper/graph/**",
                     "+ /lidar/scan/**",
                 ])
                 .into(),

@@ -443,6 +443,6 @@ impl Mirror {
 }
 
 /// A map-frame point in the 2-D view (y down there, so y is negated: north up).
-fn p2(x: f64, y: f64) -> [f32; 2] {
+pub(crate) fn p2(x: f64, y: f64) -> [f32; 2] {
     [x as f32, -y as f32]
 }

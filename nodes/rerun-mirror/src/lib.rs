@@ -18,6 +18,8 @@
 //!   each time it goes on or off; with `room` and `plan`, the room's obstacles and the plan's
 //!   nodes and paths, static;
 //! - `SafetyState`: a text line each time the arm's safe state changes.
+//! - `PoseGraph` (a grid-mapper with `loop_closure`): in the map view, the graph's nodes on
+//!   their chain, each loop closure a line (green, red when switched off), and the counts;
 //! - `Proximity`: the clearance overall and per group in mm, the interlock, and a text line
 //!   (with the closest pair) each time the interlock rises or falls;
 //! - `NodeStats`: per-port received / published / rejected series;
@@ -38,8 +40,8 @@ use std::time::Duration;
 
 use beamflow_messages::{
     Aim, BeamState, DoseGrid, Imaging, JointEffort, JointSetpoint, JointState, LaserScan, Message,
-    NodeStats, OccupancyGrid, Odometry, Pose2D, Proximity, SafetyState, Target, TrackingStatus,
-    Twist, decode,
+    NodeStats, OccupancyGrid, Odometry, Pose2D, PoseGraph, Proximity, SafetyState, Target,
+    TrackingStatus, Twist, decode,
 };
 use beamflow_robots::arm::ArmModel;
 use beamflow_robots::base::Pose2;
@@ -345,6 +347,12 @@ impl Mirror {
             },
             s if s == OccupancyGrid::SCHEMA => match decode::<OccupancyGrid>(encoding, payload) {
                 Ok(m) => self.grid(&entity, &m)?,
+                Err(e) => {
+                    return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
+                }
+            },
+            s if s == PoseGraph::SCHEMA => match decode::<PoseGraph>(encoding, payload) {
+                Ok(m) => self.pose_graph(&entity, &m)?,
                 Err(e) => {
                     return self.undecodable(key, &entity, schema, payload.len(), &e.to_string());
                 }

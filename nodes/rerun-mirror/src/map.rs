@@ -1,7 +1,9 @@
-//! The mapper's grid as an image in the map view, cropped to its known cells.
+//! The mapper's grid as an image in the map view, cropped to its known cells, and its pose
+//! graph.
 
-use beamflow_messages::OccupancyGrid;
+use beamflow_messages::{OccupancyGrid, PoseGraph};
 
+use crate::draw::p2;
 use crate::{Crop, MAP_MARGIN_CELLS, Mirror};
 
 impl Mirror {
@@ -67,6 +69,49 @@ impl Mirror {
         )?;
         self.scalar(&format!("{entity}/known_cells"), known as f64)?;
         self.last_map = Some((m.width, m.height, known, crop));
+        Ok(true)
+    }
+
+    /// The pose graph in the map view, as slam_toolbox draws its graph: the nodes (points) on
+    /// the chain of sequential edges, and each loop closure as a line from the submap's node
+    /// it is seen from to the node matched, green, or red when the optimiser switched it off. Each
+    /// graph replaces the last (it is the whole graph, re-optimised).
+    pub(crate) fn pose_graph(&mut self, entity: &str, g: &PoseGraph) -> anyhow::Result<bool> {
+        self.set_time(g.header.stamp_ns);
+        let pts: Vec<[f32; 2]> = g.x.iter().zip(&g.y).map(|(&x, &y)| p2(x, y)).collect();
+        self.rec.log(
+            format!("{entity}/nodes"),
+            &rerun::Points2D::new(pts.iter().copied())
+                .with_radii([0.035f32])
+                .with_colors([rerun::Color::from_rgb(90, 90, 230)])
+                .with_draw_order(26.0),
+        )?;
+        self.rec.log(
+            format!("{entity}/edges"),
+            &rerun::LineStrips2D::new([pts.clone()])
+                .with_colors([rerun::Color::from_rgb(150, 150, 240)])
+                .with_draw_order(24.0),
+        )?;
+        for (path, outlier, color) in [
+            ("closures", false, rerun::Color::from_rgb(20, 200, 60)),
+            ("closures_off", true, rerun::Color::from_rgb(230, 30, 30)),
+        ] {
+            let lines: Vec<[[f32; 2]; 2]> = g
+                .closures
+                .iter()
+                .filter(|c| c.outlier == outlier)
+                .map(|c| [pts[c.from as usize], pts[c.to as usize]])
+                .collect();
+            self.rec.log(
+                format!("{entity}/{path}"),
+                &rerun::LineStrips2D::new(lines.iter().copied())
+                    .with_colors([color])
+                    // In screen points: a closure is a few metres long in a map of tens.
+                    .with_radii([rerun::components::Radius::new_ui_points(2.5)])
+                    .with_draw_order(32.0),
+            )?;
+            self.scalar(&format!("{entity}/count/{path}"), lines.len() as f64)?;
+        }
         Ok(true)
     }
 }
