@@ -63,7 +63,7 @@ fn param<'a>(df: &'a Dataflow, kind: &str, name: &str) -> Option<&'a serde_yaml_
 
 /// A mirror's parameters for a dataflow that has none, from the dataflow itself: the arm
 /// model of its `arm-plant`, the world of its `base-plant`, the odometry origin from its
-/// `grid-mapper`'s `initial_pose`.
+/// `grid-mapper`'s `initial_pose`; and the map view when there is a grid-mapper.
 pub fn mirror_params(df: &Dataflow) -> serde_yaml_ng::Mapping {
     let mut params = serde_yaml_ng::Mapping::new();
     for (key, kind, name) in [
@@ -74,6 +74,13 @@ pub fn mirror_params(df: &Dataflow) -> serde_yaml_ng::Mapping {
         if let Some(v) = param(df, kind, name) {
             params.insert(key.into(), v.clone());
         }
+    }
+    if df
+        .nodes
+        .iter()
+        .any(|n| n.node.as_deref() == Some("grid-mapper"))
+    {
+        params.insert("map_view".into(), true.into());
     }
     params
 }

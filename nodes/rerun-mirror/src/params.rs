@@ -80,6 +80,11 @@ pub struct Params {
     /// A 2-D world file whose walls and pillars are drawn in the map view.
     #[serde(default)]
     pub world: Option<String>,
+    /// Lay out the 2-D map view (the grid, the poses, the scans, the pose graph); default: when
+    /// a `world` is drawn. `--rerun` sets it for a dataflow with a grid-mapper, so a map made
+    /// from a real log (no world) is in view too.
+    #[serde(default)]
+    pub map_view: Option<bool>,
     /// A treatment room file (`rooms/`) drawn in 3-D, static.
     #[serde(default)]
     pub room: Option<String>,

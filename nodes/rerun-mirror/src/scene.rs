@@ -50,7 +50,7 @@ impl Scene {
         let blueprint = p.blueprint.then_some(Views {
             arm: p.model.is_some(),
             treatment: room.is_some() || plan.is_some(),
-            map: world.is_some(),
+            map: p.map_view.unwrap_or(world.is_some()),
         });
         Ok(Self {
             model,
