@@ -5,6 +5,9 @@
 # any machine. Score it with evo:
 #   evo_ape tum out/slam/reference.tum out/slam/estimate.tum --align
 #   evo_rpe tum out/slam/reference.tum out/slam/estimate.tum --delta 1 --delta_unit m
+# Watch the map and the pose graph (closures green, switched off red) in Rerun:
+#   cargo run --release -- run dataflows/slam-carmen.yaml --rerun save:out/slam/slam.rrd
+#   rerun out/slam/slam.rrd
 namespace: slam
 nodes:
   - id: replay
