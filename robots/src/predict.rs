@@ -39,11 +39,30 @@ pub const DEFAULT_STILL_M: f64 = 0.0005;
 pub const STILL_MIN_SAMPLES: usize = 5;
 
 /// A sliding-window quadratic least-squares predictor.
+///
+/// The fit is made once per observation (26 Hz), not once per prediction (1 kHz): a
+/// prediction only evaluates the fitted polynomials at the time wanted.
 #[derive(Debug, Clone)]
 pub struct QuadraticPredictor {
-    /// History length, s.
-    pub window_s: f64,
+    window_s: f64,
     history: VecDeque<(f64, Vector3<f64>)>,
+    fit: Option<QuadFit>,
+}
+
+/// What [`QuadraticPredictor`] fitted to its history.
+#[derive(Debug, Clone, Copy)]
+enum QuadFit {
+    /// One observation, or too short a span: this position, at rest.
+    Hold(Vector3<f64>),
+    /// A line per axis, in `h = t − t_last`.
+    Lines { t_last: f64, axes: [Poly; 3] },
+    /// The quadratic `a + b h + c h²`, shared basis for the three axes.
+    Quad {
+        t_last: f64,
+        a: Vector3<f64>,
+        b: Vector3<f64>,
+        c: Vector3<f64>,
+    },
 }
 
 impl QuadraticPredictor {
@@ -52,7 +71,13 @@ impl QuadraticPredictor {
         Self {
             window_s,
             history: VecDeque::new(),
+            fit: None,
         }
+    }
+
+    /// History length, s.
+    pub fn window_s(&self) -> f64 {
+        self.window_s
     }
 
     /// Adds an observation acquired at `t_s`; older or out-of-window ones are dropped.
@@ -68,6 +93,7 @@ impl QuadraticPredictor {
         {
             self.history.pop_front();
         }
+        self.fit = self.fit_history();
     }
 
     /// Time of the newest observation.
@@ -83,12 +109,31 @@ impl QuadraticPredictor {
     /// Position and velocity predicted at `t_s`: quadratic with ≥ 3 observations, linear with 2,
     /// constant with 1.
     pub fn predict(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        match self.fit? {
+            QuadFit::Hold(p) => Some((p, Vector3::zeros())),
+            QuadFit::Lines { t_last, axes } => {
+                let h = t_s - t_last;
+                let mut p = Vector3::zeros();
+                let mut v = Vector3::zeros();
+                for (axis, poly) in axes.iter().enumerate() {
+                    (p[axis], v[axis]) = poly.eval(h);
+                }
+                Some((p, v))
+            }
+            QuadFit::Quad { t_last, a, b, c } => {
+                let h = t_s - t_last;
+                Some((a + b * h + c * (h * h), b + c * (2.0 * h)))
+            }
+        }
+    }
+
+    /// The fit to the history as it is.
+    fn fit_history(&self) -> Option<QuadFit> {
         let &(t_last, p_last) = self.history.back()?;
         let n = self.history.len();
         if n == 1 {
-            return Some((p_last, Vector3::zeros()));
+            return Some(QuadFit::Hold(p_last));
         }
-        let h = t_s - t_last;
         let span = t_last - self.history[0].0;
         // A short history (just after start or a jump) extrapolates noise: below 0.1 s of
         // span, hold the mean; below half the window, fit a line.
@@ -98,19 +143,16 @@ impl QuadraticPredictor {
                 .iter()
                 .fold(Vector3::zeros(), |a, (_, p)| a + p)
                 / n as f64;
-            return Some((mean, Vector3::zeros()));
+            return Some(QuadFit::Hold(mean));
         }
         if n == 2 || span < 0.5 * self.window_s {
-            let pts: Vec<(f64, Vector3<f64>)> = self.history.iter().copied().collect();
-            let mut p = Vector3::zeros();
-            let mut v = Vector3::zeros();
-            for axis in 0..3 {
-                let series: Vec<(f64, f64)> = pts.iter().map(|(t, q)| (*t, q[axis])).collect();
-                let (value, rate) = poly_eval(&series, 1, t_s)?;
-                p[axis] = value;
-                v[axis] = rate;
+            let mut axes = [Poly::Const(0.0); 3];
+            for (axis, poly) in axes.iter_mut().enumerate() {
+                let series: Vec<(f64, f64)> =
+                    self.history.iter().map(|(t, q)| (*t, q[axis])).collect();
+                *poly = poly_fit(&series, 1)?.1;
             }
-            return Some((p, v));
+            return Some(QuadFit::Lines { t_last, axes });
         }
         // Normal equations of the basis [1, τ, τ²], shared by the three axes.
         let mut ata = Matrix3::zeros();
@@ -125,16 +167,38 @@ impl QuadraticPredictor {
         }
         let inv = ata.try_inverse()?;
         let coef = |k: usize| inv[(k, 0)] * atb[0] + inv[(k, 1)] * atb[1] + inv[(k, 2)] * atb[2];
-        let (a, b, c) = (coef(0), coef(1), coef(2));
-        Some((a + b * h + c * (h * h), b + c * (2.0 * h)))
+        Some(QuadFit::Quad {
+            t_last,
+            a: coef(0),
+            b: coef(1),
+            c: coef(2),
+        })
     }
 }
 
-/// Least-squares polynomial (order 1 or 2) through `(t, y)` evaluated at `t_eval`: value and
-/// derivative. `None` with too few points.
-fn poly_eval(points: &[(f64, f64)], order: usize, t_eval: f64) -> Option<(f64, f64)> {
+/// A polynomial fitted by [`poly_fit`], in `h = t − t_last`.
+#[derive(Debug, Clone, Copy)]
+enum Poly {
+    Quad([f64; 3]),
+    Line([f64; 2]),
+    Const(f64),
+}
+
+impl Poly {
+    /// Value and derivative at `h`.
+    fn eval(self, h: f64) -> (f64, f64) {
+        match self {
+            Poly::Quad(c) => (c[0] + c[1] * h + c[2] * h * h, c[1] + 2.0 * c[2] * h),
+            Poly::Line(c) => (c[0] + c[1] * h, c[1]),
+            Poly::Const(y) => (y, 0.0),
+        }
+    }
+}
+
+/// Least-squares polynomial (order 1 or 2) through `(t, y)`, in `h = t − t_last` (the last
+/// point's time, returned with it). `None` with no points or a singular fit.
+fn poly_fit(points: &[(f64, f64)], order: usize) -> Option<(f64, Poly)> {
     let &(t_last, _) = points.last()?;
-    let h = t_eval - t_last;
     if order >= 2 && points.len() >= 3 {
         let mut ata = Matrix3::zeros();
         let mut atb = Vector3::zeros();
@@ -145,7 +209,7 @@ fn poly_eval(points: &[(f64, f64)], order: usize, t_eval: f64) -> Option<(f64, f
             atb += phi * y;
         }
         let c = ata.try_inverse()? * atb;
-        return Some((c[0] + c[1] * h + c[2] * h * h, c[1] + 2.0 * c[2] * h));
+        return Some((t_last, Poly::Quad([c[0], c[1], c[2]])));
     }
     if points.len() >= 2 {
         let mut ata = Matrix2::zeros();
@@ -156,9 +220,9 @@ fn poly_eval(points: &[(f64, f64)], order: usize, t_eval: f64) -> Option<(f64, f
             atb += phi * y;
         }
         let c = ata.try_inverse()? * atb;
-        return Some((c[0] + c[1] * h, c[1]));
+        return Some((t_last, Poly::Line([c[0], c[1]])));
     }
-    Some((points[0].1, 0.0))
+    Some((t_last, Poly::Const(points[0].1)))
 }
 
 /// A predictor for motion that is mostly along one direction, as breathing is (mostly
@@ -171,14 +235,32 @@ fn poly_eval(points: &[(f64, f64)], order: usize, t_eval: f64) -> Option<(f64, f
 #[derive(Debug, Clone)]
 pub struct PrincipalAxisPredictor {
     /// Short window (along the principal axis), s.
-    pub window_s: f64,
+    window_s: f64,
     /// Long window (principal axis, across-axis fit), s.
-    pub axis_window_s: f64,
+    axis_window_s: f64,
     /// A target whose observations over the long window spread less than this (RMS distance
     /// from their mean, m) is still: its mean is the prediction.
-    pub still_m: f64,
+    still_m: f64,
     history: VecDeque<(f64, Vector3<f64>)>,
     quadratic: QuadraticPredictor,
+    /// The fit to the history, made once per observation.
+    fit: Option<AxisFit>,
+}
+
+/// What [`PrincipalAxisPredictor`] fitted to its history.
+#[derive(Debug, Clone, Copy)]
+enum AxisFit {
+    /// A still target: its mean.
+    Still(Vector3<f64>),
+    /// Not one dominant axis, or too little history: the plain quadratic's prediction.
+    Quadratic,
+    /// Along the principal axis and the two across it, a polynomial each in `h = t − t_last`.
+    Axes {
+        t_last: f64,
+        mean: Vector3<f64>,
+        basis: [Vector3<f64>; 3],
+        polys: [Poly; 3],
+    },
 }
 
 impl PrincipalAxisPredictor {
@@ -190,13 +272,30 @@ impl PrincipalAxisPredictor {
             still_m: DEFAULT_STILL_M,
             history: VecDeque::new(),
             quadratic: QuadraticPredictor::new(window_s),
+            fit: None,
         }
     }
 
     /// The same with `still_m` as the spread below which a target is still (0 turns it off).
     pub fn with_still(mut self, still_m: f64) -> Self {
         self.still_m = still_m;
+        self.fit = self.fit_history();
         self
+    }
+
+    /// The short window (along the principal axis), s.
+    pub fn window_s(&self) -> f64 {
+        self.window_s
+    }
+
+    /// The long window (principal axis, across-axis fit), s.
+    pub fn axis_window_s(&self) -> f64 {
+        self.axis_window_s
+    }
+
+    /// The spread below which a target is still, m.
+    pub fn still_m(&self) -> f64 {
+        self.still_m
     }
 
     /// Adds an observation acquired at `t_s`. One that lands [`JUMP_M`] or more from the local
@@ -223,6 +322,7 @@ impl PrincipalAxisPredictor {
         {
             self.history.pop_front();
         }
+        self.fit = self.fit_history();
     }
 
     /// The newest observation.
@@ -232,6 +332,30 @@ impl PrincipalAxisPredictor {
 
     /// Position and velocity predicted at `t_s`.
     pub fn predict(&self, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        match self.fit? {
+            AxisFit::Still(mean) => Some((mean, Vector3::zeros())),
+            AxisFit::Quadratic => self.quadratic.predict(t_s),
+            AxisFit::Axes {
+                t_last,
+                mean,
+                basis,
+                polys,
+            } => {
+                let h = t_s - t_last;
+                let mut p = mean;
+                let mut v = Vector3::zeros();
+                for (e, poly) in basis.iter().zip(polys) {
+                    let (value, rate) = poly.eval(h);
+                    p += e * value;
+                    v += e * rate;
+                }
+                Some((p, v))
+            }
+        }
+    }
+
+    /// The fit to the history as it is (`None`: no history, or a singular fit).
+    fn fit_history(&self) -> Option<AxisFit> {
         let (&(t_first, _), &(t_last, _)) = (self.history.front()?, self.history.back()?);
         let n = self.history.len() as f64;
         let mean = self
@@ -246,10 +370,10 @@ impl PrincipalAxisPredictor {
         // A still target: any fit would only extrapolate the imaging noise (a quadratic
         // 115 ms ahead of 0.35 s of 26 Hz samples multiplies it ~5×); hold the mean.
         if self.history.len() >= STILL_MIN_SAMPLES && cov.trace().sqrt() < self.still_m {
-            return Some((mean, Vector3::zeros()));
+            return Some(AxisFit::Still(mean));
         }
         if t_last - t_first < 0.5 * self.axis_window_s || self.history.len() < 8 {
-            return self.quadratic.predict(t_s);
+            return Some(AxisFit::Quadratic);
         }
         let eig = cov.symmetric_eigen();
         let (k, top) = eig
@@ -267,7 +391,7 @@ impl PrincipalAxisPredictor {
             .map(|(_, &v)| v)
             .fold(0.0, f64::max);
         if top < DOMINANCE * second {
-            return self.quadratic.predict(t_s);
+            return Some(AxisFit::Quadratic);
         }
         let u = eig.eigenvectors.column(k).into_owned();
         let basis = [
@@ -275,8 +399,7 @@ impl PrincipalAxisPredictor {
             eig.eigenvectors.column((k + 1) % 3).into_owned(),
             eig.eigenvectors.column((k + 2) % 3).into_owned(),
         ];
-        let mut p = mean;
-        let mut v = Vector3::zeros();
+        let mut polys = [Poly::Const(0.0); 3];
         for (axis, e) in basis.iter().enumerate() {
             let series: Vec<(f64, f64)> = self
                 .history
@@ -285,11 +408,16 @@ impl PrincipalAxisPredictor {
                 .map(|(t, q)| (*t, (q - mean).dot(e)))
                 .collect();
             let order = if axis == 0 { 2 } else { 1 };
-            let (value, rate) = poly_eval(&series, order, t_s)?;
-            p += e * value;
-            v += e * rate;
+            let (t_end, poly) = poly_fit(&series, order)?;
+            debug_assert_eq!(t_end, t_last);
+            polys[axis] = poly;
         }
-        Some((p, v))
+        Some(AxisFit::Axes {
+            t_last,
+            mean,
+            basis,
+            polys,
+        })
     }
 }
 
