@@ -83,13 +83,15 @@ fn code_name(c: TrackingCode) -> &'static str {
     }
 }
 
-/// Condition number of a Jacobian: largest over smallest of its 6 singular values.
+/// Condition number of a Jacobian (largest over smallest singular value), from J Jᵀ's eigenvalues.
 pub fn condition_of(jac: &Jac) -> f64 {
-    let sv = jac.svd(false, false).singular_values;
-    let (max, min) = sv
-        .iter()
-        .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
-    if min <= 0.0 { f64::INFINITY } else { max / min }
+    let ev = (jac * jac.transpose()).symmetric_eigenvalues();
+    let (max, min) = (ev.max(), ev.min());
+    if min <= 0.0 {
+        f64::INFINITY
+    } else {
+        (max / min).sqrt()
+    }
 }
 
 /// Condition number of J at `q`.

@@ -7,6 +7,12 @@
 //! shared across threads, and a different payload is decoded as ever. Only a process of
 //! several nodes (`run_group`) keeps the cache: alone, a node would pay a copy of every
 //! payload for nothing.
+//!
+//! A co-located publisher goes one step further ([`offer`]): the message it is about to put is
+//! put in the cache with its bytes, so its readers on this thread take it without decoding at
+//! all. Decoding the bytes would give the same message (CBOR carries every field exactly; a
+//! test below encodes and decodes each message of the loop), and the message is checked as a
+//! decode would check it.
 
 use std::any::{Any, TypeId};
 use std::cell::RefCell;
@@ -55,8 +61,39 @@ pub(crate) fn decode_shared<M: Message + Clone + 'static>(
         return Ok(m);
     }
     let message = decode::<M>(encoding, payload)?;
+    remember(encoding, payload, &message);
+    Ok(message)
+}
+
+/// The message `message`, about to be put as `payload` with `encoding`, offered to this
+/// thread's readers of that sample ([`decode_shared`] finds it), if it passes the checks a
+/// decode makes.
+pub(crate) fn offer<M: Message>(encoding: &str, payload: &[u8], message: &M) {
+    if SHARED.load(Ordering::Relaxed)
+        && beamflow_messages::schema_of_encoding(encoding) == Some(M::SCHEMA)
+        && message.check().is_ok()
+    {
+        remember(encoding, payload, message);
+    }
+}
+
+/// Keeps `message` as this thread's last `M`, decoded from `payload`.
+fn remember<M: Message>(encoding: &str, payload: &[u8], message: &M) {
+    let ty = TypeId::of::<M>();
     LAST.with(|c| {
         let mut c = c.borrow_mut();
+        // The type's entry again, its buffers reused (one per sample at 1 kHz).
+        if let Some(e) = c.iter_mut().find(|e| e.ty == ty)
+            && let Some(m) = e.message.downcast_mut::<M>()
+        {
+            m.clone_from(message);
+            e.payload.clear();
+            e.payload.extend_from_slice(payload);
+            if e.encoding != encoding {
+                e.encoding = encoding.to_owned();
+            }
+            return;
+        }
         c.retain(|e| e.ty != ty);
         if c.len() >= ENTRIES {
             c.remove(0);
@@ -68,7 +105,6 @@ pub(crate) fn decode_shared<M: Message + Clone + 'static>(
             message: Box::new(message.clone()),
         });
     });
-    Ok(message)
 }
 
 #[cfg(test)]
@@ -103,5 +139,24 @@ mod tests {
         // A wrong schema on the same bytes is still refused.
         let wrong = format!("{MEDIA_TYPE};beamflow/Twist/v1");
         assert!(decode_shared::<JointState>(&wrong, &b).is_err());
+    }
+
+    #[test]
+    fn an_offered_message_is_what_its_readers_get_and_an_invalid_one_is_decoded_and_refused() {
+        share(true);
+        let enc = format!("{MEDIA_TYPE};{}", JointState::SCHEMA);
+        let mine = state(7, 0.3);
+        let bytes = encode(&mine).expect("valid");
+        offer(&enc, &bytes, &mine);
+        let got: JointState = decode_shared(&enc, &bytes).expect("valid");
+        assert_eq!(got, mine);
+        // What a decode of the same bytes gives, as the readers of another process get it.
+        assert_eq!(decode::<JointState>(&enc, &bytes).expect("valid"), mine);
+        // A NaN is not offered: the reader decodes the bytes and refuses them as ever.
+        let mut bad = state(8, 0.3);
+        bad.position[2] = f64::NAN;
+        let bad_bytes = encode(&bad).expect("encodes");
+        offer(&enc, &bad_bytes, &bad);
+        assert!(decode_shared::<JointState>(&enc, &bad_bytes).is_err());
     }
 }

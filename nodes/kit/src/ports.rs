@@ -313,6 +313,8 @@ pub struct Output<M: Message> {
     counters: Arc<PortCounters>,
     seq: u64,
     buffer: Vec<u8>,
+    /// The text of [`Output::encoding`].
+    encoding: String,
     _message: PhantomData<fn(M)>,
 }
 
@@ -323,6 +325,7 @@ impl<M: Message> Output<M> {
             counters,
             seq: 0,
             buffer: Vec::with_capacity(256),
+            encoding: format!("{MEDIA_TYPE};{}", M::SCHEMA),
             _message: PhantomData,
         }
     }
@@ -354,6 +357,8 @@ impl<M: Message> Output<M> {
     pub fn publish_now(&mut self, message: &mut M) -> anyhow::Result<()> {
         message.header_mut().seq = self.seq;
         encode_into(message, &mut self.buffer)?;
+        // Co-located readers on this thread take the message itself instead of decoding it.
+        crate::decoded::offer(&self.encoding, &self.buffer, message);
         let (publisher, buffer) = (&self.publisher, self.buffer.as_slice());
         crate::inline::publishing(|| publisher.put(buffer).wait())
             .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", self.counters.key))?;
