@@ -17,11 +17,14 @@
 use std::time::Duration;
 
 use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
-use beamflow_messages::{Header, LaserScan, Message, Odometry, Pose2D};
-use beamflow_robots::base::{Pose2 as P2, tum_line};
-use beamflow_slam::carmen::{LogReport, odom_at, read_log, scan_of};
+use beamflow_messages::{LaserScan, Message, Odometry, Pose2D};
+use beamflow_slam::carmen::{LogReport, read_log};
 use beamflow_slam::noise::{Drift, DriftModel};
 use serde::Deserialize;
+
+pub mod core;
+
+pub use crate::core::{Pacing, ReplayCore, ReplayIn, ReplayOut};
 
 /// Parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -155,12 +158,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let path = node.env().resolve_path(&p.log);
     let log = read_log(&path)?;
-    let records = &log.scans;
     let r = &log.report;
     println!(
         "carmen-replay: {} scans from {} ({} FLASER, {} ROBOTLASER1, {} ODOM, {} broken lines \
          skipped; {} clock; {} stamps spread, {} behind)",
-        records.len(),
+        log.scans.len(),
         path.display(),
         r.flaser,
         r.robotlaser1,
@@ -180,119 +182,62 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             path.display()
         );
     }
-    let mut pose_in = node.input_opt::<Pose2D>("pose").await?;
-    let mut scan_out = node.output::<LaserScan>("scan").await?;
-    let mut odom_out = node.output::<Odometry>("odom").await?;
-    let stop = node.shutdown().clone();
-    let t0 = records[0].t;
-    let started = tokio::time::Instant::now();
-    let lockstep = p.speed == 0.0 && pose_in.is_some();
-    // Give the subscribers a moment to appear before the first sample (in lockstep the first
-    // scan is also offered again until it is answered).
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut sent = 0usize;
-    let mut last_stamp_ns: Option<u64> = None;
-    let mut drift = p.odometry_noise.map(Drift::new);
+    let pacing = if p.speed > 0.0 {
+        Pacing::Paced { speed: p.speed }
+    } else if node.env().inputs.contains_key("pose") {
+        Pacing::Lockstep {
+            startup: Duration::from_secs_f64(p.startup_timeout_s),
+            answer: Duration::from_secs_f64(p.answer_timeout_s),
+        }
+    } else {
+        Pacing::Burst
+    };
     let mut reference = match &p.reference_path {
         Some(path) => {
             let path = node.env().resolve_path(path);
             if let Some(dir) = path.parent() {
                 std::fs::create_dir_all(dir)?;
             }
-            Some((
-                std::io::BufWriter::new(
-                    std::fs::File::create(&path)
-                        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
-                ),
-                path,
-            ))
+            let file = std::fs::File::create(&path)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            Some((std::io::BufWriter::new(file), path))
         }
         None => None,
     };
-    let mut missed = 0usize;
-    for r in records {
-        if stop.is_set() {
-            break;
+    let core = ReplayCore::new(
+        log,
+        p.odometry,
+        p.range_max_m,
+        p.odometry_noise.map(Drift::new),
+        pacing,
+    );
+    let mut scan_out = node.output::<LaserScan>("scan").await?;
+    let mut odom_out = node.output::<Odometry>("odom").await?;
+    let done_tx = node.done_sender(p.announce_done);
+    let (tx_ref, rx_ref) = std::sync::mpsc::channel::<String>();
+    let mut driver = node.driver(core, move |o| match o {
+        ReplayOut::Odom(mut m) => odom_out.publish_now(&mut m),
+        ReplayOut::Scan(mut m) => scan_out.publish_now(&mut m),
+        ReplayOut::Reference(line) => {
+            let _ = tx_ref.send(line);
+            Ok(())
         }
-        // Strictly increasing in ns too (stamps a few ns apart in f64 could round together).
-        let stamp_ns =
-            (((r.t - t0).max(0.0) * 1e9).round() as u64).max(last_stamp_ns.map_or(0, |l| l + 1));
-        last_stamp_ns = Some(stamp_ns);
-        if p.speed > 0.0 {
-            let due = started + Duration::from_secs_f64((r.t - t0).max(0.0) / p.speed);
-            tokio::select! {
-                _ = stop.wait() => break,
-                _ = tokio::time::sleep_until(due) => {}
-            }
+        ReplayOut::Done(why) => {
+            let _ = done_tx.send(why);
+            Ok(())
         }
-        let o = match p.odometry {
-            OdometrySource::Laser => r.odom,
-            OdometrySource::Odom => odom_at(&log.odoms, r.t).unwrap_or(r.odom),
-        };
-        let o = match drift.as_mut() {
-            Some(d) => d.next(P2::from_array(o)).to_array(),
-            None => o,
-        };
-        if let Some((w, path)) = reference.as_mut() {
-            use std::io::Write;
-            writeln!(
-                w,
-                "{}",
-                tum_line(stamp_ns as f64 * 1e-9, &P2::from_array(r.odom))
-            )
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        }
-        let mut odom = Odometry {
-            header: Header::new(stamp_ns, "odom"),
-            x: o[0],
-            y: o[1],
-            theta: o[2],
-            v: 0.0,
-            omega: 0.0,
-        };
-        let mut scan = scan_of(r, stamp_ns, p.range_max_m);
-        odom_out.publish(&mut odom).await?;
-        scan_out.publish(&mut scan).await?;
-        let first = sent == 0;
-        sent += 1;
-        if lockstep && let Some(input) = pose_in.as_mut() {
-            let limit = if first {
-                p.startup_timeout_s
-            } else {
-                p.answer_timeout_s
-            };
-            let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(limit);
-            let mut reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
-            loop {
-                tokio::select! {
-                    _ = stop.wait() => break,
-                    m = input.recv() => match m {
-                        Some(m) if m.header.stamp_ns >= stamp_ns => break,
-                        Some(_) => {}
-                        None => break,
-                    },
-                    _ = tokio::time::sleep_until(deadline) => { missed += 1; break; }
-                    _ = tokio::time::sleep_until(reoffer), if first => {
-                        // A subscriber that was not routed yet missed it: offer it again (the
-                        // mapper drops a scan whose stamp it has seen).
-                        odom_out.publish(&mut odom).await?;
-                        scan_out.publish(&mut scan).await?;
-                        reoffer = tokio::time::Instant::now() + Duration::from_millis(100);
-                    }
-                }
-            }
-        }
-    }
-    if let Some((mut w, path)) = reference.take() {
+    });
+    driver.input_opt("pose", ReplayIn::Pose).await?;
+    let core = driver.run().await?;
+    if let Some((w, path)) = reference.as_mut() {
         use std::io::Write;
+        for line in rx_ref.try_iter() {
+            writeln!(w, "{line}").map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
         w.flush()
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
-    let msg = format!(
-        "replayed {sent} of {} scans ({missed} unanswered)",
-        records.len()
-    );
-    println!("carmen-replay: {msg}");
+    println!("carmen-replay: {}", core.message());
     if let Some(path) = &p.summary_path {
         #[derive(serde::Serialize)]
         struct Summary<'a> {
@@ -304,19 +249,15 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             unanswered: usize,
         }
         let summary = Summary {
-            log: &log.report,
+            log: &core.log().report,
             odometry: p.odometry,
             odometry_noise: p.odometry_noise,
-            scans: records.len(),
-            sent,
-            unanswered: missed,
+            scans: core.log().scans.len(),
+            sent: core.sent,
+            unanswered: core.unanswered,
         };
         node.write_summary(path, &summary)?;
     }
-    if p.announce_done {
-        node.announce_done(&msg).await;
-    }
-    stop.wait().await;
     Ok(())
 }
 

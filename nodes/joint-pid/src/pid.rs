@@ -153,7 +153,10 @@ impl JointPid {
         // A is zero past the DOF: a 6-joint arm's eigenvalues are its 6×6 block's (a third
         // cheaper than the 7×7, every tick).
         let lambda = if n <= 6 {
-            a.fixed_view::<6, 6>(0, 0).into_owned().symmetric_eigenvalues().max()
+            a.fixed_view::<6, 6>(0, 0)
+                .into_owned()
+                .symmetric_eigenvalues()
+                .max()
         } else {
             a.symmetric_eigenvalues().max()
         };

@@ -182,7 +182,6 @@ const HELP: &str = "Control Your TurtleBot3!\n---------------------------\nMovin
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut out = node.output::<Twist>("cmd_vel").await?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<u8>();
     // Owned here, not by the reader thread: the process exits with that thread still blocked in
     // `read`, and the terminal must be restored first.
     // SAFETY: isatty takes a descriptor and has no other precondition.
@@ -191,46 +190,108 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     } else {
         None
     };
+    println!("{HELP}");
+    let core = TeleopCore::new(&p);
+    let driver = node.driver(core, move |o| match o {
+        TeleopOut::Cmd(mut m) => out.publish_now(&mut m),
+        TeleopOut::Say(line) => {
+            println!("{line}");
+            Ok(())
+        }
+    });
+    let keys = driver.feeder();
     std::thread::spawn(move || {
         let mut stdin = std::io::stdin().lock();
         let mut b = [0u8; 1];
         while let Ok(1) = stdin.read(&mut b) {
-            if tx.send(b[0]).is_err() {
+            if !keys.push(b[0]) {
                 break;
             }
         }
     });
-    println!("{HELP}");
-    let mut t = Teleop::default();
-    let started = std::time::Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / p.rate_hz));
-    let stop = node.shutdown().clone();
-    loop {
-        tokio::select! {
-            _ = stop.wait() => break,
-            Some(k) = rx.recv() => {
-                if t.key(k, p.max_v, p.max_omega) {
-                    println!("currently:\tlinear vel {:.2}\t angular vel {:.1}", t.target_v, t.target_w);
-                }
-            }
-            _ = tick.tick() => {
-                let (v, w) = t.update();
-                let mut cmd = Twist {
-                    header: Header::new(started.elapsed().as_nanos() as u64, "base"),
-                    linear: [v, 0.0, 0.0],
-                    angular: [0.0, 0.0, w],
-                };
-                out.publish(&mut cmd).await?;
-            }
+    driver.run().await?;
+    Ok(())
+}
+
+/// What the core sends.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TeleopOut {
+    /// A velocity command.
+    Cmd(Twist),
+    /// A line for the terminal (the new target velocities).
+    Say(String),
+}
+
+/// The node's core ([`beamflow_kit::Step`]): keys in, a command every `1 / rate_hz` out, a
+/// stop command when the node stops (as `turtlebot3_teleop_key` sends on exit). Stamps are the
+/// time since the node started.
+#[derive(Debug, Clone)]
+pub struct TeleopCore {
+    /// The velocities.
+    pub teleop: Teleop,
+    max_v: f64,
+    max_omega: f64,
+    period: Duration,
+    start: Duration,
+    next: Option<Duration>,
+}
+
+impl TeleopCore {
+    /// A core with the limits and rate of `p`.
+    pub fn new(p: &Params) -> Self {
+        Self {
+            teleop: Teleop::default(),
+            max_v: p.max_v,
+            max_omega: p.max_omega,
+            period: Duration::from_secs_f64(1.0 / p.rate_hz),
+            start: Duration::ZERO,
+            next: None,
         }
     }
-    // A last stop command, as turtlebot3_teleop_key sends on exit.
-    let mut cmd = Twist {
-        header: Header::new(started.elapsed().as_nanos() as u64, "base"),
-        ..Default::default()
-    };
-    out.publish(&mut cmd).await?;
-    Ok(())
+
+    fn cmd(&self, now: Duration, v: f64, w: f64) -> Twist {
+        Twist {
+            header: Header::new(now.saturating_sub(self.start).as_nanos() as u64, "base"),
+            linear: [v, 0.0, 0.0],
+            angular: [0.0, 0.0, w],
+        }
+    }
+}
+
+impl beamflow_kit::Step for TeleopCore {
+    type In = u8;
+    type Out = TeleopOut;
+
+    fn start(&mut self, now: Duration, _out: &mut beamflow_kit::Outbox<TeleopOut>) {
+        self.start = now;
+        self.next = Some(now);
+    }
+
+    fn on_input(&mut self, _now: Duration, k: u8, out: &mut beamflow_kit::Outbox<TeleopOut>) {
+        if self.teleop.key(k, self.max_v, self.max_omega) {
+            let t = &self.teleop;
+            out.emit(TeleopOut::Say(format!(
+                "currently:\tlinear vel {:.2}\t angular vel {:.1}",
+                t.target_v, t.target_w
+            )));
+        }
+    }
+
+    fn next_timer(&self) -> Option<Duration> {
+        self.next
+    }
+
+    fn on_timer(&mut self, now: Duration, out: &mut beamflow_kit::Outbox<TeleopOut>) {
+        let (v, w) = self.teleop.update();
+        out.emit(TeleopOut::Cmd(self.cmd(now, v, w)));
+        // On the rate's grid; a late timer is not caught up with a burst.
+        let next = self.next.unwrap_or(now) + self.period;
+        self.next = Some(if next <= now { now + self.period } else { next });
+    }
+
+    fn stop(&mut self, now: Duration, out: &mut beamflow_kit::Outbox<TeleopOut>) {
+        out.emit(TeleopOut::Cmd(self.cmd(now, 0.0, 0.0)));
+    }
 }
 
 #[cfg(test)]
@@ -262,5 +323,49 @@ mod tests {
             t.key(b'd', 0.22, 2.84);
         }
         assert_eq!(t.target_w, -2.84);
+    }
+
+    #[test]
+    fn the_core_commands_at_its_rate_ramps_on_keys_and_stops_at_the_end() {
+        use beamflow_kit::{Harness, Step};
+        let p = Params::parse(&serde_json::json!({})).expect("defaults");
+        let mut h = Harness::new(TeleopCore::new(&p));
+        h.start();
+        let ms = Duration::from_millis(1);
+        let cmds = |out: Vec<TeleopOut>| -> Vec<(u64, f64)> {
+            out.into_iter()
+                .filter_map(|o| match o {
+                    TeleopOut::Cmd(t) => Some((t.header.stamp_ns / 1_000_000, t.linear[0])),
+                    TeleopOut::Say(_) => None,
+                })
+                .collect()
+        };
+        // At once, then every 100 ms (10 Hz), at rest.
+        assert_eq!(
+            cmds(h.advance(250 * ms)),
+            [(0, 0.0), (100, 0.0), (200, 0.0)]
+        );
+        let said = h.input(b'w');
+        assert_eq!(
+            said,
+            [TeleopOut::Say(
+                "currently:\tlinear vel 0.01\t angular vel 0.0".into()
+            )]
+        );
+        assert!(h.input(b'?').is_empty(), "not a driving key");
+        h.input(b'w');
+        // Half a step per command toward 0.02 m/s.
+        let out = cmds(h.advance(200 * ms));
+        assert_eq!(out.len(), 2);
+        assert!((out[0].1 - 0.005).abs() < 1e-12 && (out[1].1 - 0.01).abs() < 1e-12);
+        // A late timer: one command, then on the grid again from there.
+        let late_at = h.now();
+        h.core.next = Some(late_at - 350 * ms);
+        assert_eq!(cmds(h.advance(ms)).len(), 1);
+        assert_eq!(h.core.next_timer(), Some(late_at + 100 * ms));
+        // Stopping: a last command at rest.
+        let last = cmds(h.stop());
+        assert_eq!(last.len(), 1);
+        assert_eq!(last[0].1, 0.0);
     }
 }

@@ -204,7 +204,10 @@ fn an_aim_at_joints_past_their_limits_is_refused_and_the_arm_holds() {
 #[test]
 fn the_condition_number_from_j_jt_is_the_svd_s() {
     let m = model();
-    for q_deg in [[10.0, -30.0, 60.0, 20.0, -45.0, 15.0], [0.0, 0.0, 2.0, 0.0, 5.0, 0.0]] {
+    for q_deg in [
+        [10.0, -30.0, 60.0, 20.0, -45.0, 15.0],
+        [0.0, 0.0, 2.0, 0.0, 5.0, 0.0],
+    ] {
         let qv = JVec::from_iterator(q_deg.iter().map(|d: &f64| d.to_radians()).chain([0.0]));
         let jac = jacobian(&m, &qv).0;
         let sv = jac.svd(false, false).singular_values;
