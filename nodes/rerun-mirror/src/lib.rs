@@ -444,3 +444,6 @@ impl Mirror {
         Ok(false)
     }
 }
+
+#[cfg(test)]
+mod tests;
