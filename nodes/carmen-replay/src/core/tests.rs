@@ -166,22 +166,15 @@ fn drift_and_the_odom_lines_give_each_scan_its_odometry() {
     use beamflow_slam::carmen::OdomRecord;
     use beamflow_slam::noise::DriftModel;
     let mut l = log(&[1.0, 2.0]);
-    l.odoms = vec![
-        OdomRecord {
-            pose: [0.0, 0.0, 0.0],
-            velocity: [0.0, 0.0],
-            t: 0.0,
-            t_ipc: 0.0,
-            t_logger: None,
-        },
-        OdomRecord {
-            pose: [4.0, 0.0, 0.0],
-            velocity: [0.0, 0.0],
-            t: 4.0,
-            t_ipc: 4.0,
-            t_logger: None,
-        },
-    ];
+    // ODOM lines at x = t along the x axis.
+    let at = |t: f64| OdomRecord {
+        pose: [t, 0.0, 0.0],
+        velocity: [0.0, 0.0],
+        t,
+        t_ipc: t,
+        t_logger: None,
+    };
+    l.odoms = vec![at(0.0), at(4.0)];
     let odoms = |core: ReplayCore| {
         let mut h = Harness::new(core);
         h.start();
