@@ -5,7 +5,9 @@
 //! only once it has said it is subscribed, and stops it last, once every other node has exited
 //! and published its final stats. So the recording holds every sample from the first, and at
 //! the end it sets what it recorded on each key against what the key's publisher says it
-//! published (`NodeStats`), prints it and writes it to the summary. In a lockstep run the
+//! published (`NodeStats`), prints it and writes it to the summary. Once stopped it waits (up
+//! to 3 s) for what is still on its way: until every key has what its publisher says it
+//! published and nothing has arrived for 300 ms. In a lockstep run the
 //! outputs block on a full link queue rather than drop (`kit::session`), so a recorder that
 //! falls behind slows the loop and loses nothing; in realtime a loss is counted, never silent.
 //!
@@ -14,7 +16,7 @@
 pub mod recorder;
 
 use std::collections::BTreeMap;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use beamflow_kit::{KindSpec, Node, ParamError, parse_params};
 use beamflow_messages::{NodeStats, decode};
@@ -103,6 +105,21 @@ fn wall_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// How long the recorder waits, once stopped, for samples its publishers say they sent.
+const STOP_GRACE: Duration = Duration::from_secs(3);
+/// ... and for a quiet stream (no sample, no stats) for this long before it ends.
+const STOP_QUIET: Duration = Duration::from_millis(300);
+
+/// What each key's publisher says it published, from the nodes' last stats.
+fn published_of(stats: &BTreeMap<String, NodeStats>) -> BTreeMap<String, u64> {
+    stats
+        .values()
+        .flat_map(|s| s.ports.iter())
+        .filter(|port| port.direction == "output")
+        .map(|port| (port.key.clone(), port.published))
+        .collect()
+}
+
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     let compression = p.compression().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -161,17 +178,19 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut stats: BTreeMap<String, NodeStats> = BTreeMap::new();
     node.announce_ready().await;
     let stop = node.shutdown().clone();
+    // The subscriptions end once the recording does (after the stop and its grace below).
+    let (end_tx, end_rx) = tokio::sync::watch::channel(false);
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     // One task per subscription feeds one queue, in arrival order per key.
     let mut tasks = Vec::new();
     for sub in subs {
         let tx = tx.clone();
-        let stop = stop.clone();
+        let mut end = end_rx.clone();
         tasks.push(tokio::spawn(async move {
             loop {
                 let s = tokio::select! {
                     s = sub.recv_async() => s,
-                    _ = stop.wait() => break,
+                    _ = end.wait_for(|e| *e) => break,
                 };
                 let Ok(s) = s else { break };
                 if tx.send(s).is_err() {
@@ -185,38 +204,70 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         }));
     }
     drop(tx);
+    // After the stop, the samples still on their way (a 160 kB map crosses the router in
+    // fragments, and on a loaded machine it may still be in flight when the launcher's grace is
+    // over) are waited for: until every key has what its publisher's final stats say it
+    // published, for up to `STOP_GRACE`.
+    // The last stats may be in flight too, so the stream must also have been quiet a moment.
+    let mut grace_until: Option<tokio::time::Instant> = None;
+    let mut last_arrival = tokio::time::Instant::now();
+    let all_in = |rec: &Recorder<_>, stats: &BTreeMap<String, NodeStats>| {
+        rec.counts(&published_of(stats))
+            .values()
+            .all(|c| c.published.is_none_or(|n| c.recorded >= n))
+    };
     loop {
+        let now = tokio::time::Instant::now();
+        if let Some(until) = grace_until
+            && ((now >= last_arrival + STOP_QUIET && all_in(&rec, &stats)) || now >= until)
+        {
+            break;
+        }
+        let until = grace_until.unwrap_or(now + STOP_GRACE);
+        let wake = until
+            .min(last_arrival + STOP_QUIET)
+            .max(now + Duration::from_millis(10));
         tokio::select! {
             s = rx.recv() => match s {
-                Some(s) => rec.record(
-                    s.key_expr().as_str(),
-                    &s.encoding().to_string(),
-                    &s.payload().to_bytes(),
-                    wall_ns(),
-                )?,
+                Some(s) => {
+                    last_arrival = tokio::time::Instant::now();
+                    rec.record(
+                        s.key_expr().as_str(),
+                        &s.encoding().to_string(),
+                        &s.payload().to_bytes(),
+                        wall_ns(),
+                    )?
+                }
                 None => break,
             },
             s = stats_sub.recv_async() => {
+                last_arrival = tokio::time::Instant::now();
                 if let Ok(s) = s
                     && let Ok(st) = decode::<NodeStats>(&s.encoding().to_string(), &s.payload().to_bytes())
                 {
                     stats.insert(st.node.clone(), st);
                 }
             }
+            _ = stop.wait(), if grace_until.is_none() => grace_until = Some(until),
+            _ = tokio::time::sleep_until(wake), if grace_until.is_some() => {}
         }
+    }
+    let _ = end_tx.send(true);
+    // What the subscriptions still had queued is recorded too.
+    while let Some(s) = rx.recv().await {
+        rec.record(
+            s.key_expr().as_str(),
+            &s.encoding().to_string(),
+            &s.payload().to_bytes(),
+            wall_ns(),
+        )?;
     }
     while let Ok(Some(s)) = stats_sub.try_recv() {
         if let Ok(st) = decode::<NodeStats>(&s.encoding().to_string(), &s.payload().to_bytes()) {
             stats.insert(st.node.clone(), st);
         }
     }
-    let published: BTreeMap<String, u64> = stats
-        .values()
-        .flat_map(|s| s.ports.iter())
-        .filter(|port| port.direction == "output")
-        .map(|port| (port.key.clone(), port.published))
-        .collect();
-    let counts = rec.counts(&published);
+    let counts = rec.counts(&published_of(&stats));
     let (messages, unknown) = (rec.messages, rec.unknown_schema);
     rec.finish()?
         .into_inner()
