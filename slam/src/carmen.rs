@@ -132,6 +132,16 @@ fn number(s: &str) -> Result<f64, String> {
         .map_err(|_| format!("{s:?} is not a number"))
 }
 
+/// A number that must be finite: a pose, a stamp, a header field (Rust reads `inf` and `nan`
+/// as numbers; a range may be either, REP-117, but a stamp of `inf` has no place in time).
+fn finite(s: &str) -> Result<f64, String> {
+    number(s).and_then(|v| {
+        v.is_finite()
+            .then_some(v)
+            .ok_or_else(|| format!("{s:?} is not a finite number"))
+    })
+}
+
 fn count(s: Option<&&str>, what: &str) -> Result<usize, String> {
     s.ok_or(format!("no {what}"))?
         .parse::<usize>()
@@ -140,9 +150,9 @@ fn count(s: Option<&&str>, what: &str) -> Result<usize, String> {
 
 /// The stamps after the data: `ipc_timestamp [host logger_timestamp]`.
 fn stamps(rest: &[&str]) -> Result<(f64, Option<f64>), String> {
-    let ipc = number(rest.first().ok_or("no timestamp")?)?;
+    let ipc = finite(rest.first().ok_or("no timestamp")?)?;
     let logger = match rest.get(2) {
-        Some(s) => Some(number(s)?),
+        Some(s) => Some(finite(s)?),
         None => None,
     };
     Ok((ipc, logger))
@@ -179,7 +189,7 @@ fn laser_record(
     after: &[&str],
     stamp_at: usize,
 ) -> Result<Record, String> {
-    let v = |i: usize| number(after[i]);
+    let v = |i: usize| finite(after[i]);
     let (t_ipc, t_logger) = stamps(&after[stamp_at..])?;
     Ok(Record::Laser(LaserRecord {
         angle_min,
@@ -199,7 +209,7 @@ fn robotlaser1(f: &[&str]) -> Result<Record, String> {
     need(f, 8, "the header")?;
     let head = f[1..5]
         .iter()
-        .map(|s| number(s))
+        .map(|s| finite(s))
         .collect::<Result<Vec<_>, _>>()?;
     let (start, fov, res, max_range) = (head[0], head[1], head[2], head[3]);
     let n = count(f.get(7), "reading count")?;
@@ -226,7 +236,7 @@ fn robotlaser1(f: &[&str]) -> Result<Record, String> {
 
 fn odom(f: &[&str]) -> Result<Record, String> {
     need(f, 7, "ODOM")?;
-    let v = |i: usize| number(f[i]);
+    let v = |i: usize| finite(f[i]);
     let (t_ipc, t_logger) = stamps(&f[6..])?;
     Ok(Record::Odom(OdomRecord {
         pose: [v(0)?, v(1)?, v(2)?],
@@ -545,6 +555,15 @@ mod tests {
         assert!(err("ROBOTLASER1 0 -1.5 3.0 1.0 30 0.01 0 1 1 0 1 2").contains("remissions"));
         assert!(err("ODOM 1 2 3 0 0").contains("need 7"));
         assert!(err("ODOM 1 2 3 0 0 0 soon host 1").contains("\"soon\""));
+        // Rust reads `inf` and `nan` as numbers: not in a pose or a stamp.
+        assert!(err("ODOM 1 2 3 0 0 0 inf host 1").contains("not a finite number"));
+        assert!(err("FLASER 1 1.5 nan 0 0 0 0 0 10.0 host 10.0").contains("\"nan\""));
+        assert!(err("FLASER 1 1.5 0 0 0 0 0 0 10.0 host inf").contains("\"inf\""));
+        // A reading may be either (REP-117: +inf is no return).
+        assert!(matches!(
+            parse_line("FLASER 1 inf 0 0 0 0 0 0 10.0 host 10.0"),
+            Some(Ok(Record::Laser(_)))
+        ));
     }
 
     #[test]
