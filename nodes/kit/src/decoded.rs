@@ -11,8 +11,8 @@
 //! A co-located publisher goes one step further ([`offer`]): the message it is about to put is
 //! put in the cache with its bytes, so its readers on this thread take it without decoding at
 //! all. Decoding the bytes would give the same message (CBOR carries every field exactly; a
-//! test below encodes and decodes each message of the loop), and the message is checked as a
-//! decode would check it.
+//! test below encodes and decodes each message type of the tracking loop, optional fields set
+//! and not), and the message is checked as a decode would check it.
 
 use std::any::{Any, TypeId};
 use std::cell::RefCell;
@@ -158,5 +158,63 @@ mod tests {
         let bad_bytes = encode(&bad).expect("encodes");
         offer(&enc, &bad_bytes, &bad);
         assert!(decode_shared::<JointState>(&enc, &bad_bytes).is_err());
+    }
+
+    /// What `offer` rests on: decoding a message's bytes gives the message back, for each type
+    /// the tracking loop publishes, with its optional fields absent and present.
+    #[test]
+    fn each_message_of_the_loop_decodes_to_itself() {
+        use beamflow_messages::{
+            JointEffort, JointSetpoint, SafetyCode, Target, TrackingCode, TrackingStatus,
+        };
+        fn round<M: Message + PartialEq + std::fmt::Debug>(m: M) {
+            let enc = format!("{MEDIA_TYPE};{}", M::SCHEMA);
+            let bytes = encode(&m).expect("valid");
+            assert_eq!(decode::<M>(&enc, &bytes).expect("valid"), m);
+        }
+        let h = Header {
+            seq: 41,
+            stamp_ns: 1_234_567_890,
+            frame: "world".into(),
+        };
+        let mut s = state(9, -0.25);
+        round(s.clone());
+        s.safety = Some(SafetyCode::Braked);
+        round(s);
+        round(JointEffort {
+            header: h.clone(),
+            effort: vec![1.5, -60.25, 1e-9, 0.0, -0.0, 3.0],
+        });
+        round(JointSetpoint {
+            header: h.clone(),
+            position: vec![0.1, 0.2, 0.3],
+            velocity: vec![-1e-3, 0.0, 2.5],
+        });
+        round(Target {
+            header: h.clone(),
+            position: [1.0986374, 0.0, -0.0436597],
+            velocity: [0.0, 0.0157, 0.0],
+            ..Default::default()
+        });
+        round(Target {
+            header: h.clone(),
+            available_ns: Some(1_349_567_890),
+            next_ns: Some(1_272_000_000),
+            ..Default::default()
+        });
+        round(TrackingStatus {
+            header: h.clone(),
+            error_m: 2.5e-4,
+            status: TrackingCode::Tracking,
+            condition_number: 12.75,
+            beam_on: true,
+            ..Default::default()
+        });
+        round(TrackingStatus {
+            header: h,
+            error_to_truth_m: Some(4.3e-4),
+            aim_seq: Some(3),
+            ..Default::default()
+        });
     }
 }
