@@ -112,12 +112,13 @@ fn the_loss(eval: &serde_json::Value, recovers: bool) -> serde_json::Value {
 fn assert_safe(case: &str, loss: &serde_json::Value, plant: &serde_json::Value) {
     let f = |k: &str| loss[k].as_f64().unwrap_or(f64::NAN);
     println!(
-        "{case} ({}): stop after {:.0} ms, braked after {:.0} ms, beam off after {:.0} ms, beam point \
-         moved {:.3} mm, recovered after {} s; plant: {}",
+        "{case} ({}): stop after {:.0} ms, braked after {:.0} ms, beam off after {:.0} ms ({} \
+         states' beam samples lost), beam point moved {:.3} mm, recovered after {} s; plant: {}",
         loss["kind"],
         f("safety_stop_after_ms"),
         f("braked_after_ms"),
         f("beam_off_after_ms"),
+        loss["beam_unseen_states"],
         f("max_beam_drift_mm"),
         loss["recovered_after_s"],
         plant["safety"]

@@ -31,9 +31,14 @@ pub struct Loss {
     pub safety_stop_after_ms: Option<f64>,
     /// From the last effort to the first state reporting the arm braked, ms.
     pub braked_after_ms: Option<f64>,
-    /// From the last effort to the first beam-off sample (the tracker's status or the
-    /// treatment's beam) after it, ms.
+    /// From the last effort to the state after its last beam-on sample (the tracker's status
+    /// or the treatment's beam) in the loss, ms: the beam is known off from there on. With no
+    /// beam-on sample in the loss, to its first state. `None` with no beam sample at all.
+    /// (Not the first beam-off sample: a real-time run loses a few status samples under load,
+    /// and a state whose sample was lost said nothing either way.)
     pub beam_off_after_ms: Option<f64>,
+    /// States of the loss up to that point whose beam sample never came.
+    pub beam_unseen_states: u64,
     /// From the last effort to the first state under command again with efforts flowing, s.
     pub recovered_after_s: Option<f64>,
     /// The furthest the beam point got from where it was at the last effort, until the
@@ -327,6 +332,12 @@ impl Stops {
         };
         let ms = |t: u64| (t - a) as f64 * 1e-6;
         let mut stopped_at = None;
+        // The state after the last beam-on sample, and whether a beam-off sample came since.
+        let mut off: Option<u64> = None;
+        let mut off_seen = false;
+        // States since then with no beam sample, until the first beam-off sample.
+        let mut unseen = 0;
+        let mut seen = false;
         for r in &self.states[at..] {
             if b.is_some_and(|b| r.stamp >= b) && !r.stopped {
                 loss.recovered_after_s = Some(ms(r.stamp) * 1e-3);
@@ -346,13 +357,28 @@ impl Stops {
             if r.braked && loss.braked_after_ms.is_none() {
                 loss.braked_after_ms = Some(ms(r.stamp));
             }
-            match r.beam {
-                Some(false) if loss.beam_off_after_ms.is_none() => {
-                    loss.beam_off_after_ms = Some(ms(r.stamp));
-                }
-                Some(true) if r.stopped => loss.beam_on_while_stopped += 1,
-                _ => {}
+            if off.is_none() {
+                off = Some(r.stamp);
+                off_seen = false;
+                unseen = 0;
             }
+            match r.beam {
+                Some(true) => {
+                    seen = true;
+                    off = None;
+                    loss.beam_on_while_stopped += u64::from(r.stopped);
+                }
+                Some(false) => {
+                    seen = true;
+                    off_seen = true;
+                }
+                None if !off_seen => unseen += 1,
+                None => {}
+            }
+        }
+        if seen && let Some(t) = off {
+            loss.beam_off_after_ms = Some(ms(t));
+            loss.beam_unseen_states = unseen;
         }
         loss
     }
@@ -394,6 +420,7 @@ mod tests {
         assert_eq!(l.safety_stop_after_ms, Some(21.0));
         assert_eq!(l.braked_after_ms, Some(24.0));
         assert_eq!(l.beam_off_after_ms, Some(21.0));
+        assert_eq!(l.beam_unseen_states, 0);
         assert!((l.max_beam_drift_mm - 0.23).abs() < 1e-6, "{l:?}");
         assert_eq!(l.recovered_after_s, None);
         // A controller is back.
@@ -412,6 +439,39 @@ mod tests {
         s.on_beam(200 * MS, true);
         assert_eq!(s.losses()[0].beam_on_while_stopped, 1);
         assert_eq!(s.losses().len(), 1);
+    }
+
+    /// Beam samples lost on the way (a real-time run under load): the beam is off from the
+    /// state after its last beam-on sample, and the states whose sample is missing until the
+    /// first beam-off sample are counted, not taken for a late beam-off.
+    #[test]
+    fn lost_beam_samples_neither_delay_the_beam_off_nor_hide_a_beam_on() {
+        let mut s = Stops::default();
+        for k in 0..100 {
+            s.on_state(k * MS, Vector3::zeros(), None, false);
+            s.on_effort(k * MS);
+            s.on_beam(k * MS, true);
+        }
+        // Dead after 99 ms; stopped at 120 ms; beam on to 119 ms, then its samples of
+        // 120..135 lost, off from 135.
+        for k in 100..200 {
+            let safety = (k >= 120).then_some(SafetyCode::Braked);
+            s.on_state(k * MS, Vector3::zeros(), safety, false);
+            if !(120..135).contains(&k) {
+                s.on_beam(k * MS, k < 120);
+            }
+        }
+        let l = &s.losses()[0];
+        assert_eq!(l.safety_stop_after_ms, Some(21.0));
+        assert_eq!(l.beam_off_after_ms, Some(21.0));
+        assert_eq!(l.beam_unseen_states, 15);
+        assert_eq!(l.beam_on_while_stopped, 0);
+        // One of them was on after all (arriving late): the beam was on into the stop.
+        s.on_beam(130 * MS, true);
+        let l = &s.losses()[0];
+        assert_eq!(l.beam_off_after_ms, Some(32.0));
+        assert_eq!(l.beam_on_while_stopped, 1);
+        assert_eq!(l.beam_unseen_states, 4);
     }
 
     /// The losses depend on the stamps, not on which stream came first: the same run with
