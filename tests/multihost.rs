@@ -256,7 +256,7 @@ fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
     let one = Scratch::new();
     let file = one.write("tracking.yaml", &shipped_dataflow_in(&one, "tracking.yaml"));
     let args = ["--for", "3s", "--timeout", "120s"];
-    Running::to_end(&file, &args, Duration::from_secs(150));
+    let alone = Running::to_end(&file, &args, Duration::from_secs(150));
 
     let two = Scratch::new();
     let file = two.write(
@@ -287,7 +287,20 @@ fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
         "tracking-summary.json",
         "plant-summary.json",
     ];
-    let n = the_same("split over two hosts against one host", &one, &two, &files);
+    // Once in CI the evaluator of one of the two runs scored only the last 0.6 s (600 states
+    // of 3001): on a difference, both runs' own words, to tell which and why.
+    let same = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        the_same("split over two hosts against one host", &one, &two, &files)
+    }));
+    let Ok(n) = same else {
+        panic!(
+            "the runs differ (above). One host:\n{}{}\nTwo hosts:\n{}{}",
+            alone.stdout(),
+            alone.stderr(),
+            out,
+            run.stderr()
+        );
+    };
     assert_eq!(n, files.len());
     let rms = json(&two, "evaluation.json")["beam_point_error_mm"]["rms"]
         .as_f64()
