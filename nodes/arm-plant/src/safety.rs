@@ -9,7 +9,10 @@
 //!   one factor so that the tool stays on its path ("path-maintaining" braking), then the
 //!   brakes hold the arm where it stopped ([`SafetyCode::Braked`]).
 //! - **Takeover.** The brakes release only when a controller has answered `resume_ticks` ticks
-//!   in a row, on time, each effort within `takeover_fraction` of every joint's torque limit of
+//!   with no refusal between them and no silence as long as the command timeout (a tick missed
+//!   under load is a late answer, not a lost controller: with every miss resetting the count,
+//!   a real-time run in the closed scope, 5 to 24 % of its answers late, stayed braked for 7.8 s
+//!   of 8), each effort within `takeover_fraction` of every joint's torque limit of
 //!   the torque that holds the arm where it is (gravity: the braked arm is at rest). A
 //!   controller that restarts from the measured state (the PID does, on a state that is not
 //!   `ok`) asks exactly that; one that would jerk the arm toward an old setpoint is refused,
@@ -27,7 +30,8 @@ pub const STOPPED_RAD_S: f64 = 1e-4;
 pub struct SafetyParams {
     /// Ticks without a valid effort that stop the arm.
     pub timeout_ticks: u64,
-    /// On-time, holding answers in a row that release the brakes.
+    /// Holding answers (no refusal, no silence of `timeout_ticks` between) that release the
+    /// brakes.
     pub resume_ticks: u64,
     /// How far from the holding torque a takeover effort may be, as a fraction of each joint's
     /// torque limit.
@@ -71,6 +75,8 @@ pub struct Watchdog {
     last_effort_ns: u64,
     answer: Answer,
     in_row: u64,
+    /// Ticks since the last takeover answer (braked).
+    gap: u64,
     /// Stops so far (not counting the start).
     pub stops: u64,
     /// Ticks whose answer was refused as a takeover.
@@ -95,6 +101,7 @@ impl Watchdog {
             last_effort_ns: 0,
             answer: Answer::None,
             in_row: 0,
+            gap: 0,
             stops: 0,
             refused: 0,
             stopped_ticks: 0,
@@ -138,12 +145,22 @@ impl Watchdog {
         let answer = std::mem::replace(&mut self.answer, Answer::None);
         match answer {
             Answer::Valid => self.last_valid_tick = k,
-            Answer::Takeover => self.in_row += 1,
+            Answer::Takeover => {
+                self.in_row += 1;
+                self.gap = 0;
+            }
             Answer::Refused => {
                 self.in_row = 0;
                 self.refused += 1;
             }
-            Answer::None => self.in_row = 0,
+            // A late answer is not a lost controller: the row goes on unless the silence is
+            // as long as the one that stops the arm.
+            Answer::None => {
+                self.gap += 1;
+                if self.gap >= self.p.timeout_ticks {
+                    self.in_row = 0;
+                }
+            }
         }
         match self.code {
             SafetyCode::Ok => {
@@ -299,16 +316,9 @@ mod tests {
             w.before_step(k, true);
         }
         assert_eq!(w.code(), SafetyCode::Braked);
-        // Two holding answers, a gap, a refused one: no release.
+        // Two holding answers, a refused one, one: no release.
         let mut k = 14;
-        for answer in [
-            Some(true),
-            Some(true),
-            None,
-            Some(true),
-            Some(false),
-            Some(true),
-        ] {
+        for answer in [Some(true), Some(true), Some(false), Some(true)] {
             if let Some(h) = answer {
                 w.valid(k, h);
             }
@@ -316,12 +326,20 @@ mod tests {
             k += 1;
         }
         assert_eq!(w.refused, 1);
-        // Three in a row do.
-        for _ in 0..1 {
-            w.valid(k, true);
+        // A silence as long as the timeout starts the count again.
+        for _ in 0..P.timeout_ticks {
             assert_eq!(w.before_step(k, true), Mode::Hold);
             k += 1;
         }
+        w.valid(k, true);
+        assert_eq!(w.before_step(k, true), Mode::Hold);
+        k += 1;
+        // A late answer (a missed tick) does not: one, a miss, and a third release.
+        w.valid(k, true);
+        assert_eq!(w.before_step(k, true), Mode::Hold);
+        k += 1;
+        assert_eq!(w.before_step(k, true), Mode::Hold, "a late answer");
+        k += 1;
         w.valid(k, true);
         assert_eq!(w.before_step(k, true), Mode::Release);
         assert!(w.changed());
