@@ -483,13 +483,26 @@ fn a_closed_scope_across_hosts_admits_the_keyed_daemon_and_no_one_else() {
     run.wait_line(Duration::from_secs(60), |l| {
         l.contains("started node `tracker`")
     });
-    // The PID's config file, as its daemon wrote it (the control of the intruder).
-    let pid_config = std::fs::read_dir(&daemon_runs)
-        .expect("daemon runs")
-        .flatten()
-        .map(|e| e.path().join("pid.json5"))
-        .find(|p| p.exists())
-        .expect("the PID's config file in the daemon's folder");
+    // The PID's config file, as its daemon wrote it (the control of the intruder). The
+    // launcher says a remote node started once its daemon took the order, which may be a
+    // moment before the daemon has written the file (CI found it missing once).
+    let find = || {
+        std::fs::read_dir(&daemon_runs)
+            .expect("daemon runs")
+            .flatten()
+            .map(|e| e.path().join("pid.json5"))
+            .find(|p| p.exists())
+    };
+    let waited = std::time::Instant::now();
+    let pid_config = loop {
+        match find() {
+            Some(p) => break p,
+            None if waited.elapsed() < Duration::from_secs(20) => {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            None => panic!("the PID's config file in the daemon's folder, after 20 s"),
+        }
+    };
     let python = std::env::var("BEAMFLOW_PYTHON").unwrap_or_else(|_| "python3".to_owned());
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/intruder.py");
     let out = Command::new("ip")
