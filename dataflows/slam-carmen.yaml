@@ -28,8 +28,17 @@ nodes:
       initial_size_m: 40.0
       update_min_m: 0.0
       update_min_rad: 0.0
+      line_cells: 2                 # 5 × 5 blocks for the wall lines: the SICK's 1° beams at
+                                    # metres leave a wall's hits 5-10 cm apart
       loop_closure: true
-      back_end: { node_min_m: 0.0, node_min_rad: 0.0 }   # the log's scans are ~1 m apart
+      back_end:
+        node_min_m: 0.0             # the log's scans are ~1 m apart: each is a node
+        node_min_rad: 0.0
+        # Odometry edges beside the front end's, σ as the wheels' (here the injected drift's:
+        # 3 % of each step's travel and turn, 0.01 rad of heading per metre).
+        odometry_sigma_per_m: 0.03
+        odometry_sigma_per_rad: 0.03
+        odometry_sigma_rad_per_m: 0.01
       save_path: ../out/slam/map
       trajectory_path: ../out/slam/estimate.tum
       summary_path: ../out/slam/mapper-summary.json

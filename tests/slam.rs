@@ -54,10 +54,11 @@ fn aces_with_drifting_odometry_closes_its_loops_and_evo_scores_it() {
     assert_eq!(evo["poses"], 440, "{evo}");
     let ate = evo["ate_rmse_m"].as_f64().expect("ate");
     let rpe = evo["rpe_rmse_m"].as_f64().expect("rpe");
-    // Measured 0.153 m ATE and 0.043 m RPE (the front end alone: 3.85 m ATE; the drifting
-    // odometry: 17.7 m). The bars are 0.10 m and 0.035 m: not yet met.
-    assert!(ate < 0.25, "{evo}");
-    assert!(rpe < 0.05, "{evo}");
+    // The bars: 0.10 m ATE and 0.035 m RPE over 1 m. Measured 0.087 m and 0.030 m (the
+    // front end alone: 2.1 m ATE; the drifting odometry: 17.7 m). The replay waits for the
+    // mapper's answer to each scan, so the run is the same on every machine.
+    assert!(ate <= 0.10, "{evo}");
+    assert!(rpe <= 0.035, "{evo}");
     // Our own scores agree with evo's to a millimetre.
     let read = |p: &std::path::Path| -> Vec<_> {
         parse_tum(&std::fs::read_to_string(p).expect("tum"))

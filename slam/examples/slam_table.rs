@@ -1,7 +1,9 @@
 //! The SLAM table of the README: a CARMEN log (its poses the reference) mapped by the front
 //! end alone and by the SLAM with loop closure, on the log's odometry and on drifting odometry
-//! (`beamflow_slam::noise`), scored by ATE and RPE over 1 m (`beamflow_slam::traj`). The TUM
-//! files go to `--out` (default `out/slam-table`), for `evo_ape tum reference.tum slam-*.tum -a`.
+//! (`beamflow_slam::noise`), scored by ATE and RPE over 1 m (`beamflow_slam::traj`); the SLAM
+//! twice: with its front end's and closures' edges alone, and with odometry edges beside them
+//! whose σ is the drift model's (`--noise`; for the exact odometry too). The TUM files go to
+//! `--out` (default `out/slam-table`), for `evo_ape tum reference.tum slam-*.tum -a`.
 //!
 //! `cargo run --release -p beamflow-slam --example slam_table -- [LOG] [--seeds 1,2,3]
 //! [--noise 0.03,0.03,0.01] [--out DIR] [--diagnose]`
@@ -81,7 +83,7 @@ fn main() -> anyhow::Result<()> {
         noise[2]
     );
     println!(
-        "| odometry | its ATE | front end alone: ATE / RPE 1 m | with loop closure: ATE / RPE 1 m | closures (switched off) | whole log |"
+        "| odometry | its ATE | front end alone: ATE / RPE 1 m | loop closure: ATE / RPE 1 m, closures (switched off) | and odometry edges (σ the drift model's) | whole log (loop closure) |"
     );
     println!("|---|---|---|---|---|---|");
     let mut cases: Vec<(String, Vec<Pose2>)> = vec![("exact".into(), reference.clone())];
@@ -103,34 +105,49 @@ fn main() -> anyhow::Result<()> {
             .zip(odom)
             .map(|(s, o)| m.on_scan(s, *o).pose)
             .collect();
-        // The SLAM.
-        let cfg = SlamConfig {
-            front_end: beamflow_slam::carmen::front_end(),
-            node_min_m: 0.0,
-            node_min_rad: 0.0,
-            ..Default::default()
+        // The SLAM, and the SLAM with odometry edges whose σ is the drift model's.
+        let run = |odometry_edges: bool| {
+            let cfg = SlamConfig {
+                front_end: beamflow_slam::carmen::front_end(),
+                node_min_m: 0.0,
+                node_min_rad: 0.0,
+                odometry_sigma_per_m: if odometry_edges { noise[0] } else { 0.0 },
+                odometry_sigma_per_rad: noise[1],
+                odometry_sigma_rad_per_m: noise[2],
+                ..Default::default()
+            };
+            let mut slam = Slam::new(cfg, reference[0]);
+            let t0 = Instant::now();
+            for (k, (s, o)) in scans.iter().zip(odom).enumerate() {
+                slam.on_scan(s, *o, (stamps[k] * 1e9) as u64);
+            }
+            slam.finish();
+            (slam, t0.elapsed().as_secs_f64())
         };
-        let mut slam = Slam::new(cfg, reference[0]);
-        let t0 = Instant::now();
-        for (k, (s, o)) in scans.iter().zip(odom).enumerate() {
-            slam.on_scan(s, *o, (stamps[k] * 1e9) as u64);
-        }
-        slam.finish();
-        let dt = t0.elapsed().as_secs_f64();
+        let (slam, dt) = run(false);
+        let (slam_odom, _) = run(true);
         let est: Vec<Pose2> = slam.trajectory().iter().map(|(_, p)| *p).collect();
+        let est_odom: Vec<Pose2> = slam_odom.trajectory().iter().map(|(_, p)| *p).collect();
         write_tum(&out.join(format!("odom-{tag}.tum")), &stamps, odom);
         write_tum(&out.join(format!("front-{tag}.tum")), &stamps, &front);
         write_tum(&out.join(format!("slam-{tag}.tum")), &stamps, &est);
+        write_tum(
+            &out.join(format!("slam-odom-{tag}.tum")),
+            &stamps,
+            &est_odom,
+        );
         let f = trajectory_error(&front, &reference, 1.0);
         let e = trajectory_error(&est, &reference, 1.0);
+        let eo = trajectory_error(&est_odom, &reference, 1.0);
         let c = slam.counts;
+        let co = slam_odom.counts;
         eprintln!(
-            "    rpe rad front {:.4} slam {:.4}",
-            f.rpe_rms_rad, e.rpe_rms_rad
+            "    rpe rad front {:.4} slam {:.4} with odometry edges {:.4}",
+            f.rpe_rms_rad, e.rpe_rms_rad, eo.rpe_rms_rad
         );
         let o = trajectory_error(odom, &reference, 1.0);
         println!(
-            "| {name} | {:.1} m | {:.3} / {:.3} m | {:.3} / {:.3} m | {} ({}) | {:.1} s |",
+            "| {name} | {:.1} m | {:.3} / {:.3} m | {:.3} / {:.3} m, {} ({}) | {:.3} / {:.3} m, {} ({}) | {:.1} s |",
             o.ate_rms_m,
             f.ate_rms_m,
             f.rpe_rms_m,
@@ -138,6 +155,10 @@ fn main() -> anyhow::Result<()> {
             e.rpe_rms_m,
             c.closures,
             c.closures_rejected,
+            eo.ate_rms_m,
+            eo.rpe_rms_m,
+            co.closures,
+            co.closures_rejected,
             dt
         );
         eprintln!("  {name}: {c:?}");

@@ -28,9 +28,12 @@ use beamflow_messages::{Header, LaserScan};
 use crate::mapper::MapperConfig;
 use serde::Serialize;
 
-/// The mapper's settings for a CARMEN log, as `dataflows/replay-carmen.yaml` has them: the
-/// log gives the laser's pose (no offset), beams up to 20 m (the SICK's long returns graze
-/// walls; GMapping's `maxUrange`), every scan integrated (the logs' scans are far apart).
+/// The SLAM's front end for a CARMEN log, as `dataflows/slam-carmen.yaml` has it: the log
+/// gives the laser's pose (no offset), beams up to 20 m (the SICK's long returns graze walls;
+/// GMapping's `maxUrange`), every scan integrated (the logs' scans are far apart), wall lines
+/// fitted in 5 × 5 blocks. `dataflows/replay-carmen.yaml`, the mapper alone on the log's
+/// corrected poses, keeps the 3 × 3 blocks: there its steps are closer to the poses (RPE over
+/// 1 m 0.037 m against 0.045 m), but the graph finds half the closures with them.
 pub fn front_end() -> MapperConfig {
     MapperConfig {
         laser_pose: [0.0; 3],
@@ -38,6 +41,10 @@ pub fn front_end() -> MapperConfig {
         initial_size_m: 40.0,
         update_min_m: 0.0,
         update_min_rad: 0.0,
+        // The SICK's 1° beams at several metres leave a wall's hits 5-10 cm apart: 5 × 5
+        // blocks for its lines (on ACES with drift, 45-56 closures kept instead of 14-28, ATE
+        // 0.07-0.10 m instead of 0.15-0.30 m: the README's table).
+        line_cells: 2,
         ..Default::default()
     }
 }

@@ -288,19 +288,21 @@ impl LogOddsGrid {
 }
 
 impl LogOddsGrid {
-    /// The line fitted to the hits of the occupied cells in the 3 × 3 block around world
-    /// (x, y): unit normal and a point on it; `None` if too few hits or not line-like.
+    /// The line fitted to the hits of the occupied cells in the block of `2 half + 1` cells
+    /// square around world (x, y) (`half` 1: 3 × 3): unit normal and a point on it; `None` if
+    /// too few hits or not line-like.
     #[inline]
-    pub fn local_line(&self, x: f64, y: f64) -> Option<([f64; 2], [f64; 2])> {
+    pub fn local_line(&self, x: f64, y: f64, half: usize) -> Option<([f64; 2], [f64; 2])> {
         let r = self.resolution;
+        let h = half as i64;
         let cx = ((x - self.origin_x) / r).floor() as i64;
         let cy = ((y - self.origin_y) / r).floor() as i64;
-        if cx < 1 || cy < 1 || cx + 1 >= self.width as i64 || cy + 1 >= self.height as i64 {
+        if cx < h || cy < h || cx + h >= self.width as i64 || cy + h >= self.height as i64 {
             return None;
         }
         let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
-        for dr in -1..=1i64 {
-            for dc in -1..=1i64 {
+        for dr in -h..=h {
+            for dc in -h..=h {
                 let (col, row) = (cx + dc, cy + dr);
                 let i = row as usize * self.width + col as usize;
                 let hs = self.hits[i];

@@ -40,9 +40,15 @@ pub struct MapperConfig {
     pub no_return_free_m: f64,
     /// Whether to correct odometry by scan matching.
     pub matching: bool,
-    /// `icp`: point-to-line Gauss–Newton on local wall lines fitted to the hits of each 3 × 3
-    /// block of cells (sub-cell accurate); `hector`: Gauss–Newton on the interpolated map.
+    /// `icp`: point-to-line Gauss–Newton on local wall lines fitted to the hits of a block of
+    /// cells around each point (sub-cell accurate); `hector`: Gauss–Newton on the interpolated
+    /// map.
     pub matcher: MatcherKind,
+    /// Half-width of `icp`'s block, cells: 1 is 3 × 3 (15 cm on a 5 cm grid), 2 is 5 × 5. A
+    /// line needs several of a wall's hits in its block, and a wall's hits lie `range ×
+    /// angle_increment` apart: 2.6 cm at 1.5 m for the LDS-01 (1°), but 8.7 cm at 5 m for the
+    /// SICK LMS of the Radish logs, where the 3 × 3 block often holds one or two.
+    pub line_cells: usize,
     /// Levels of the map pyramid (`hector` matches coarse to fine over them).
     pub levels: usize,
     /// Gauss–Newton iterations per level.
@@ -77,6 +83,7 @@ impl Default for MapperConfig {
             no_return_free_m: 0.0,
             matching: true,
             matcher: MatcherKind::Icp,
+            line_cells: 1,
             levels: 1,
             iterations: 10,
             prior_m: 0.01,

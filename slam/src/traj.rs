@@ -8,9 +8,10 @@
 //!   `evo_ape tum ref est --align`);
 //! - **RPE** over a distance (the relative error, Kümmerle et al., "On measuring the accuracy of
 //!   SLAM algorithms", Auton. Robots 2009; `evo_rpe tum ref est --delta 1 --delta_unit m`):
-//!   for each pose i, the first later pose j whose reference path from i is at least `delta`
-//!   long; the error is the translation of `(refᵢ⁻¹ refⱼ)⁻¹ (estᵢ⁻¹ estⱼ)`. The RMS over the
-//!   pairs is reported.
+//!   evo's pairs: a chain of poses, each the first whose reference path from the one before it
+//!   is at least `delta` long, and each pair (i, j) two neighbours of the chain (evo's
+//!   default; not its `--all_pairs`); the error is the translation of
+//!   `(refᵢ⁻¹ refⱼ)⁻¹ (estᵢ⁻¹ estⱼ)`. The RMS over the pairs is reported.
 
 use beamflow_robots::base::Pose2;
 
@@ -71,22 +72,22 @@ pub fn trajectory_error(est: &[Pose2], reference: &[Pose2], rpe_delta_m: f64) ->
         sq += d * d;
         max = max.max(d);
     }
-    // Cumulative reference path length.
-    let mut path = vec![0.0; n];
+    // evo's pairs (`filter_pairs_by_path`, `all_pairs` off, the default of `evo_rpe`): a
+    // chain of poses each at least `delta` of reference path after the one before it, the
+    // path counted again from zero at each; each pair is two neighbours of the chain.
+    let mut chain = vec![0usize];
+    let mut path = 0.0;
     for i in 1..n {
         let (a, b) = (&reference[i - 1], &reference[i]);
-        path[i] = path[i - 1] + (b.x - a.x).hypot(b.y - a.y);
+        path += (b.x - a.x).hypot(b.y - a.y);
+        if path >= rpe_delta_m {
+            chain.push(i);
+            path = 0.0;
+        }
     }
     let (mut rsq, mut asq, mut pairs) = (0.0, 0.0, 0usize);
-    let mut j = 0;
-    for i in 0..n {
-        j = j.max(i + 1);
-        while j < n && path[j] - path[i] < rpe_delta_m {
-            j += 1;
-        }
-        if j >= n {
-            break;
-        }
+    for w in chain.windows(2) {
+        let (i, j) = (w[0], w[1]);
         let dr = reference[i].between(&reference[j]);
         let de = est[i].between(&est[j]);
         let e = dr.between(&de);

@@ -63,7 +63,7 @@ fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_noth
     );
     assert!(drifted.ate_rms_m > 5.0, "the drift is real: {drifted:?}");
     assert!(f.ate_rms_m > 1.5, "the front end alone drifts: {f:?}");
-    assert!(e.ate_rms_m < 0.25, "{e:?}");
+    assert!(e.ate_rms_m <= 0.10, "the issue's bar: {e:?}");
     assert!(e.ate_rms_m < f.ate_rms_m / 8.0, "{e:?} against {f:?}");
     assert!(e.rpe_rms_m < 0.05, "{e:?}");
     // Loops closed, and every closure kept agrees with the reference within 0.3 m.

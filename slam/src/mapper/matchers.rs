@@ -58,8 +58,8 @@ impl Mapper {
 impl Mapper {
     /// Point-to-line Gauss–Newton (Censi, "An ICP variant using a point-to-line metric", ICRA
     /// 2008, with the lines fitted to the map instead of to the previous scan): each scan point
-    /// is paired with the line fitted (principal axis) to the hits in the 3 × 3 block of cells
-    /// around it; residual = distance to that line, Huber-weighted; corners and sparse blocks
+    /// is paired with the line fitted (principal axis) to the hits in the block of cells
+    /// around it (`line_cells`); residual = distance to that line, Huber-weighted; corners and sparse blocks
     /// are skipped.
     pub(super) fn match_icp(&self, guess: Pose2) -> Option<Pose2> {
         let g = &self.levels[0];
@@ -75,7 +75,7 @@ impl Mapper {
             for p in &self.points {
                 let wx = xi.x + c * p[0] - s * p[1];
                 let wy = xi.y + s * p[0] + c * p[1];
-                let Some((n, mu)) = g.local_line(wx, wy) else {
+                let Some((n, mu)) = g.local_line(wx, wy, self.cfg.line_cells) else {
                     continue;
                 };
                 let e = n[0] * (wx - mu[0]) + n[1] * (wy - mu[1]);
@@ -155,7 +155,7 @@ impl Mapper {
         for p in &self.points {
             let wx = pose.x + c * p[0] - s * p[1];
             let wy = pose.y + s * p[0] + c * p[1];
-            let Some((nv, mu)) = g.local_line(wx, wy) else {
+            let Some((nv, mu)) = g.local_line(wx, wy, self.cfg.line_cells) else {
                 continue;
             };
             if (nv[0] * (wx - mu[0]) + nv[1] * (wy - mu[1])).abs() > gate {
