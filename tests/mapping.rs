@@ -102,6 +102,12 @@ fn pose_rms(truth: &[(f64, Pose2)], est: &[(f64, Pose2)]) -> (f64, f64, usize) {
 }
 
 fn check_house_run(s: &Scratch, sums: &serde_json::Value, label: &str) {
+    check_house_run_of(s, sums, label, 300)
+}
+
+/// [`check_house_run`] with at least `min_poses` of the estimate paired with the truth (a
+/// loop-closing mapper's trajectory holds its graph's nodes only).
+fn check_house_run_of(s: &Scratch, sums: &serde_json::Value, label: &str, min_poses: usize) {
     let world = World::load(&root().join("worlds/house.yaml")).expect("house");
     let map = load_map(&s.path("map.yaml")).expect("saved map");
     let truth = tum(s, "truth.tum");
@@ -125,7 +131,7 @@ fn check_house_run(s: &Scratch, sums: &serde_json::Value, label: &str) {
         "explored within 300 s of simulated time: {sim}"
     );
     assert_eq!(sums["base"]["contacts"], 0, "no collision");
-    assert!(n > 300, "poses compared: {n}");
+    assert!(n > min_poses, "poses compared: {n}");
     assert!(sc.wall_cells > 1000, "most of the house was seen: {sc:?}");
     assert!(sc.f1 >= 0.9, "occupied F1 {sc:?}");
     assert!(sc.free_iou >= 0.95, "free IoU {sc:?}");
@@ -165,6 +171,61 @@ fn with_drifting_odometry_the_mapper_keeps_the_pose_and_the_map() {
     let (pos, _, _) = pose_rms(&tum(&s, "truth.tum"), &tum(&s, "odom.tum"));
     assert!(pos > 0.2, "odometry RMS {pos}");
     check_house_run(&s, &sums, "house, drifting odometry");
+}
+
+/// Issue 15: the house with wheel slip and `loop_closure: true`. The Burger comes back along
+/// the corridor it started in, and the mapper closes its loop there: the closures are in the
+/// summary and, drawn, in the Rerun recording; the pose and the map keep the house bar.
+#[test]
+fn with_loop_closure_the_house_closes_its_loop_and_keeps_the_bar() {
+    let s = Scratch::new();
+    let rrd = s.path("house.rrd");
+    let rerun = format!("save:{}", rrd.display());
+    let sums = run_mapping_with(&s, &["--rerun", &rerun], |t| {
+        let with = t.replace(
+            "    inputs:\n      scan: lidar/scan\n      odom: base/odom\n",
+            "      loop_closure: true\n    inputs:\n      scan: lidar/scan\n      odom: base/odom\n",
+        );
+        assert_ne!(with, t, "the mapper's params were found");
+        with
+    });
+    let mapper = &sums["mapper"];
+    let closures = mapper["closures"].as_array().expect("closures");
+    let kept = closures.iter().filter(|c| c["outlier"] == false).count();
+    let off = closures.len() - kept;
+    println!(
+        "house, loop closure: {} closures, {kept} kept, {off} switched off; {}",
+        closures.len(),
+        mapper["slam"]
+    );
+    assert!(kept >= 1, "a loop closed: {mapper}");
+    assert_eq!(mapper["slam"]["closures"], closures.len(), "{mapper}");
+    // A closure joins a node to one seen at least `closure_min_travel_m` (10 m) before.
+    assert!(
+        closures
+            .iter()
+            .filter(|c| c["outlier"] == false)
+            .any(|c| c["to"].as_u64() > c["from"].as_u64().map(|f| f + 50)),
+        "{mapper}"
+    );
+    check_house_run_of(&s, &sums, "house, drifting odometry, loop closure", 150);
+    // The last graph drawn holds the summary's closures.
+    let drawn: serde_json::Value = serde_json::from_slice(&python_tool(
+        "rrd_last.py",
+        &[rrd.as_os_str(), "/mapper/graph/count/".as_ref()],
+    ))
+    .expect("rrd json");
+    println!("drawn: {drawn}");
+    assert_eq!(
+        drawn["/mapper/graph/count/closures"]["value"].as_f64(),
+        Some(kept as f64),
+        "{drawn}"
+    );
+    assert_eq!(
+        drawn["/mapper/graph/count/closures_off"]["value"].as_f64(),
+        Some(off as f64),
+        "{drawn}"
+    );
 }
 
 /// Issue 17: the lidar swapped for the real device's driver (`dataflows/mapping-lds01.yaml`):
