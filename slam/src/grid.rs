@@ -155,8 +155,8 @@ impl LogOddsGrid {
         let r = self.resolution;
         let (gx, gy) = ((o[0] - self.origin_x) / r, (o[1] - self.origin_y) / r);
         let (ex, ey) = ((e[0] - self.origin_x) / r, (e[1] - self.origin_y) / r);
-        let (mut cx, mut cy) = (gx.floor() as i64, gy.floor() as i64);
-        let (tx_end, ty_end) = (ex.floor() as i64, ey.floor() as i64);
+        let (mut cx, mut cy) = (floor_i64(gx), floor_i64(gy));
+        let (tx_end, ty_end) = (floor_i64(ex), floor_i64(ey));
         let (dx, dy) = (ex - gx, ey - gy);
         let sx: i64 = if dx > 0.0 { 1 } else { -1 };
         let sy: i64 = if dy > 0.0 { 1 } else { -1 };
@@ -287,16 +287,45 @@ impl LogOddsGrid {
     }
 }
 
+/// `v.floor() as i64` (the same for every `f64`, NaN and saturation included), without the
+/// library call `floor` is on x86-64 without SSE 4.1 (6 % of a scan match, 5 % of a scan's
+/// integration): truncate, then step down where that rounded up.
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 impl LogOddsGrid {
     /// The line fitted to the hits of the occupied cells in the block of `2 half + 1` cells
     /// square around world (x, y) (`half` 1: 3 × 3): unit normal and a point on it; `None` if
     /// too few hits or not line-like.
     #[inline]
     pub fn local_line(&self, x: f64, y: f64, half: usize) -> Option<([f64; 2], [f64; 2])> {
+        let (cx, cy) = self.cell_at(x, y);
+        self.line_at(cx, cy, half)
+    }
+
+    /// The cell (column, row) that world (x, y) falls in, inside the grid or not.
+    #[inline]
+    pub fn cell_at(&self, x: f64, y: f64) -> (i64, i64) {
+        let r = self.resolution;
+        (
+            floor_i64((x - self.origin_x) / r),
+            floor_i64((y - self.origin_y) / r),
+        )
+    }
+
+    /// [`LogOddsGrid::local_line`] of the block around cell (`cx`, `cy`): the line depends on
+    /// the cell alone, so a caller may keep it while a point stays in its cell.
+    #[inline]
+    pub fn line_at(&self, cx: i64, cy: i64, half: usize) -> Option<([f64; 2], [f64; 2])> {
         let r = self.resolution;
         let h = half as i64;
-        let cx = ((x - self.origin_x) / r).floor() as i64;
-        let cy = ((y - self.origin_y) / r).floor() as i64;
         if cx < h || cy < h || cx + h >= self.width as i64 || cy + h >= self.height as i64 {
             return None;
         }
@@ -352,6 +381,35 @@ impl LogOddsGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i64_is_floor_as_i64_for_every_kind_of_value() {
+        let mut v = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.0000001,
+            2.9999999,
+            1e300,
+            -1e300,
+            9.3e18,
+            -9.3e18,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::EPSILON,
+            -f64::EPSILON,
+        ];
+        v.extend((-2000..2000).map(|k| k as f64 * 0.0137));
+        for x in v {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+    }
     use crate::mapper::{Mapper, MapperConfig, ScanIn};
     use beamflow_robots::base::Pose2;
 

@@ -67,15 +67,22 @@ impl Mapper {
         let huber = 0.5 * res;
         let mut xi = guess;
         let mut used = 0;
+        // Each point's cell and its line: between iterations most points stay in their cell,
+        // and the line depends on the cell alone (the same lines, fewer fits).
+        let mut lines = vec![((i64::MIN, i64::MIN), None); self.points.len()];
         for _ in 0..self.cfg.iterations {
             let (s, c) = xi.theta.sin_cos();
             let mut h = [[0.0f64; 3]; 3];
             let mut b = [0.0f64; 3];
             used = 0;
-            for p in &self.points {
+            for (p, kept) in self.points.iter().zip(&mut lines) {
                 let wx = xi.x + c * p[0] - s * p[1];
                 let wy = xi.y + s * p[0] + c * p[1];
-                let Some((n, mu)) = g.local_line(wx, wy, self.cfg.line_cells) else {
+                let cell = g.cell_at(wx, wy);
+                if kept.0 != cell {
+                    *kept = (cell, g.line_at(cell.0, cell.1, self.cfg.line_cells));
+                }
+                let Some((n, mu)) = kept.1 else {
                     continue;
                 };
                 let e = n[0] * (wx - mu[0]) + n[1] * (wy - mu[1]);
