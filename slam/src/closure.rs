@@ -14,7 +14,7 @@
 
 use beamflow_robots::base::Pose2;
 
-use crate::grid::LogOddsGrid;
+use crate::grid::{LogOddsGrid, floor_i64};
 
 /// Search settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -212,8 +212,8 @@ impl ClosureGrid {
                         let x = guess.x + c * p[0] - s * p[1];
                         let y = guess.y + s * p[0] + c * p[1];
                         [
-                            ((x - self.origin[0]) / r).floor() as i32,
-                            ((y - self.origin[1]) / r).floor() as i32,
+                            floor_i64((x - self.origin[0]) / r) as i32,
+                            floor_i64((y - self.origin[1]) / r) as i32,
                         ]
                     })
                     .collect()
@@ -251,17 +251,20 @@ impl ClosureGrid {
                 continue;
             }
             let half = 1i32 << (lev - 1);
-            let mut kids = Vec::with_capacity(4);
+            let mut kids = [(0.0, 0, 0, 0, 0); 4];
+            let mut len = 0;
             for (ox, oy) in [(0, 0), (half, 0), (0, half), (half, half)] {
                 let (cx, cy) = (dx + ox, dy + oy);
                 if cx > wc || cy > wc {
                     continue;
                 }
-                kids.push((score(a, cx, cy, lev - 1), a, cx, cy, lev - 1));
+                kids[len] = (score(a, cx, cy, lev - 1), a, cx, cy, lev - 1);
+                len += 1;
             }
-            cost.scored += kids.len() as u64;
+            let kids = &mut kids[..len];
+            cost.scored += len as u64;
             kids.sort_by(|x, y| x.0.total_cmp(&y.0));
-            stack.extend(kids);
+            stack.extend_from_slice(kids);
         }
         let (score, Some((a, dx, dy))) = best else {
             return None;

@@ -291,7 +291,7 @@ impl LogOddsGrid {
 /// library call `floor` is on x86-64 without SSE 4.1 (6 % of a scan match, 5 % of a scan's
 /// integration): truncate, then step down where that rounded up.
 #[inline]
-fn floor_i64(v: f64) -> i64 {
+pub(crate) fn floor_i64(v: f64) -> i64 {
     let t = v as i64;
     if (t as f64) > v {
         t.saturating_sub(1)
