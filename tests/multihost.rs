@@ -549,8 +549,8 @@ fn a_closed_scope_across_hosts_admits_the_keyed_daemon_and_no_one_else() {
         .expect("rms");
     // The loop runs across the hosts in the closed scope: within the clinical 2 mm. This is
     // real time on 2 cores with two impostor daemons beside it, after the rest of the suite:
-    // 0.4-0.5 mm alone, 1.29 mm once in CI (2026-12-23). How well the split loop tracks is
-    // the lockstep test's, to the last digit.
+    // 1.29 mm once in CI (2026-12-23), against a bar of 1 mm then. How well the split loop
+    // tracks is the lockstep test's, to the last digit.
     assert!(rms > 0.0 && rms < 2.0, "beam-point error RMS {rms} mm");
     let left: Vec<_> = std::fs::read_dir(&daemon_runs)
         .expect("daemon runs")
