@@ -284,8 +284,10 @@ fn run_case(case: &Case) -> Outcome {
                 o.hard_stop_states = eval["at_limit_states"].as_u64();
                 o.beam_over_2mm = eval["beam"]["beam_on_over_limit"].as_u64().or(Some(0));
                 o.beam_worst = Some(format!(
-                    "{} in {}",
-                    eval["beam"]["worst"], eval["beam"]["over_limit_span_s"]
+                    "{} (tracker's estimate {} mm) in {}",
+                    eval["beam"]["worst"],
+                    eval["beam"]["worst_estimate_mm"],
+                    eval["beam"]["over_limit_span_s"]
                 ));
                 let losses = eval["controller_losses"]
                     .as_array()

@@ -28,6 +28,10 @@ pub struct BeamScore {
     pub beam_on_over_limit: u64,
     /// The worst of them: (stamp s, error mm).
     pub worst: Option<(f64, f64)>,
+    /// The tracker's own error to its predicted target at that state (its status), mm: how
+    /// much of the worst true error the tracker saw (the arm off its prediction) and how much
+    /// it could not (the prediction off the truth). None with the treatment's beam wired.
+    pub worst_estimate_mm: Option<f64>,
     /// The first and last stamps of a beam-on state over `limit_mm`, s.
     pub over_limit_span_s: Option<(f64, f64)>,
     /// Beam-on time, s (sum of beam-on periods).
@@ -43,6 +47,8 @@ pub struct BeamScore {
 pub struct BeamLog {
     /// (stamp, on, beam index), by stamp.
     samples: BTreeMap<u64, (bool, u64)>,
+    /// The tracker's error to its predicted target by stamp, m (from its status).
+    estimates: BTreeMap<u64, f64>,
     received: u64,
 }
 
@@ -51,6 +57,11 @@ impl BeamLog {
     pub fn on_beam(&mut self, stamp_ns: u64, on: bool, beam: u64) {
         self.received += 1;
         self.samples.insert(stamp_ns, (on, beam));
+    }
+
+    /// The tracker's own error to its predicted target at `stamp_ns`, m (diagnosis only).
+    pub fn on_estimate(&mut self, stamp_ns: u64, error_m: f64) {
+        self.estimates.insert(stamp_ns, error_m);
     }
 
     /// Whether any sample came.
@@ -95,6 +106,7 @@ impl BeamLog {
                     }
                     if out.worst.is_none_or(|(_, w)| mm > w) {
                         out.worst = Some((t as f64 * 1e-9, mm));
+                        out.worst_estimate_mm = self.estimates.get(&t).map(|e| e * 1e3);
                     }
                 }
             }
@@ -124,12 +136,14 @@ mod tests {
             if k != 9 {
                 errors.insert(t, if k == 3 { 0.0025 } else { 0.0005 });
             }
+            log.on_estimate(t, if k == 3 { 0.0009 } else { 0.0002 });
         }
         let s = log.score(&errors, 2.0, 1000.0);
         assert_eq!(s.beam_on_samples, 10);
         assert_eq!(s.beam_on_unscored, 1, "state 9 was not scored");
         assert_eq!(s.beam_on_over_limit, 1);
         assert_eq!(s.worst, Some((0.003, 2.5)));
+        assert!((s.worst_estimate_mm.expect("estimate") - 0.9).abs() < 1e-12);
         assert_eq!(s.over_limit_span_s, Some((0.003, 0.003)));
         // The last sample has no next stamp: its period is not counted.
         let mu0 = s.mu_by_beam[&0];

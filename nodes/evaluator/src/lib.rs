@@ -185,6 +185,7 @@ impl Step for EvalCore {
                 if !self.beam_wired {
                     self.evaluator.on_beam(st.header.stamp_ns, st.beam_on);
                     self.beams.on_beam(st.header.stamp_ns, st.beam_on, 0);
+                    self.beams.on_estimate(st.header.stamp_ns, st.error_m);
                 }
             }
         }
