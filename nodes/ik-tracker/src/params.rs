@@ -63,11 +63,11 @@ pub struct Params {
     /// Null-space posture gain, 1/s.
     #[serde(default = "default_posture")]
     pub posture_gain: f64,
-    /// The beam is on only while the error to the predicted target is below this, m: 1 mm,
-    /// under the 2 mm bound on the *true* error by the predictor's own error (0.36 mm RMS,
-    /// 1.25 mm at worst on the shipped breathing), as the treatment's `gate_mm`. At 2 mm, a
-    /// real-time run under load had 31 beam-on states 2.0–2.45 mm off the true target while
-    /// the estimate was still inside the gate (the fault suite, a frozen target).
+    /// The beam is on only while the error to the predicted target is below this, m: 0.6 mm,
+    /// under the 2 mm bound on the *true* error by the predictor's own worst error (1.42 mm
+    /// over the shipped breathing's 60 s; 0.35 mm RMS), which the tracker cannot see when it
+    /// happens. At 2 mm, a real-time run under load had 31 beam-on states 2.0–2.45 mm off the
+    /// true target (the fault suite, a frozen target); at 1 mm, one state 2.23 mm off, in CI.
     #[serde(default = "default_gate")]
     pub beam_gate_m: f64,
     /// And only once the target has been observed without a break for this long, s: the
@@ -152,7 +152,7 @@ fn default_settle() -> f64 {
     0.05
 }
 fn default_gate() -> f64 {
-    0.001
+    0.0006
 }
 
 /// How long (s) `t_ns` is into the current run of `on` (its first stamp kept in `since`), or
