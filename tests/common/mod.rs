@@ -446,6 +446,7 @@ pub fn python_tool(script: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
 /// Summary fields that measure the wall clock (or name a scratch path), not the run.
 pub const WALL: &[&str] = &[
     "wall_s",
+    "loop_wall_s",
     "real_time_factor",
     "realtime_factor",
     "tick_latency_us",

@@ -31,6 +31,7 @@ mod realtime;
 pub mod resume;
 pub mod safety;
 
+use lockstep::percentile;
 pub use lockstep::{CLOCK_DECIMATION, Lockstep, OFFER_EVERY, PlantOut};
 pub use safety::SafetyParams;
 use safety::{Mode, STOPPED_RAD_S, Watchdog, braking_torque};
@@ -348,13 +349,6 @@ pub static SPEC: KindSpec = KindSpec {
 
 beamflow_kit::kind_entry_points!(Params, run_node);
 
-fn percentile(sorted: &[u32], p: f64) -> u32 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 async fn run_node(node: Node) -> anyhow::Result<()> {
     let mut p = Params::parse(&node.env().params).map_err(|e| anyhow::anyhow!("{e}"))?;
     // A `max_age` on the effort input is the command timeout (in simulated time).
@@ -398,7 +392,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
     let dt_ns = (p.dt_s * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(p.effort_timeout_ms * 1e-3);
     let started = Instant::now();
-    let (plant, k, mut latencies_us) = if p.time == TimeMode::Lockstep {
+    let (plant, k, mut latencies_us, pace) = if p.time == TimeMode::Lockstep {
         // Every node the dataflow wires to the state has subscribed before state 0 goes out,
         // so none misses the start and the run does not depend on who came up first. The
         // start-up limit covers this wait and the first answer together.
@@ -432,8 +426,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         });
         driver.input("effort", |e: JointEffort| e).await?;
         let mut core = driver.run().await?;
-        let (k, latencies) = (core.ticks(), std::mem::take(&mut core.latencies_us));
-        (core.plant, k, latencies)
+        let (k, pace) = (core.ticks(), core.loop_pace());
+        (core.plant, k, std::mem::take(&mut core.latencies_us), pace)
     } else {
         let slot = Arc::new(Mutex::new(realtime::Slot::default()));
         let _effort_in = node
@@ -453,9 +447,10 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             realtime::run(plant, outs, slot, dt_ns, tick_ns, k0, stop_flag)
         });
         stop.wait().await;
-        ticker
+        let (plant, k, latencies) = ticker
             .join()
-            .map_err(|_| anyhow::anyhow!("the realtime ticker panicked"))??
+            .map_err(|_| anyhow::anyhow!("the realtime ticker panicked"))??;
+        (plant, k, latencies, None)
     };
     let counters = plant.counters;
     let w = &plant.safety;
@@ -468,8 +463,11 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         "final": w.code(),
     });
 
-    let wall_s = started.elapsed().as_secs_f64();
-    let sim_s = (k - k0) as f64 * p.dt_s;
+    let (wall_s, sim_s) = (started.elapsed().as_secs_f64(), (k - k0) as f64 * p.dt_s);
+    // Lockstep: the loop's pace, from the first answer to the last tick (the start-up apart).
+    let (loop_sim_s, loop_wall_s) = pace.map_or((sim_s, wall_s), |(n, d)| {
+        (n as f64 * p.dt_s, d.as_secs_f64())
+    });
     latencies_us.sort_unstable();
     let summary = serde_json::json!({
         "node": node.id(),
@@ -477,7 +475,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         "ticks": counters.ticks,
         "sim_s": sim_s,
         "wall_s": wall_s,
-        "real_time_factor": if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        "loop_wall_s": loop_wall_s,
+        "real_time_factor": if loop_wall_s > 0.0 { loop_sim_s / loop_wall_s } else { 0.0 },
         "tick_latency_us": { "p50": percentile(&latencies_us, 0.5), "p99": percentile(&latencies_us, 0.99), "max": latencies_us.last().copied().unwrap_or(0) },
         "counters": counters,
         "safety": safety,

@@ -48,6 +48,9 @@ pub struct Lockstep {
     sent: Duration,
     /// Wall time from each state out to its answer in, µs (after tick 0).
     pub latencies_us: Vec<u32>,
+    /// Kit-clock times of the first answer (the loop's start) and of the last tick stepped.
+    loop_span: Option<(Duration, Duration)>,
+    stepped_since_start: u64,
 }
 
 impl Lockstep {
@@ -70,6 +73,8 @@ impl Lockstep {
             startup,
             sent: Duration::ZERO,
             latencies_us: Vec::new(),
+            loop_span: None,
+            stepped_since_start: 0,
         }
     }
 
@@ -82,6 +87,14 @@ impl Lockstep {
     /// The current tick.
     pub fn ticks(&self) -> u64 {
         self.k
+    }
+
+    /// Ticks stepped since the first answer, and the kit-clock time they took: the loop's own
+    /// pace, without the start-up wait (the other nodes coming up, state 0 offered until
+    /// answered) before it.
+    pub fn loop_pace(&self) -> Option<(u64, Duration)> {
+        let (first, last) = self.loop_span?;
+        Some((self.stepped_since_start, last.saturating_sub(first)))
     }
 
     fn at_end(&self) -> bool {
@@ -103,11 +116,23 @@ impl Lockstep {
         }
         self.plant.step();
         self.k += 1;
+        if let Some((_, last)) = &mut self.loop_span {
+            *last = now;
+            self.stepped_since_start += 1;
+        }
         self.send_state(now, out);
         if self.k.is_multiple_of(CLOCK_DECIMATION) || self.at_end() {
             out.emit(PlantOut::Clock(self.k * self.dt_ns));
         }
     }
+}
+
+/// The `p` quantile of `sorted` (0 if empty).
+pub(crate) fn percentile(sorted: &[u32], p: f64) -> u32 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
 impl Step for Lockstep {
@@ -127,6 +152,8 @@ impl Step for Lockstep {
         if self.offer.is_answered() {
             let us = now.saturating_sub(self.sent).as_micros();
             self.latencies_us.push(us.min(u128::from(u32::MAX)) as u32);
+        } else {
+            self.loop_span = Some((now, now));
         }
         self.offer.answered();
         self.advance(now, out);
