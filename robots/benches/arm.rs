@@ -61,8 +61,11 @@ fn arm(c: &mut Criterion) {
     c.bench_function("iiwa7 mass matrix (composite bodies)", |b| {
         b.iter(|| mass_matrix(black_box(&m), black_box(&q)))
     });
-    c.bench_function("iiwa7 forward dynamics (M, bias, Cholesky solve)", |b| {
+    c.bench_function("iiwa7 forward dynamics (articulated bodies)", |b| {
         b.iter(|| forward_dynamics(black_box(&m), black_box(&state), black_box(&tau)))
+    });
+    c.bench_function("iiwa7 forward dynamics (M, bias, Cholesky solve)", |b| {
+        b.iter(|| forward_dynamics_crba(black_box(&m), black_box(&state), black_box(&tau)))
     });
     c.bench_function("iiwa7 RK4 step (4 forward dynamics)", |b| {
         b.iter(|| rk4_step(black_box(&m), black_box(&state), black_box(&tau), 1e-3))
@@ -83,5 +86,54 @@ fn arm(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, arm);
+/// The extreme eigenvalues the 1 kHz loop needs, along 1 000 poses 1 ms apart (joints up to
+/// 1.2 rad/s): a full decomposition at each against [`eigen`]'s certified tracking.
+fn eigenvalues(c: &mut Criterion) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lbr-iiwa-report.yaml");
+    let m = load_model(&path).expect("model");
+    let poses: Vec<JVec> = (0..1000)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            let q: Vec<f64> = (0..6)
+                .map(|i| {
+                    let w = 0.3 + 0.1 * i as f64;
+                    1.2 * (w * t + i as f64).sin() + 0.3 * (2.0 * w * t).cos()
+                })
+                .collect();
+            m.jvec(&q).expect("q")
+        })
+        .collect();
+    let jacs: Vec<Jac> = poses.iter().map(|q| jacobian(&m, q).0).collect();
+    c.bench_function(
+        "condition number of J, full decomposition (per pose)",
+        |b| {
+            b.iter_custom(|iters| {
+                let t = std::time::Instant::now();
+                for _ in 0..iters {
+                    for j in &jacs {
+                        black_box(eigen::exact_condition(&(j * j.transpose())));
+                    }
+                }
+                t.elapsed() / jacs.len() as u32
+            })
+        },
+    );
+    c.bench_function(
+        "condition number of J, tracked and certified (per pose)",
+        |b| {
+            b.iter_custom(|iters| {
+                let t = std::time::Instant::now();
+                for _ in 0..iters {
+                    let mut cond = eigen::Conditioning::default();
+                    for j in &jacs {
+                        black_box(cond.of(j));
+                    }
+                }
+                t.elapsed() / jacs.len() as u32
+            })
+        },
+    );
+}
+
+criterion_group!(benches, arm, eigenvalues);
 criterion_main!(benches);

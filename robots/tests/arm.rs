@@ -277,6 +277,45 @@ fn mass_matrix_is_symmetric_positive_definite_and_matches_rnea() {
 }
 
 #[test]
+fn the_articulated_body_algorithm_equals_the_mass_matrix_solve_and_inverts_rnea() {
+    for m in [report(), iiwa7()] {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut worst = 0.0_f64;
+        for k in 0..300 {
+            let q = random_q(&m, &mut rng, k, 0.0);
+            let mut qd = JVec::zeros();
+            let mut tau = JVec::zeros();
+            for i in 0..m.dof() {
+                qd[i] = rng.gen_range(-2.0..2.0);
+                tau[i] = rng.gen_range(-50.0..50.0);
+            }
+            let state = ArmState { q, qd };
+            let aba = articulated_body(&m, &state, &tau);
+            let crba = forward_dynamics_crba(&m, &state, &tau);
+            // Two algorithms (O(n) recursion in world coordinates; mass matrix and Cholesky).
+            let scale = crba.abs().max().max(1.0);
+            worst = worst.max((aba - crba).abs().max() / scale);
+            // And the inverse: RNEA of the acceleration found gives back the torque.
+            let mut back = rnea(&m, &q, &qd, &aba, true);
+            for i in 0..m.dof() {
+                back[i] += m.joints[i].damping_nms_rad * qd[i];
+            }
+            for i in 0..m.dof() {
+                assert_abs_diff_eq!(back[i], tau[i], epsilon = 1e-8 * tau.abs().max().max(1.0));
+            }
+            for i in m.dof()..MAX_DOF {
+                assert_eq!(aba[i], 0.0);
+            }
+        }
+        println!(
+            "{}: ABA against CRBA, worst relative difference {worst:e}",
+            m.name
+        );
+        assert!(worst < 1e-10, "{}: ABA against CRBA: {worst:e}", m.name);
+    }
+}
+
+#[test]
 fn rnea_equals_m_qdd_plus_c_qd_plus_g_with_c_from_christoffel_symbols() {
     for m in [report(), iiwa7()] {
         let n = m.dof();

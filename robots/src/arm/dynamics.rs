@@ -141,8 +141,17 @@ pub fn mass_matrix(model: &ArmModel, q: &JVec) -> SMatrix<f64, MAX_DOF, MAX_DOF>
     m
 }
 
-/// Forward dynamics `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)`.
+/// Forward dynamics `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)`, by the articulated-body algorithm
+/// ([`articulated_body`]); the same as [`forward_dynamics_crba`] to rounding, in about half
+/// its time (`cargo bench -p beamflow-robots --bench arm`).
 pub fn forward_dynamics(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
+    articulated_body(model, state, tau)
+}
+
+/// Forward dynamics by the mass matrix: `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)` with M from
+/// [`mass_matrix`], the bias from [`rnea`] and a Cholesky solve. The reference the
+/// articulated-body algorithm is tested against.
+pub fn forward_dynamics_crba(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
     let n = model.dof();
     let bias = rnea(model, &state.q, &state.qd, &JVec::zeros(), true);
     let mut rhs = JVec::zeros();
@@ -154,6 +163,156 @@ pub fn forward_dynamics(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec 
         // M is positive definite for any physical model; never reached with validated models.
         None => JVec::zeros(),
     }
+}
+
+/// A spatial vector, angular part first (Featherstone's `[ω; v]` for motion, `[n; f]` for
+/// force), in world coordinates at the world origin.
+#[derive(Clone, Copy)]
+struct Spatial {
+    ang: Vector3<f64>,
+    lin: Vector3<f64>,
+}
+
+impl Spatial {
+    fn zero() -> Self {
+        Self {
+            ang: Vector3::zeros(),
+            lin: Vector3::zeros(),
+        }
+    }
+    fn add(&self, o: &Spatial) -> Spatial {
+        Spatial {
+            ang: self.ang + o.ang,
+            lin: self.lin + o.lin,
+        }
+    }
+    fn scale(&self, k: f64) -> Spatial {
+        Spatial {
+            ang: self.ang * k,
+            lin: self.lin * k,
+        }
+    }
+    /// `self · o` (a force on a motion: power).
+    fn dot(&self, o: &Spatial) -> f64 {
+        self.ang.dot(&o.ang) + self.lin.dot(&o.lin)
+    }
+    /// Motion cross motion, `self ×m o`.
+    fn cross_motion(&self, o: &Spatial) -> Spatial {
+        Spatial {
+            ang: self.ang.cross(&o.ang),
+            lin: self.ang.cross(&o.lin) + self.lin.cross(&o.ang),
+        }
+    }
+    /// Motion cross force, `self ×* f`.
+    fn cross_force(&self, f: &Spatial) -> Spatial {
+        Spatial {
+            ang: self.ang.cross(&f.ang) + self.lin.cross(&f.lin),
+            lin: self.ang.cross(&f.lin),
+        }
+    }
+}
+
+/// A symmetric spatial inertia `[A B; Bᵀ C]` (articulated or rigid), mapping a motion
+/// `[ω; v]` to the force `[A ω + B v; Bᵀ ω + C v]`.
+#[derive(Clone, Copy)]
+struct Inertia6 {
+    a: Matrix3<f64>,
+    b: Matrix3<f64>,
+    c: Matrix3<f64>,
+}
+
+impl Inertia6 {
+    /// A rigid body of `mass`, centre of mass `com` and rotational inertia `ic` about it, all
+    /// in world coordinates: `[Ic + m c̃ c̃ᵀ, m c̃; m c̃ᵀ, m 1]` (Featherstone 2008, eq. 2.63).
+    fn rigid(mass: f64, com: &Vector3<f64>, ic: &Matrix3<f64>) -> Self {
+        let cx = com.cross_matrix();
+        Self {
+            a: ic - cx * cx * mass,
+            b: cx * mass,
+            c: Matrix3::identity() * mass,
+        }
+    }
+    fn apply(&self, m: &Spatial) -> Spatial {
+        Spatial {
+            ang: self.a * m.ang + self.b * m.lin,
+            lin: self.b.transpose() * m.ang + self.c * m.lin,
+        }
+    }
+    fn add(&mut self, o: &Inertia6) {
+        self.a += o.a;
+        self.b += o.b;
+        self.c += o.c;
+    }
+    /// `self − u uᵀ / d`, for `u` a force.
+    fn minus_outer(&self, u: &Spatial, d: f64) -> Self {
+        Self {
+            a: self.a - u.ang * u.ang.transpose() / d,
+            b: self.b - u.ang * u.lin.transpose() / d,
+            c: self.c - u.lin * u.lin.transpose() / d,
+        }
+    }
+}
+
+/// Forward dynamics by the articulated-body algorithm (Featherstone, *Rigid Body Dynamics
+/// Algorithms*, 2008, Table 7.1), with every spatial quantity in world coordinates at the world
+/// origin (as Pinocchio 3's `Convention::WORLD`), so that no transform between links is needed:
+/// a revolute joint's motion subspace is `S = [z; p × z]` (axis z through p), and `Ṡ q̇ = v ×m S q̇`.
+/// O(n), without the mass matrix. The base accelerates at −g (gravity), friction is `−D q̇`.
+pub fn articulated_body(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
+    let n = model.dof();
+    let frames = forward(model, &state.q);
+    let mut s = [Spatial::zero(); MAX_DOF];
+    let mut c = [Spatial::zero(); MAX_DOF];
+    let mut ia = [Inertia6 {
+        a: Matrix3::zeros(),
+        b: Matrix3::zeros(),
+        c: Matrix3::zeros(),
+    }; MAX_DOF];
+    let mut pa = [Spatial::zero(); MAX_DOF];
+    // Outward: velocities, velocity-product accelerations, rigid inertias and bias forces.
+    let mut v = Spatial::zero();
+    for i in 0..n {
+        let t = &frames.world_from_joint[i];
+        let z = t.rotation * model.joints[i].axis;
+        s[i] = Spatial {
+            ang: z,
+            lin: t.translation.cross(&z),
+        };
+        let vj = s[i].scale(state.qd[i]);
+        c[i] = v.cross_motion(&vj);
+        v = v.add(&vj);
+        let b = &model.joints[i].body;
+        let ic = t.rotation * b.inertia_kgm2 * t.rotation.transpose();
+        ia[i] = Inertia6::rigid(b.mass_kg, &t.transform_point(&b.com_m), &ic);
+        pa[i] = v.cross_force(&ia[i].apply(&v));
+    }
+    // Inward: articulated inertias and bias forces.
+    let mut u = [Spatial::zero(); MAX_DOF];
+    let mut d = [0.0; MAX_DOF];
+    let mut uu = [0.0; MAX_DOF];
+    for i in (0..n).rev() {
+        u[i] = ia[i].apply(&s[i]);
+        d[i] = s[i].dot(&u[i]);
+        uu[i] = tau[i] - model.joints[i].damping_nms_rad * state.qd[i] - s[i].dot(&pa[i]);
+        if i > 0 {
+            let i_a = ia[i].minus_outer(&u[i], d[i]);
+            let p = pa[i].add(&i_a.apply(&c[i])).add(&u[i].scale(uu[i] / d[i]));
+            ia[i - 1].add(&i_a);
+            pa[i - 1] = pa[i - 1].add(&p);
+        }
+    }
+    // Outward: accelerations.
+    let mut qdd = JVec::zeros();
+    let mut a = Spatial {
+        ang: Vector3::zeros(),
+        lin: -model.gravity_m_s2,
+    };
+    for i in 0..n {
+        let a_in = a.add(&c[i]);
+        qdd[i] = (uu[i] - u[i].dot(&a_in)) / d[i];
+        a = a_in.add(&s[i].scale(qdd[i]));
+    }
+    qdd
 }
 
 /// One classical Runge–Kutta (RK4) step of `dt` with `tau` held constant.

@@ -10,14 +10,15 @@
 
 pub mod circle;
 mod dynamics;
+pub mod eigen;
 mod ik;
 mod kinematics;
 mod load;
 mod model;
 
 pub use dynamics::{
-    ArmState, coriolis_times_qdot, forward_dynamics, gravity_torques, kinetic_energy, mass_matrix,
-    potential_energy, rk4_step, rnea, static_torques,
+    ArmState, articulated_body, coriolis_times_qdot, forward_dynamics, forward_dynamics_crba,
+    gravity_torques, kinetic_energy, mass_matrix, potential_energy, rk4_step, rnea, static_torques,
 };
 pub use ik::{
     IkError, IkParams, IkSolution, IkStep, RateIk, SolveOptions, log_so3, pose_error, solve_ik,
