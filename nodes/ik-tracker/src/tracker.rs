@@ -7,6 +7,7 @@ use beamflow_messages::{
     Aim, AimMode, Header, JointSetpoint, JointState, Proximity, Target, TrackingCode,
     TrackingStatus,
 };
+use beamflow_robots::arm::eigen::{Conditioning, exact_condition};
 use beamflow_robots::arm::{
     ArmModel, IkParams, JVec, Jac, Pose, RateIk, forward, jacobian, log_so3,
 };
@@ -58,6 +59,8 @@ pub struct Tracker {
     proximity: Option<(u64, bool)>,
     /// Whether the proximity port is wired (then its silence holds the arm).
     proximity_wired: bool,
+    /// J's condition number at the command, tracked cycle to cycle.
+    conditioning: Conditioning,
 }
 
 /// A treatment request being executed.
@@ -85,13 +88,7 @@ fn code_name(c: TrackingCode) -> &'static str {
 
 /// Condition number of a Jacobian (largest over smallest singular value), from J Jᵀ's eigenvalues.
 pub fn condition_of(jac: &Jac) -> f64 {
-    let ev = (jac * jac.transpose()).symmetric_eigenvalues();
-    let (max, min) = (ev.max(), ev.min());
-    if min <= 0.0 {
-        f64::INFINITY
-    } else {
-        (max / min).sqrt()
-    }
+    exact_condition(&(jac * jac.transpose()))
 }
 
 /// Condition number of J at `q`.
@@ -121,6 +118,7 @@ impl Tracker {
             aim: None,
             proximity: None,
             proximity_wired: false,
+            conditioning: Conditioning::default(),
         }
     }
 
@@ -306,7 +304,7 @@ impl Tracker {
         let mut command_error = None;
         // One Jacobian (and its FK) at the command per cycle, for the condition number and the IK.
         let (jac, frames) = jacobian(&self.model, &self.q_cmd);
-        let cond = condition_of(&jac);
+        let cond = self.conditioning.of(&jac);
         // A treatment request first: hold, or move to the node (paused while interlocked).
         let mut moving = None;
         if let Some(a) = &mut self.aim {

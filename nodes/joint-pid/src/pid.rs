@@ -2,9 +2,13 @@
 //! protection and the sampled-loop stability scale (the maths of the crate doc).
 
 use beamflow_messages::{Header, JointEffort, JointSetpoint, JointState};
+use beamflow_robots::arm::eigen::TopEigen;
 use beamflow_robots::arm::{ArmModel, JVec, MAX_DOF, gravity_torques, mass_matrix, rnea};
+use nalgebra::SMatrix;
 
 use crate::Params;
+
+type Matrix7 = SMatrix<f64, MAX_DOF, MAX_DOF>;
 
 /// Why an effort was computed the way it was.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -47,6 +51,8 @@ pub struct JointPid {
     unscaled: bool,
     /// The control period, s (the shortest state-to-state step seen; 1 ms before any).
     period_s: f64,
+    /// The stability eigenvalue, tracked tick to tick.
+    top: TopEigen<MAX_DOF>,
 }
 
 /// The largest eigenvalue of dt·M⁻¹Kd the PD may reach (see [`JointPid::damping_scale`]):
@@ -99,6 +105,7 @@ impl JointPid {
             min_damping_scale: 1.0,
             unscaled: false,
             period_s: 1e-3,
+            top: TopEigen::default(),
             model,
         })
     }
@@ -132,34 +139,41 @@ impl JointPid {
     /// arm's circle, the shoulder and elbow chattered bang-bang between their torque limits
     /// every tick. Above [`STABILITY_LIMIT`] the gains are scaled down to it (kd by the factor s,
     /// kp by s², ki by s³: the loop slows by s and keeps its damping ratio).
-    pub fn damping_scale(&self, q: &JVec, dt: f64) -> f64 {
+    ///
+    /// λ is tracked from tick to tick ([`TopEigen`]: power iteration on dt·Kd^½ M⁻¹ Kd^½ by
+    /// the Cholesky factor of M, certified by a second factorisation, of M − (dt/μ) Kd, which
+    /// exists only if every eigenvalue is ≤ μ), at most a part in a million above the exact
+    /// value (the scale as much below it); a full decomposition where the certificate fails.
+    pub fn damping_scale(&mut self, q: &JVec, dt: f64) -> f64 {
         let n = self.model.dof();
         let m = mass_matrix(&self.model, q);
         let Some(chol) = m.cholesky() else {
             return 1.0;
         };
-        let m_inv = chol.inverse();
-        let mut a = m_inv;
-        for i in 0..MAX_DOF {
-            for j in 0..MAX_DOF {
-                let (ki, kj) = if i < n && j < n {
-                    (self.kd[i], self.kd[j])
-                } else {
-                    (0.0, 0.0)
-                };
-                a[(i, j)] = m_inv[(i, j)] * (ki * kj).sqrt() * dt;
-            }
+        let mut k = JVec::zeros();
+        let mut k_half = JVec::zeros();
+        for i in 0..n {
+            k[i] = self.kd[i];
+            k_half[i] = self.kd[i].sqrt();
         }
-        // A is zero past the DOF: a 6-joint arm's eigenvalues are its 6×6 block's (a third
-        // cheaper than the 7×7, every tick).
-        let lambda = if n <= 6 {
-            a.fixed_view::<6, 6>(0, 0)
-                .into_owned()
-                .symmetric_eigenvalues()
-                .max()
-        } else {
-            a.symmetric_eigenvalues().max()
+        let apply = |x: &JVec| chol.solve(&k_half.component_mul(x)).component_mul(&k_half) * dt;
+        let certify = |mu: f64| {
+            (m - Matrix7::from_diagonal(&k) * (dt / mu))
+                .cholesky()
+                .is_some()
         };
+        let exact = || {
+            let mut a = chol.inverse();
+            for i in 0..MAX_DOF {
+                for j in 0..MAX_DOF {
+                    a[(i, j)] *= k_half[i] * k_half[j] * dt;
+                }
+            }
+            let e = a.symmetric_eigen();
+            let top = e.eigenvalues.imax();
+            (e.eigenvalues[top], e.eigenvectors.column(top).into_owned())
+        };
+        let lambda = self.top.largest(apply, certify, exact);
         if lambda > STABILITY_LIMIT {
             STABILITY_LIMIT / lambda
         } else {
