@@ -35,7 +35,20 @@ mod tracker;
 pub use params::Params;
 pub(crate) use params::run_of;
 
-pub use tracker::{Tracker, condition_number, condition_of};
+pub use tracker::Tracker;
+
+/// Condition number of a Jacobian (largest over smallest singular value), from J Jᵀ's eigenvalues.
+pub fn condition_of(jac: &beamflow_robots::arm::Jac) -> f64 {
+    beamflow_robots::arm::eigen::exact_condition(&(jac * jac.transpose()))
+}
+
+/// Condition number of J at `q`.
+pub fn condition_number(
+    model: &beamflow_robots::arm::ArmModel,
+    q: &beamflow_robots::arm::JVec,
+) -> f64 {
+    condition_of(&beamflow_robots::arm::jacobian(model, q).0)
+}
 
 /// The kind's declaration.
 pub static SPEC: KindSpec = KindSpec {

@@ -7,10 +7,8 @@ use beamflow_messages::{
     Aim, AimMode, Header, JointSetpoint, JointState, Proximity, Target, TrackingCode,
     TrackingStatus,
 };
-use beamflow_robots::arm::eigen::{Conditioning, exact_condition};
-use beamflow_robots::arm::{
-    ArmModel, IkParams, JVec, Jac, Pose, RateIk, forward, jacobian, log_so3,
-};
+use beamflow_robots::arm::eigen::Conditioning;
+use beamflow_robots::arm::{ArmModel, IkParams, JVec, Pose, RateIk, forward, jacobian, log_so3};
 use beamflow_robots::predict::PrincipalAxisPredictor;
 use beamflow_treatment::transit::{Move, MoveLimits};
 use nalgebra::{Vector3, Vector6};
@@ -84,16 +82,6 @@ fn code_name(c: TrackingCode) -> &'static str {
         TrackingCode::Holding => "holding",
         TrackingCode::Unknown => "unknown",
     }
-}
-
-/// Condition number of a Jacobian (largest over smallest singular value), from J Jᵀ's eigenvalues.
-pub fn condition_of(jac: &Jac) -> f64 {
-    exact_condition(&(jac * jac.transpose()))
-}
-
-/// Condition number of J at `q`.
-pub fn condition_number(model: &ArmModel, q: &JVec) -> f64 {
-    condition_of(&jacobian(model, q).0)
 }
 
 impl Tracker {
@@ -344,7 +332,10 @@ impl Tracker {
                 let w = e_o * self.p.orientation_gain;
                 let twist = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
                 let ik = self.ik.as_ref()?;
-                let step = ik.step(&self.model, &self.q_cmd, &jac, &twist, dt.max(1e-4));
+                // σ_min from the condition number's own tracking: one eigenvalue search a cycle.
+                let min = self.conditioning.smallest();
+                let step =
+                    ik.step_knowing(&self.model, &self.q_cmd, &jac, &twist, dt.max(1e-4), min);
                 qdot = step.qdot;
                 if step.position_limited {
                     code = TrackingCode::JointBound;
@@ -352,7 +343,7 @@ impl Tracker {
                 // MoveIt Servo's singularity handling: slow down between the two thresholds,
                 // stop at the second, unless the command moves away from the singularity.
                 if cond > self.p.decelerate_condition {
-                    let ahead = condition_number(&self.model, &(self.q_cmd + qdot * 0.01));
+                    let ahead = crate::condition_number(&self.model, &(self.q_cmd + qdot * 0.01));
                     if ahead >= cond {
                         let s = ((self.p.halt_condition - cond)
                             / (self.p.halt_condition - self.p.decelerate_condition))

@@ -243,12 +243,14 @@ impl Inertia6 {
         self.b += o.b;
         self.c += o.c;
     }
-    /// `self − u uᵀ / d`, for `u` a force.
-    fn minus_outer(&self, u: &Spatial, d: f64) -> Self {
+    /// `self − u uᵀ / d`, for `u` a force (`inv_d` = 1 / d).
+    fn minus_outer(&self, u: &Spatial, inv_d: f64) -> Self {
+        let ua = u.ang * inv_d;
+        let ul = u.lin * inv_d;
         Self {
-            a: self.a - u.ang * u.ang.transpose() / d,
-            b: self.b - u.ang * u.lin.transpose() / d,
-            c: self.c - u.lin * u.lin.transpose() / d,
+            a: self.a - ua * u.ang.transpose(),
+            b: self.b - ua * u.lin.transpose(),
+            c: self.c - ul * u.lin.transpose(),
         }
     }
 }
@@ -295,7 +297,7 @@ pub fn articulated_body(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec 
         d[i] = s[i].dot(&u[i]);
         uu[i] = tau[i] - model.joints[i].damping_nms_rad * state.qd[i] - s[i].dot(&pa[i]);
         if i > 0 {
-            let i_a = ia[i].minus_outer(&u[i], d[i]);
+            let i_a = ia[i].minus_outer(&u[i], 1.0 / d[i]);
             let p = pa[i].add(&i_a.apply(&c[i])).add(&u[i].scale(uu[i] / d[i]));
             ia[i - 1].add(&i_a);
             pa[i - 1] = pa[i - 1].add(&p);

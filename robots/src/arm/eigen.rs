@@ -86,13 +86,21 @@ impl<const N: usize> TopEigen<N> {
 pub struct Conditioning {
     largest: TopEigen<6>,
     inverse_smallest: TopEigen<6>,
+    smallest: f64,
 }
 
 impl Conditioning {
+    /// The smallest eigenvalue of J Jᵀ at the last [`Conditioning::of`] (σ_min²), a lower
+    /// bound at most a part in a million below it (0 at a singularity).
+    pub fn smallest(&self) -> f64 {
+        self.smallest
+    }
+
     /// The condition number of `jac`.
     pub fn of(&mut self, jac: &Jac) -> f64 {
         let a = jac * jac.transpose();
         let Some(ch) = a.cholesky() else {
+            self.smallest = a.symmetric_eigenvalues().min().max(0.0);
             return exact_condition(&a);
         };
         let eye = Matrix6::<f64>::identity();
@@ -117,10 +125,12 @@ impl Conditioning {
             |mu| (a - eye / mu).cholesky().is_some(),
             || pair(false),
         );
+        self.smallest = 1.0 / inv_min;
         let cond = (max * inv_min).sqrt();
         if cond.is_finite() {
             cond
         } else {
+            self.smallest = a.symmetric_eigenvalues().min().max(0.0);
             exact_condition(&a)
         }
     }
@@ -233,6 +243,10 @@ mod tests {
             // resolves it, and both say "singular" (the tracker halts above 10²).
             if want < 1e6 {
                 assert!(got >= want * (1.0 - 1e-12), "{got} < {want} at {k}");
+                // And σ_min² for the IK: a lower bound within the margin.
+                let min = (jac * jac.transpose()).symmetric_eigenvalues().min();
+                let s = c.smallest();
+                assert!(s <= min * (1.0 + 1e-12) && s >= min * (1.0 - 3.0 * CERT_MARGIN));
                 worst = worst.max((got - want) / want);
             } else {
                 assert!(got > 1e6, "{got} at {k}, where the exact value is {want}");

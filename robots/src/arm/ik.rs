@@ -154,9 +154,24 @@ impl RateIk {
         twist: &Vector6<f64>,
         dt: f64,
     ) -> IkStep {
+        let min = smallest_eigenvalue(&(jac * jac.transpose()));
+        self.step_knowing(model, q, jac, twist, dt, min)
+    }
+
+    /// [`RateIk::step`] given the smallest eigenvalue of J Jᵀ (σ_min², or a lower bound of it:
+    /// the tracker's [`super::eigen::Conditioning::smallest`]), instead of finding it.
+    pub fn step_knowing(
+        &self,
+        model: &ArmModel,
+        q: &JVec,
+        jac: &Jac,
+        twist: &Vector6<f64>,
+        dt: f64,
+        min_eigenvalue: f64,
+    ) -> IkStep {
         let p = &self.params;
         let a = jac * jac.transpose();
-        let sigma_min = smallest_eigenvalue(&a).sqrt();
+        let sigma_min = min_eigenvalue.max(0.0).sqrt();
         let lambda2 = if sigma_min < p.sigma_threshold {
             let r = sigma_min / p.sigma_threshold;
             p.damping_max * p.damping_max * (1.0 - r * r)

@@ -1,4 +1,5 @@
 use super::*;
+use crate::{condition_number, condition_of};
 use beamflow_robots::arm::load_model;
 
 fn model() -> ArmModel {
