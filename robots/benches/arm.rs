@@ -86,52 +86,56 @@ fn arm(c: &mut Criterion) {
     });
 }
 
-/// The extreme eigenvalues the 1 kHz loop needs, along 1 000 poses 1 ms apart (joints up to
-/// 1.2 rad/s): a full decomposition at each against [`eigen`]'s certified tracking.
+/// A bench's work over every pose of a path.
+type PerPose = Box<dyn FnMut(&[Jac])>;
+
+/// The condition number of J the 1 kHz loop needs, along 1 000 poses 1 ms apart on a path
+/// toward the elbow's singularity: a full decomposition at each against [`eigen`]'s certified
+/// tracking (one [`eigen::Conditioning`] along the whole path), per pose.
 fn eigenvalues(c: &mut Criterion) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lbr-iiwa-report.yaml");
     let m = load_model(&path).expect("model");
-    let poses: Vec<JVec> = (0..1000)
+    let jacs: Vec<Jac> = (0..1000)
         .map(|k| {
             let t = k as f64 * 1e-3;
-            let q: Vec<f64> = (0..6)
-                .map(|i| {
-                    let w = 0.3 + 0.1 * i as f64;
-                    1.2 * (w * t + i as f64).sin() + 0.3 * (2.0 * w * t).cos()
-                })
-                .collect();
-            m.jvec(&q).expect("q")
+            let q = [
+                0.3 * t.sin(),
+                0.5,
+                1.0 - 0.4 * t,
+                0.2,
+                0.8 + 0.3 * t.cos(),
+                0.1,
+            ];
+            jacobian(&m, &m.jvec(&q).expect("q")).0
         })
         .collect();
-    let jacs: Vec<Jac> = poses.iter().map(|q| jacobian(&m, q).0).collect();
-    c.bench_function(
+    let mut per_pose = |name: &str, mut f: PerPose| {
+        c.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let t = std::time::Instant::now();
+                for _ in 0..iters {
+                    f(&jacs);
+                }
+                t.elapsed() / jacs.len() as u32
+            })
+        });
+    };
+    per_pose(
         "condition number of J, full decomposition (per pose)",
-        |b| {
-            b.iter_custom(|iters| {
-                let t = std::time::Instant::now();
-                for _ in 0..iters {
-                    for j in &jacs {
-                        black_box(eigen::exact_condition(&(j * j.transpose())));
-                    }
-                }
-                t.elapsed() / jacs.len() as u32
-            })
-        },
+        Box::new(|jacs| {
+            for j in jacs {
+                black_box(eigen::exact_condition(&(j * j.transpose())));
+            }
+        }),
     );
-    c.bench_function(
+    per_pose(
         "condition number of J, tracked and certified (per pose)",
-        |b| {
-            b.iter_custom(|iters| {
-                let t = std::time::Instant::now();
-                for _ in 0..iters {
-                    let mut cond = eigen::Conditioning::default();
-                    for j in &jacs {
-                        black_box(cond.of(j));
-                    }
-                }
-                t.elapsed() / jacs.len() as u32
-            })
-        },
+        Box::new(|jacs| {
+            let mut cond = eigen::Conditioning::default();
+            for j in jacs {
+                black_box(cond.of(j));
+            }
+        }),
     );
 }
 
