@@ -290,7 +290,7 @@ fn the_articulated_body_algorithm_equals_the_mass_matrix_solve_and_inverts_rnea(
                 tau[i] = rng.gen_range(-50.0..50.0);
             }
             let state = ArmState { q, qd };
-            let aba = articulated_body(&m, &state, &tau);
+            let aba = forward_dynamics(&m, &state, &tau);
             let crba = forward_dynamics_crba(&m, &state, &tau);
             // Two algorithms (O(n) recursion in world coordinates; mass matrix and Cholesky).
             let scale = crba.abs().max().max(1.0);

@@ -141,13 +141,6 @@ pub fn mass_matrix(model: &ArmModel, q: &JVec) -> SMatrix<f64, MAX_DOF, MAX_DOF>
     m
 }
 
-/// Forward dynamics `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)`, by the articulated-body algorithm
-/// ([`articulated_body`]); the same as [`forward_dynamics_crba`] to rounding, in about half
-/// its time (`cargo bench -p beamflow-robots --bench arm`).
-pub fn forward_dynamics(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
-    articulated_body(model, state, tau)
-}
-
 /// Forward dynamics by the mass matrix: `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)` with M from
 /// [`mass_matrix`], the bias from [`rnea`] and a Cholesky solve. The reference the
 /// articulated-body algorithm is tested against.
@@ -255,12 +248,14 @@ impl Inertia6 {
     }
 }
 
-/// Forward dynamics by the articulated-body algorithm (Featherstone, *Rigid Body Dynamics
-/// Algorithms*, 2008, Table 7.1), with every spatial quantity in world coordinates at the world
+/// Forward dynamics `q̈ = M⁻¹ (τ − D q̇ − C q̇ − g)` by the articulated-body algorithm
+/// (Featherstone, *Rigid Body Dynamics Algorithms*, 2008, Table 7.1), with every spatial quantity in world coordinates at the world
 /// origin (as Pinocchio 3's `Convention::WORLD`), so that no transform between links is needed:
 /// a revolute joint's motion subspace is `S = [z; p × z]` (axis z through p), and `Ṡ q̇ = v ×m S q̇`.
 /// O(n), without the mass matrix. The base accelerates at −g (gravity), friction is `−D q̇`.
-pub fn articulated_body(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
+/// The same as [`forward_dynamics_crba`] to rounding, in about 0.7 of its time
+/// (`cargo bench -p beamflow-robots --bench arm`).
+pub fn forward_dynamics(model: &ArmModel, state: &ArmState, tau: &JVec) -> JVec {
     let n = model.dof();
     let frames = forward(model, &state.q);
     let mut s = [Spatial::zero(); MAX_DOF];

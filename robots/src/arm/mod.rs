@@ -17,7 +17,7 @@ mod load;
 mod model;
 
 pub use dynamics::{
-    ArmState, articulated_body, coriolis_times_qdot, forward_dynamics, forward_dynamics_crba,
+    ArmState, coriolis_times_qdot, forward_dynamics, forward_dynamics_crba,
     gravity_torques, kinetic_energy, mass_matrix, potential_energy, rk4_step, rnea, static_torques,
 };
 pub use ik::{
