@@ -48,9 +48,8 @@ pub struct Lockstep {
     sent: Duration,
     /// Wall time from each state out to its answer in, µs (after tick 0).
     pub latencies_us: Vec<u32>,
-    /// Kit-clock times of the first answer (the loop's start) and of the last tick stepped.
-    loop_span: Option<(Duration, Duration)>,
-    stepped_since_start: u64,
+    /// The loop's start (kit-clock time and tick of the first answer) and its last step's time.
+    loop_span: Option<(Duration, u64, Duration)>,
 }
 
 impl Lockstep {
@@ -74,7 +73,6 @@ impl Lockstep {
             sent: Duration::ZERO,
             latencies_us: Vec::new(),
             loop_span: None,
-            stepped_since_start: 0,
         }
     }
 
@@ -93,8 +91,8 @@ impl Lockstep {
     /// pace, without the start-up wait (the other nodes coming up, state 0 offered until
     /// answered) before it.
     pub fn loop_pace(&self) -> Option<(u64, Duration)> {
-        let (first, last) = self.loop_span?;
-        Some((self.stepped_since_start, last.saturating_sub(first)))
+        let (first, k0, last) = self.loop_span?;
+        Some((self.k - k0, last.saturating_sub(first)))
     }
 
     fn at_end(&self) -> bool {
@@ -116,9 +114,8 @@ impl Lockstep {
         }
         self.plant.step();
         self.k += 1;
-        if let Some((_, last)) = &mut self.loop_span {
+        if let Some((_, _, last)) = &mut self.loop_span {
             *last = now;
-            self.stepped_since_start += 1;
         }
         self.send_state(now, out);
         if self.k.is_multiple_of(CLOCK_DECIMATION) || self.at_end() {
@@ -153,7 +150,7 @@ impl Step for Lockstep {
             let us = now.saturating_sub(self.sent).as_micros();
             self.latencies_us.push(us.min(u128::from(u32::MAX)) as u32);
         } else {
-            self.loop_span = Some((now, now));
+            self.loop_span = Some((now, self.k, now));
         }
         self.offer.answered();
         self.advance(now, out);
@@ -256,6 +253,24 @@ mod tests {
         assert_eq!(h.core.ticks(), 3);
         assert_eq!(h.core.plant.counters.missed, 0);
         assert_eq!(h.failure(), None);
+    }
+
+    /// The loop's pace leaves out the start-up: 250 ms of offers before the first answer,
+    /// then 3 ticks 2 ms apart are 3 ticks in 4 ms (first answer to last step).
+    #[test]
+    fn the_loop_pace_runs_from_the_first_answer_to_the_last_step() {
+        let mut h = lockstep(None);
+        h.start();
+        h.advance(250 * MS);
+        assert_eq!(h.core.loop_pace(), None, "no answer yet");
+        for k in 0..3 {
+            if k > 0 {
+                h.advance(2 * MS);
+            }
+            let e = holding(&h, k);
+            h.input(e);
+        }
+        assert_eq!(h.core.loop_pace(), Some((3, 4 * MS)));
     }
 
     #[test]
