@@ -17,8 +17,8 @@ mod load;
 mod model;
 
 pub use dynamics::{
-    ArmState, coriolis_times_qdot, forward_dynamics, forward_dynamics_crba,
-    gravity_torques, kinetic_energy, mass_matrix, potential_energy, rk4_step, rnea, static_torques,
+    ArmState, coriolis_times_qdot, forward_dynamics, forward_dynamics_crba, gravity_torques,
+    kinetic_energy, mass_matrix, potential_energy, rk4_step, rnea, static_torques,
 };
 pub use ik::{
     IkError, IkParams, IkSolution, IkStep, RateIk, SolveOptions, log_so3, pose_error, solve_ik,
