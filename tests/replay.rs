@@ -35,6 +35,13 @@ fn record(s: &Scratch, name: &str, for_: &str) -> (std::path::PathBuf, std::path
         "{}",
         run.stderr()
     );
+    // The recording holds every sample its publishers say they sent: a replay compared with it
+    // is compared with the whole run.
+    let said = run.stdout();
+    assert!(
+        said.contains("every key with a known publisher: recorded = published"),
+        "{said}"
+    );
     (a, b)
 }
 

@@ -123,7 +123,7 @@ async fn drive(node: Node) -> anyhow::Result<()> {
                 _ = tick.tick() => {}
                 _ = stats_node.shutdown.wait() => break,
             }
-            stats_node.publish_stats(seq).await;
+            stats_node.publish_stats(seq, false).await;
             seq += 1;
         }
         seq
@@ -145,7 +145,7 @@ async fn drive(node: Node) -> anyhow::Result<()> {
     };
     node.shutdown.trigger("the node finished");
     let seq = stats_task.await.unwrap_or(0);
-    node.publish_stats(seq).await;
+    node.publish_stats(seq, true).await;
     if let Some(reason) = node.shutdown.reason() {
         tracing::debug!("{}: stopping: {reason}", node.id());
     }
