@@ -448,13 +448,9 @@ impl Node {
         }
     }
 
-    /// Publishes the node's counters on its stats key.
-    ///
-    /// The `last` stats, sent as the node exits, wait for room on the link rather than drop
-    /// (`CongestionControl::Block`): a recorder ends once it holds what they say was published,
-    /// and the node's last outputs (a mapper's final map: 160 kB in fragments) fill the link's
-    /// queue just before them. Had they been dropped there, a recorder would have gone by the
-    /// stats of a second before and could end before that map reached it.
+    /// Publishes the node's counters. The `last`, as it exits, wait for room rather than drop:
+    /// a recorder ends once it holds what they count, and the node's last outputs (a 160 kB
+    /// map) fill the link just before them.
     pub(crate) async fn publish_stats(&self, seq: u64, last: bool) {
         let mut stats = self.stats();
         stats.header.seq = seq;
@@ -464,10 +460,9 @@ impl Node {
             .session
             .put(self.env.stats_key.clone(), bytes)
             .encoding(encoding)
-            .congestion_control(if last {
-                zenoh::qos::CongestionControl::Block
-            } else {
-                zenoh::qos::CongestionControl::Drop
+            .congestion_control(match last {
+                true => zenoh::qos::CongestionControl::Block,
+                false => zenoh::qos::CongestionControl::Drop,
             })
             .await
         {
