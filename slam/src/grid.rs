@@ -129,6 +129,46 @@ impl LogOddsGrid {
         self.origin_y -= down as f64 * r;
     }
 
+    /// Crops the grid to the cells it knows (not NaN), its lower-left corner moved down to a
+    /// multiple of `align` cells (so blocks of `align` × `align` cells stay where they were).
+    /// A submap's grid starts `initial_size_m` wide around its first pose and grows; once
+    /// finished, most of it may be unknown (on ACES, a 40 m square for a corridor).
+    pub fn crop_to_known(&mut self, align: usize) {
+        let align = align.max(1);
+        let (mut c0, mut c1, mut r0, mut r1) = (usize::MAX, 0, usize::MAX, 0);
+        for row in 0..self.height {
+            let cells = &self.cells[row * self.width..(row + 1) * self.width];
+            let Some(first) = cells.iter().position(|v| !v.is_nan()) else {
+                continue;
+            };
+            let last = cells.iter().rposition(|v| !v.is_nan()).unwrap_or(first);
+            (c0, c1) = (c0.min(first), c1.max(last + 1));
+            (r0, r1) = (r0.min(row), row + 1);
+        }
+        if c0 == usize::MAX {
+            return;
+        }
+        let (c0, r0) = (c0 - c0 % align, r0 - r0 % align);
+        let (w, h) = (c1 - c0, r1 - r0);
+        let crop = |v: &[f32]| -> Vec<f32> {
+            (r0..r1)
+                .flat_map(|row| &v[row * self.width + c0..row * self.width + c1])
+                .copied()
+                .collect()
+        };
+        let cells = crop(&self.cells);
+        if !self.hits.is_empty() {
+            self.hits = (r0..r1)
+                .flat_map(|row| &self.hits[row * self.width + c0..row * self.width + c1])
+                .copied()
+                .collect();
+        }
+        self.cells = cells;
+        self.origin_x += c0 as f64 * self.resolution;
+        self.origin_y += r0 as f64 * self.resolution;
+        (self.width, self.height) = (w, h);
+    }
+
     /// The cell containing world point (x, y), if inside.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
         let fx = (x - self.origin_x) / self.resolution;
@@ -412,6 +452,51 @@ mod tests {
     }
     use crate::mapper::{Mapper, MapperConfig, ScanIn};
     use beamflow_robots::base::Pose2;
+
+    #[test]
+    fn a_grid_cropped_to_what_it_knows_keeps_every_known_cell_where_it_was() {
+        let mut g = LogOddsGrid::new(0.05, 0.0, 0.0, 10.0);
+        g.hits = vec![HitStats::default(); g.cells.len()];
+        g.integrate_beam([0.31, 0.42], [2.03, 1.17], true);
+        g.integrate_beam([0.31, 0.42], [-0.77, 1.91], true);
+        let known: Vec<(f64, f64, f32, HitStats)> = (0..g.height)
+            .flat_map(|r| (0..g.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| !g.at(c, r).is_nan())
+            .map(|(c, r)| {
+                let (x, y) = (
+                    g.origin_x + (c as f64 + 0.5) * g.resolution,
+                    g.origin_y + (r as f64 + 0.5) * g.resolution,
+                );
+                (x, y, g.at(c, r), g.hits[r * g.width + c])
+            })
+            .collect();
+        let (w, h, ox, oy) = (g.width, g.height, g.origin_x, g.origin_y);
+        g.crop_to_known(2);
+        assert!(
+            g.width * g.height < w * h / 10,
+            "{}×{} of {w}×{h}",
+            g.width,
+            g.height
+        );
+        assert_eq!(g.cells.len(), g.width * g.height);
+        assert_eq!(g.hits.len(), g.cells.len());
+        // Its corner moved by a whole number of 2 × 2 blocks.
+        for (o, o0) in [(g.origin_x, ox), (g.origin_y, oy)] {
+            let blocks = (o - o0) / (2.0 * g.resolution);
+            assert!((blocks - blocks.round()).abs() < 1e-9, "{blocks}");
+        }
+        for (x, y, v, hit) in &known {
+            let (c, r) = g.cell_of(*x, *y).expect("still on the grid");
+            assert_eq!(g.at(c, r), *v);
+            assert_eq!(g.hits[r * g.width + c], *hit);
+        }
+        let now = g.cells.iter().filter(|v| !v.is_nan()).count();
+        assert_eq!(now, known.len());
+        // Nothing known: nothing to crop.
+        let mut empty = LogOddsGrid::new(0.05, 0.0, 0.0, 1.0);
+        empty.crop_to_known(2);
+        assert_eq!((empty.width, empty.height), (20, 20));
+    }
 
     #[test]
     fn a_beam_clears_every_cell_it_crosses_and_marks_its_end() {
