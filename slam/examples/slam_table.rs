@@ -6,7 +6,12 @@
 //! `--out` (default `out/slam-table`), for `evo_ape tum reference.tum slam-*.tum -a`.
 //!
 //! `cargo run --release -p beamflow-slam --example slam_table -- [LOG] [--seeds 1,2,3]
-//! [--noise 0.03,0.03,0.01] [--out DIR] [--diagnose]`
+//! [--noise 0.03,0.03,0.01] [--lag N] [--pace-ms P] [--out DIR] [--diagnose]`
+//!
+//! `--lag N` runs the back end (closure search, optimisations) on its thread, N nodes behind
+//! the front end (`SlamConfig::closure_lag_nodes`; 0: in the step). `--pace-ms P` feeds the
+//! scans P ms apart, as a sensor would, instead of as fast as the SLAM takes them. Each run
+//! prints its scans' step times (stderr): how long the front end's pose waited.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -34,6 +39,8 @@ fn main() -> anyhow::Result<()> {
     let mut noise = [0.03, 0.03, 0.01];
     let mut out = root.join("out/slam-table");
     let mut diagnose = false;
+    let mut lag = SlamConfig::default().closure_lag_nodes;
+    let mut pace_ms = 0.0f64;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seeds" => {
@@ -55,6 +62,8 @@ fn main() -> anyhow::Result<()> {
                 noise = [v[0], v[1], v[2]];
             }
             "--out" => out = PathBuf::from(args.next().unwrap_or_default()),
+            "--lag" => lag = args.next().unwrap_or_default().parse()?,
+            "--pace-ms" => pace_ms = args.next().unwrap_or_default().parse()?,
             // Each closure's error against the reference, the error along the run.
             "--diagnose" => diagnose = true,
             _ => log = PathBuf::from(a),
@@ -114,18 +123,33 @@ fn main() -> anyhow::Result<()> {
                 odometry_sigma_per_m: if odometry_edges { noise[0] } else { 0.0 },
                 odometry_sigma_per_rad: noise[1],
                 odometry_sigma_rad_per_m: noise[2],
+                closure_lag_nodes: lag,
                 ..Default::default()
             };
             let mut slam = Slam::new(cfg, reference[0]);
             let t0 = Instant::now();
+            // Each scan's step: how long the front end's pose waits on the back end.
+            let mut steps: Vec<f64> = Vec::with_capacity(scans.len());
             for (k, (s, o)) in scans.iter().zip(odom).enumerate() {
+                let at = t0 + std::time::Duration::from_secs_f64(k as f64 * pace_ms * 1e-3);
+                std::thread::sleep(at.saturating_duration_since(Instant::now()));
+                let t = Instant::now();
                 slam.on_scan(s, *o, (stamps[k] * 1e9) as u64);
+                steps.push(t.elapsed().as_secs_f64() * 1e3);
             }
             slam.finish();
-            (slam, t0.elapsed().as_secs_f64())
+            (slam, t0.elapsed().as_secs_f64(), steps)
         };
-        let (slam, dt) = run(false);
-        let (slam_odom, _) = run(true);
+        let (slam, dt, mut steps) = run(false);
+        let (slam_odom, _, _) = run(true);
+        steps.sort_by(f64::total_cmp);
+        let q = |f: f64| steps[((steps.len() as f64 * f) as usize).min(steps.len() - 1)];
+        eprintln!(
+            "    a scan's step (loop closure, lag {lag}): p50 {:.2} ms, p99 {:.1} ms, max {:.1} ms",
+            q(0.5),
+            q(0.99),
+            steps.last().copied().unwrap_or(0.0)
+        );
         let est: Vec<Pose2> = slam.trajectory().iter().map(|(_, p)| *p).collect();
         let est_odom: Vec<Pose2> = slam_odom.trajectory().iter().map(|(_, p)| *p).collect();
         write_tum(&out.join(format!("odom-{tag}.tum")), &stamps, odom);

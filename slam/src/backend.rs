@@ -10,101 +10,42 @@
 //!   when the newest is half full, so two always overlap.
 //! - **Back end.** Consecutive nodes are joined by the front end's relative pose, whose σ grows
 //!   with the distance between them. Each new node is searched for in every finished submap
-//!   near its estimate ([`ClosureGrid`], branch and bound over a window); a placement scoring
-//!   `min_score` or more is refined by the point-to-line matcher and becomes a robust closure
-//!   edge from the submap's first node. Every `optimize_every` closures (and at the end) the
-//!   graph is optimised ([`PoseGraph::optimize`]); nodes added later follow the last correction.
+//!   near its estimate ([`crate::closure::ClosureGrid`], branch and bound over a window); a
+//!   placement scoring `min_score` or more is refined by the point-to-line matcher and becomes
+//!   a robust closure edge from the submap's node nearest the match. Every `optimize_every`
+//!   closures (and at the end) the graph is optimised ([`PoseGraph::optimize`]); nodes added
+//!   later follow the last correction.
+//! - **Beside the front end.** The search and the optimisations run on a thread of their own
+//!   (`closure_lag_nodes` ≥ 1, the default 2; `worker`): a node's closures, and an optimisation
+//!   of the graph as it stood at a node, join the graph `closure_lag_nodes` nodes later, and
+//!   are waited for then if the thread is behind. So the front end's step does not wait for
+//!   them while the thread keeps up, and the result is the same on any machine at any load.
+//!   With 0 they run in the step, as each node comes.
+//! - **A finished submap** is cropped to the cells it knows and handed to the search, which
+//!   owns its matcher from then on; the map keeps its log-odds alone.
 //! - **The map** is the submaps *re-placed*: each submap's grid, built once in the local frame,
-//!   is laid into the global map through its first node's optimised pose ([`Slam::map`]).
+//!   is laid into the global map through its placement ([`Slam::map`]).
 
 use beamflow_robots::base::Pose2;
 
-use crate::closure::{ClosureConfig, ClosureGrid};
-use crate::graph::{Edge, EdgeKind, OptimizeConfig, OptimizeReport, PoseGraph, info_of};
+use crate::graph::{Edge, EdgeKind, OptimizeReport, PoseGraph, info_of};
 use crate::grid::LogOddsGrid;
-use crate::mapper::{Mapper, MapperConfig, ScanIn};
+use crate::mapper::{Mapper, ScanIn};
 
+mod config;
+mod join;
 mod render;
 mod search;
+mod worker;
 
-/// Settings.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SlamConfig {
-    /// The front end: grids and matcher (its `update_min_*` are not used: see `node_min_*`).
-    pub front_end: MapperConfig,
-    /// A scan becomes a node after the base moved this far since the last node, m ...
-    pub node_min_m: f64,
-    /// ... or turned this much, rad.
-    pub node_min_rad: f64,
-    /// Nodes per submap, at most.
-    pub submap_scans: usize,
-    /// A submap is also finished once its nodes span this much travel, m (logs whose scans
-    /// are a metre apart, as ACES, would otherwise make submaps too long to stay straight).
-    pub submap_max_m: f64,
-    /// σ of a sequential edge: a floor, m ...
-    pub sequential_sigma_m: f64,
-    /// ... plus this per metre between the nodes.
-    pub sequential_sigma_per_m: f64,
-    /// Heading σ of a sequential edge: a floor, rad ...
-    pub sequential_sigma_rad: f64,
-    /// ... plus this per metre between the nodes.
-    pub sequential_sigma_rad_per_m: f64,
-    /// Odometry edges beside the front end's, with σ per metre travelled (m/m); 0: none.
-    /// The odometry is then counted twice (the front end predicts from it), but the front
-    /// end's matches bend where the walls say little, and the wheels do not.
-    pub odometry_sigma_per_m: f64,
-    /// ... heading σ per radian turned (rad/rad) ...
-    pub odometry_sigma_per_rad: f64,
-    /// ... and heading σ per metre travelled (rad/m).
-    pub odometry_sigma_rad_per_m: f64,
-    /// σ of a closure, m.
-    pub closure_sigma_m: f64,
-    /// Heading σ of a closure, rad.
-    pub closure_sigma_rad: f64,
-    /// The closure search.
-    pub closure: ClosureConfig,
-    /// Search for closures with every n-th node.
-    pub closure_every: usize,
-    /// Only in submaps left this much travel ago, m (the sequential edges hold the recent
-    /// past together; a closure is for coming back).
-    pub closure_min_travel_m: f64,
-    /// Optimise after this many new closures.
-    pub optimize_every: usize,
-    /// The optimiser.
-    pub optimize: OptimizeConfig,
-}
-
-impl Default for SlamConfig {
-    fn default() -> Self {
-        Self {
-            front_end: MapperConfig::default(),
-            node_min_m: 0.1,
-            node_min_rad: 0.1,
-            submap_scans: 40,
-            submap_max_m: 10.0,
-            sequential_sigma_m: 0.01,
-            sequential_sigma_per_m: 0.02,
-            sequential_sigma_rad: 0.005,
-            sequential_sigma_rad_per_m: 0.01,
-            odometry_sigma_per_m: 0.0,
-            odometry_sigma_per_rad: 0.03,
-            odometry_sigma_rad_per_m: 0.01,
-            closure_sigma_m: 0.03,
-            closure_sigma_rad: 0.01,
-            closure: ClosureConfig::default(),
-            closure_every: 2,
-            closure_min_travel_m: 10.0,
-            optimize_every: 1,
-            optimize: OptimizeConfig::default(),
-        }
-    }
-}
+pub use config::SlamConfig;
+use search::{Finished, Job};
+use worker::{Answer, Back};
 
 /// A submap: a grid in the local frame and the nodes inserted into it.
 #[derive(Debug)]
 struct Submap {
-    grid: Mapper,
+    grid: SubmapGrid,
     /// Its first node: the submap is placed by that node's pose.
     anchor: usize,
     /// Its last node.
@@ -112,15 +53,36 @@ struct Submap {
     nodes: usize,
     /// Travel from its first node to its last, m.
     travel_m: f64,
-    closure: Option<ClosureGrid>,
 }
 
-/// One node: a scan kept for the back end.
+/// A submap's grid: the front end's while it is active; once finished, the closure search
+/// owns the matcher and the map keeps the log-odds alone (without the per-cell hit sums,
+/// six times their size).
+#[derive(Debug)]
+enum SubmapGrid {
+    Active(Box<Mapper>),
+    Finished(LogOddsGrid),
+}
+
+impl Submap {
+    fn is_finished(&self) -> bool {
+        matches!(self.grid, SubmapGrid::Finished(_))
+    }
+
+    /// Its finest grid.
+    fn map(&self) -> &LogOddsGrid {
+        match &self.grid {
+            SubmapGrid::Active(m) => m.map(),
+            SubmapGrid::Finished(g) => g,
+        }
+    }
+}
+
+/// One node of the graph.
 #[derive(Debug, Clone)]
 struct Node {
     /// The front end's pose (local frame).
     local: Pose2,
-    scan: ScanIn,
     /// Stamp, ns.
     stamp_ns: u64,
     /// Travel from the first node, m (front end).
@@ -207,6 +169,8 @@ pub struct Slam {
     version: u64,
     /// The finished submaps laid in at the placements of `version`: (version, how many, grid).
     finished_layer: std::sync::Mutex<Option<(u64, usize, LogOddsGrid)>>,
+    /// The closure search: in the step or on its thread.
+    back: Back,
 }
 
 impl Slam {
@@ -233,6 +197,7 @@ impl Slam {
             last_optimization: None,
             version: 0,
             finished_layer: std::sync::Mutex::new(None),
+            back: Back::new(cfg),
         }
     }
 
@@ -268,10 +233,14 @@ impl Slam {
         let matcher = self
             .submaps
             .iter()
-            .position(|s| s.closure.is_none() && s.nodes > 0);
-        let local = match matcher {
-            Some(j) if self.cfg.front_end.matching => {
-                match self.submaps[j].grid.on_scan_no_integrate(scan, predicted) {
+            .position(|s| !s.is_finished() && s.nodes > 0);
+        let grid = matcher.and_then(|j| match &mut self.submaps[j].grid {
+            SubmapGrid::Active(m) => Some(m),
+            SubmapGrid::Finished(_) => None,
+        });
+        let local = match grid {
+            Some(grid) if self.cfg.front_end.matching => {
+                match grid.on_scan_no_integrate(scan, predicted) {
                     Some(p) => {
                         self.counts.matched += 1;
                         out.matched = true;
@@ -296,9 +265,24 @@ impl Slam {
         if due {
             out.node = true;
             out.closures = self.add_node(scan, local, odom, stamp_ns);
-            if self.pending >= self.cfg.optimize_every.max(1) {
-                self.optimize();
-                out.optimized = true;
+            let i = self.nodes.len() - 1;
+            for a in self.back.due_at(i) {
+                match a {
+                    Answer::Searched(s) => out.closures += self.join(s),
+                    Answer::Optimized(g, r) => {
+                        self.apply(&g, r);
+                        out.optimized = true;
+                    }
+                }
+            }
+            if self.pending >= self.cfg.optimize_every.max(1) && !self.back.optimizing() {
+                if self.back.optimize(&self.graph, i) {
+                    // The closures so far are in that optimisation.
+                    self.pending = 0;
+                } else {
+                    self.optimize();
+                    out.optimized = true;
+                }
             }
         }
         out.pose = self.to_global(&local);
@@ -350,7 +334,6 @@ impl Slam {
         });
         self.nodes.push(Node {
             local,
-            scan: scan.clone(),
             stamp_ns,
             travel_m,
             odom,
@@ -359,17 +342,16 @@ impl Slam {
         // A new submap when none is active or the newest is half full.
         let half = (self.cfg.submap_scans / 2).max(1);
         let half_m = 0.5 * self.cfg.submap_max_m;
-        let newest_active = self.submaps.last().filter(|s| s.closure.is_none());
+        let newest_active = self.submaps.last().filter(|s| !s.is_finished());
         if newest_active.is_none_or(|s| s.nodes >= half || s.travel_m >= half_m) {
             let mut grid = Mapper::new(self.cfg.front_end, local);
             grid.cfg.levels = 1;
             self.submaps.push(Submap {
-                grid,
+                grid: SubmapGrid::Active(Box::new(grid)),
                 anchor: i,
                 last: i,
                 nodes: 0,
                 travel_m: 0.0,
-                closure: None,
             });
             self.counts.submaps += 1;
         }
@@ -381,8 +363,12 @@ impl Slam {
                 d.x.hypot(d.y)
             }
         };
-        for s in self.submaps.iter_mut().filter(|s| s.closure.is_none()) {
-            if !s.grid.integrate(scan, &local) {
+        for j in 0..self.submaps.len() {
+            let s = &mut self.submaps[j];
+            let SubmapGrid::Active(grid) = &mut s.grid else {
+                continue;
+            };
+            if !grid.integrate(scan, &local) {
                 self.counts.out_of_bounds += 1;
             }
             if s.nodes > 0 {
@@ -391,41 +377,39 @@ impl Slam {
             s.nodes += 1;
             s.last = i;
             if s.nodes >= full || s.travel_m >= self.cfg.submap_max_m {
-                s.closure = Some(ClosureGrid::new(s.grid.map(), &self.cfg.closure));
+                // To what it saw, in whole blocks of the closure search's cells: the search
+                // grid, the matcher's and the map's layer then cover that alone.
+                let block = (self.cfg.closure.resolution_m / self.cfg.front_end.resolution_m)
+                    .round()
+                    .max(1.0) as usize;
+                for level in &mut grid.levels {
+                    level.crop_to_known(block);
+                }
+                let layer = without_hits(grid.map());
+                if let SubmapGrid::Active(grid) =
+                    std::mem::replace(&mut s.grid, SubmapGrid::Finished(layer))
+                {
+                    let (anchor, last) = (s.anchor, s.last);
+                    self.back.finish(Finished {
+                        j,
+                        grid: *grid,
+                        anchor,
+                        locals: self.nodes[anchor..=last].iter().map(|n| n.local).collect(),
+                    });
+                }
             }
         }
-        if i.is_multiple_of(self.cfg.closure_every.max(1)) {
-            self.search_closures(i)
+        let answered = if i.is_multiple_of(self.cfg.closure_every.max(1)) {
+            let job = Job {
+                i,
+                scan: scan.clone(),
+                candidates: self.candidates(i),
+            };
+            self.back.search(job)
         } else {
-            0
-        }
-    }
-
-    /// Optimises the graph now.
-    pub fn optimize(&mut self) -> OptimizeReport {
-        let r = self.graph.optimize(&self.cfg.optimize);
-        self.counts.optimizations += 1;
-        self.version += 1;
-        self.pending = 0;
-        // The closures' outlier flags, in the order they were added.
-        let closure_edges = self
-            .graph
-            .edges
-            .iter()
-            .filter(|e| e.kind == EdgeKind::Closure);
-        for (c, e) in self.closures.iter_mut().zip(closure_edges) {
-            c.outlier = e.outlier;
-        }
-        self.counts.closures_rejected = self.closures.iter().filter(|c| c.outlier).count() as u64;
-        self.last_optimization = Some(r);
-        r
-    }
-
-    /// Optimises once more if closures came since the last optimisation.
-    pub fn finish(&mut self) {
-        if self.pending > 0 {
-            self.optimize();
-        }
+            None
+        };
+        answered.map_or(0, |s| self.join(s))
     }
 
     /// The nodes' stamps and optimised poses.
@@ -466,5 +450,18 @@ impl Slam {
         });
         self.counts.closures += 1;
         self.pending += 1;
+    }
+}
+
+/// A grid's log-odds without its hit sums.
+fn without_hits(g: &LogOddsGrid) -> LogOddsGrid {
+    LogOddsGrid {
+        resolution: g.resolution,
+        origin_x: g.origin_x,
+        origin_y: g.origin_y,
+        width: g.width,
+        height: g.height,
+        cells: g.cells.clone(),
+        hits: Vec::new(),
     }
 }

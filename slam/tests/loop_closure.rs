@@ -1,7 +1,7 @@
 //! The SLAM on the real ACES log (Radish; `data/carmen/`), its poses the reference, with the
 //! drifting odometry of the SLAM issue (3 % / 3 % / 0.01 rad per m, seed 3): the loops close,
 //! no wrong closure survives, and a wrong closure injected by hand is switched off without
-//! bending the map.
+//! bending the map. The back end on its thread gives the same graph at any load.
 
 use beamflow_robots::base::Pose2;
 use beamflow_slam::carmen::{read_log, scan_of};
@@ -26,10 +26,15 @@ fn aces() -> (Vec<ScanIn>, Vec<Pose2>) {
 }
 
 fn slam(scans: &[ScanIn], odom: &[Pose2], start: Pose2) -> Slam {
+    slam_with(scans, odom, start, SlamConfig::default().closure_lag_nodes)
+}
+
+fn slam_with(scans: &[ScanIn], odom: &[Pose2], start: Pose2, lag: usize) -> Slam {
     let cfg = SlamConfig {
         front_end: beamflow_slam::carmen::front_end(),
         node_min_m: 0.0,
         node_min_rad: 0.0,
+        closure_lag_nodes: lag,
         ..Default::default()
     };
     let mut s = Slam::new(cfg, start);
@@ -115,4 +120,59 @@ fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_noth
         .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
         .fold(0.0f64, f64::max);
     assert!(moved < 0.01, "the wrong closure moved a node {moved:.3} m");
+}
+
+/// The back end on its thread (the default, 2 nodes behind) gives the same graph whether the
+/// machine is idle or every core is taken, and the bars hold as they do with the back end in
+/// the step.
+#[test]
+fn the_back_end_on_its_thread_gives_the_same_graph_at_any_load() {
+    let (scans, reference) = aces();
+    let odom = drift(&reference, DriftModel::three_percent(3));
+    let lag = SlamConfig::default().closure_lag_nodes;
+    assert!(lag >= 1, "the default is the thread");
+    let idle = slam_with(&scans, &odom, reference[0], lag);
+    // Every core busy: the thread and the front end now run at other paces.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let hogs: Vec<_> = (0..std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let loaded = slam_with(&scans, &odom, reference[0], lag);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for h in hogs {
+        h.join().expect("hog");
+    }
+    let bits = |s: &Slam| -> Vec<[u64; 3]> {
+        s.trajectory()
+            .iter()
+            .map(|(_, p)| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()])
+            .collect()
+    };
+    assert_eq!(
+        bits(&idle),
+        bits(&loaded),
+        "the trajectory depends on the load"
+    );
+    assert_eq!(idle.closures(), loaded.closures());
+    assert_eq!(idle.counts, loaded.counts);
+    let inline = slam_with(&scans, &odom, reference[0], 0);
+    for (name, s) in [("thread", &idle), ("step", &inline)] {
+        let est: Vec<Pose2> = s.trajectory().iter().map(|(_, p)| *p).collect();
+        let e = trajectory_error(&est, &reference, 1.0);
+        println!(
+            "{name}: ATE {:.3} m, RPE 1 m {:.3} m, {:?}",
+            e.ate_rms_m, e.rpe_rms_m, s.counts
+        );
+        assert!(e.ate_rms_m <= 0.10 && e.rpe_rms_m <= 0.05, "{name}: {e:?}");
+        assert!(s.counts.closures >= 30, "{name}: {:?}", s.counts);
+        assert_eq!(s.counts.closures_rejected, 0, "{name}: {:?}", s.counts);
+    }
 }

@@ -9,11 +9,7 @@ impl Slam {
     /// finished submaps' layer is kept until the next optimisation moves them, so a map costs
     /// the two active submaps and a copy.
     pub fn map(&self) -> LogOddsGrid {
-        let finished = self
-            .submaps
-            .iter()
-            .take_while(|s| s.closure.is_some())
-            .count();
+        let finished = self.submaps.iter().take_while(|s| s.is_finished()).count();
         let mut layer = match self.finished_layer.lock() {
             Ok(g) => g,
             Err(p) => p.into_inner(),
@@ -46,7 +42,7 @@ impl Slam {
     fn lay(&self, out: &mut LogOddsGrid, j: usize) {
         let res = out.resolution;
         let place = self.placement(j);
-        let g = self.submaps[j].grid.map();
+        let g = self.submaps[j].map();
         // The submap's corners in the map frame.
         let (w, h) = (
             g.width as f64 * g.resolution,

@@ -1,87 +1,177 @@
 //! The closure search of each new node in the older submaps.
+//!
+//! The front end picks the candidates (every finished submap left `closure_min_travel_m` ago,
+//! with the node's pose in its frame by the current placements) and the [`Searcher`] searches
+//! them. The searcher owns the finished submaps' grids and search grids, so it can run on a
+//! thread of its own ([`super::worker`]) while the front end goes on.
 
-use crate::closure::SearchCost;
-use crate::graph::{Edge, EdgeKind, info_of};
+use beamflow_robots::base::Pose2;
 
-use super::{Closure, Slam};
+use crate::closure::{ClosureGrid, SearchCost};
+use crate::mapper::{Mapper, ScanIn};
 
-impl Slam {
-    /// Searches node `i` in every finished submap it is not part of and that lies near it.
-    pub(super) fn search_closures(&mut self, i: usize) -> usize {
-        let mut found = 0;
-        let gi = self.graph.poses[i];
-        let scan = self.nodes[i].scan.clone();
-        for j in 0..self.submaps.len() {
-            let s = &self.submaps[j];
-            if s.closure.is_none()
-                || self.nodes[i].travel_m - self.nodes[s.last].travel_m
-                    < self.cfg.closure_min_travel_m
-            {
-                continue;
-            }
-            let place = self.placement(j);
-            let guess = place.between(&gi);
-            let sm = &mut self.submaps[j];
-            let (Some(cg), grid) = (&sm.closure, &mut sm.grid) else {
+use super::{Slam, SlamConfig};
+
+/// A finished submap as the search needs it.
+#[derive(Debug)]
+struct Searchable {
+    /// Its grid: the matcher that refines a placement.
+    grid: Mapper,
+    /// The search grid built from it.
+    closure: ClosureGrid,
+    /// Its first node.
+    anchor: usize,
+    /// The front end's poses of its nodes, `anchor` first.
+    locals: Vec<Pose2>,
+}
+
+/// A finished submap handed to the searcher.
+#[derive(Debug)]
+pub(super) struct Finished {
+    /// Its index.
+    pub j: usize,
+    /// Its grid.
+    pub grid: Mapper,
+    /// Its first node.
+    pub anchor: usize,
+    /// The front end's poses of its nodes, `anchor` first.
+    pub locals: Vec<Pose2>,
+}
+
+/// One node to search for.
+#[derive(Debug)]
+pub(super) struct Job {
+    /// The node.
+    pub i: usize,
+    /// Its scan.
+    pub scan: ScanIn,
+    /// The submaps to search, each with the node's pose in the submap's frame.
+    pub candidates: Vec<(usize, Pose2)>,
+}
+
+/// A closure the search found: an edge to add.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Found {
+    /// The submap's node nearest the match.
+    pub from: usize,
+    /// The node's pose seen from `from`.
+    pub z: Pose2,
+    /// The search's score.
+    pub score: f64,
+}
+
+/// What one job found, with its counters.
+#[derive(Debug, Default)]
+pub(super) struct Searched {
+    /// The node searched for.
+    pub i: usize,
+    /// The closures, in the order of the submaps.
+    pub found: Vec<Found>,
+    /// Searches run (one submap each).
+    pub searches: u64,
+    /// Candidates scored.
+    pub candidates: u64,
+    /// Placements found but refused.
+    pub ambiguous: u64,
+}
+
+/// The finished submaps and the search in them.
+#[derive(Debug)]
+pub(super) struct Searcher {
+    cfg: SlamConfig,
+    submaps: Vec<Option<Searchable>>,
+}
+
+impl Searcher {
+    pub fn new(cfg: SlamConfig) -> Self {
+        Self {
+            cfg,
+            submaps: Vec::new(),
+        }
+    }
+
+    /// Takes a finished submap and builds its search grid.
+    pub fn finish(&mut self, f: Finished) {
+        let closure = ClosureGrid::new(f.grid.map(), &self.cfg.closure);
+        if self.submaps.len() <= f.j {
+            self.submaps.resize_with(f.j + 1, || None);
+        }
+        self.submaps[f.j] = Some(Searchable {
+            grid: f.grid,
+            closure,
+            anchor: f.anchor,
+            locals: f.locals,
+        });
+    }
+
+    /// Searches a node in its candidate submaps.
+    pub fn search(&mut self, job: &Job) -> Searched {
+        let cfg = &self.cfg;
+        let mut out = Searched {
+            i: job.i,
+            ..Searched::default()
+        };
+        for &(j, guess) in &job.candidates {
+            let Some(Some(s)) = self.submaps.get_mut(j) else {
                 continue;
             };
-            if !cg.contains(guess.x, guess.y) {
+            if !s.closure.contains(guess.x, guess.y) {
                 continue;
             }
-            self.counts.closure_searches += 1;
+            out.searches += 1;
+            let grid = &mut s.grid;
             // The scan's points, through the matcher (which keeps them).
-            let _ = grid.on_scan_no_integrate(&scan, guess);
-            let points = crate::closure::thin(grid.points(), self.cfg.closure.voxel_m);
+            let _ = grid.on_scan_no_integrate(&job.scan, guess);
+            let points = crate::closure::thin(grid.points(), cfg.closure.voxel_m);
             let mut cost = SearchCost::default();
-            let hit = cg.search(&points, guess, &self.cfg.closure, &mut cost);
-            self.counts.closure_candidates += cost.scored;
+            let hit = s.closure.search(&points, guess, &cfg.closure, &mut cost);
+            out.candidates += cost.scored;
             let Some(hit) = hit else { continue };
             // Refine on the fine grid with a loose prior around the search's pose.
             let keep = grid.cfg;
-            grid.cfg.prior_m = self.cfg.closure.resolution_m;
+            grid.cfg.prior_m = cfg.closure.resolution_m;
             grid.cfg.prior_rad = 0.05;
-            let refined = grid.on_scan_no_integrate(&scan, hit.pose);
+            let refined = grid.on_scan_no_integrate(&job.scan, hit.pose);
             grid.cfg = keep;
             let Some(m) = refined else { continue };
             let fit = grid.fit_at(m);
-            if fit.inlier_share < self.cfg.closure.min_inliers
-                || fit.constraint < self.cfg.closure.min_constraint
+            if fit.inlier_share < cfg.closure.min_inliers
+                || fit.constraint < cfg.closure.min_constraint
             {
-                self.counts.closures_ambiguous += 1;
+                out.ambiguous += 1;
                 continue;
             }
             // From the submap's node nearest the match: the relation then spans metres of
             // the submap, not its whole length (over which the local frame drifts).
-            let (a, b) = (self.submaps[j].anchor, self.submaps[j].last);
-            let anchor = (a..=b)
-                .min_by(|&p, &q| {
-                    let d = |k: usize| {
-                        let l = self.nodes[k].local;
-                        (l.x - m.x).hypot(l.y - m.y)
-                    };
-                    d(p).total_cmp(&d(q))
-                })
-                .unwrap_or(a);
-            let z = self.nodes[anchor].local.between(&m);
-            self.graph.add_edge(Edge {
-                from: anchor,
-                to: i,
-                z,
-                info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
-                kind: EdgeKind::Closure,
-                robust: true,
-                outlier: false,
-            });
-            self.closures.push(Closure {
-                from: anchor,
-                to: i,
+            let d = |l: &Pose2| (l.x - m.x).hypot(l.y - m.y);
+            let (k, local) = s
+                .locals
+                .iter()
+                .enumerate()
+                .min_by(|(_, p), (_, q)| d(p).total_cmp(&d(q)))
+                .map_or((0, Pose2::default()), |(k, l)| (k, *l));
+            out.found.push(Found {
+                from: s.anchor + k,
+                z: local.between(&m),
                 score: hit.score,
-                outlier: false,
             });
-            self.counts.closures += 1;
-            self.pending += 1;
-            found += 1;
         }
-        found
+        out
+    }
+}
+
+impl Slam {
+    /// The submaps node `i` is searched in, each with the node's pose in its frame.
+    pub(super) fn candidates(&self, i: usize) -> Vec<(usize, Pose2)> {
+        let gi = self.graph.poses[i];
+        (0..self.submaps.len())
+            .filter(|&j| {
+                let s = &self.submaps[j];
+                s.is_finished()
+                    && self.nodes[i].travel_m - self.nodes[s.last].travel_m
+                        >= self.cfg.closure_min_travel_m
+            })
+            .map(|j| (j, self.placement(j).between(&gi)))
+            .collect()
     }
 }
