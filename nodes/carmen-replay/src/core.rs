@@ -86,6 +86,10 @@ pub struct ReplayCore {
     pub sent: usize,
     /// Lockstep scans that got no answer in time.
     pub unanswered: usize,
+    /// Scans the mapper's pose answered (each pose with a stamp after the last answered), in
+    /// every pacing: paced, a scan lost on the way or never mapped has no answer.
+    pub answered: usize,
+    last_answer_ns: Option<u64>,
 }
 
 impl ReplayCore {
@@ -111,6 +115,8 @@ impl ReplayCore {
             done: false,
             sent: 0,
             unanswered: 0,
+            answered: 0,
+            last_answer_ns: None,
         }
     }
 
@@ -204,6 +210,13 @@ impl Step for ReplayCore {
 
     fn on_input(&mut self, now: Duration, input: ReplayIn, out: &mut Outbox<ReplayOut>) {
         let ReplayIn::Pose(p) = input;
+        let t = p.header.stamp_ns;
+        if self.last_answer_ns.is_none_or(|last| t > last)
+            && self.last_stamp_ns.is_some_and(|sent| t <= sent)
+        {
+            self.answered += 1;
+            self.last_answer_ns = Some(t);
+        }
         if self
             .waiting
             .as_ref()

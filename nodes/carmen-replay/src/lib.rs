@@ -238,6 +238,22 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
     println!("carmen-replay: {}", core.message());
+    // Paced, the replay does not wait for the answers, but it counts them: a scan with none
+    // was lost on the way or never mapped.
+    let answered = node
+        .env()
+        .inputs
+        .contains_key("pose")
+        .then_some(core.answered);
+    if let Some(n) = answered.filter(|&n| n < core.sent)
+        && matches!(pacing, Pacing::Paced { .. })
+    {
+        tracing::warn!(
+            "{} of {} scans got no pose back from the mapper (lost on the way, or not mapped)",
+            core.sent - n,
+            core.sent
+        );
+    }
     if let Some(path) = &p.summary_path {
         #[derive(serde::Serialize)]
         struct Summary<'a> {
@@ -247,6 +263,8 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             scans: usize,
             sent: usize,
             unanswered: usize,
+            /// With `pose` wired: the scans the mapper answered.
+            answered: Option<usize>,
         }
         let summary = Summary {
             log: &core.log().report,
@@ -255,6 +273,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
             scans: core.log().scans.len(),
             sent: core.sent,
             unanswered: core.unanswered,
+            answered,
         };
         node.write_summary(path, &summary)?;
     }

@@ -96,6 +96,22 @@ fn paced_records_go_out_at_speed_times_their_recorded_time_after_the_settle() {
 }
 
 #[test]
+fn paced_the_answers_are_counted_so_a_scan_lost_on_the_way_shows() {
+    let mut h = core(&[10.0, 11.0, 12.0], Pacing::Paced { speed: 1.0 });
+    h.start();
+    assert_eq!(scans(&h.advance(300 * MS)), [0]);
+    h.input(pose(0));
+    // A pose again for the same scan, and one for a scan not sent yet: neither counts.
+    h.input(pose(0));
+    h.input(pose(1_000_000_000));
+    assert_eq!(scans(&h.advance(1000 * MS)), [1_000_000_000]);
+    assert_eq!(scans(&h.advance(1000 * MS)), [2_000_000_000]);
+    // The second scan never reached the mapper; the third did.
+    h.input(pose(2_000_000_000));
+    assert_eq!((h.core.sent, h.core.answered), (3, 2));
+}
+
+#[test]
 fn records_of_one_stamp_go_out_with_strictly_increasing_stamps() {
     let mut h = core(&[5.0, 5.0, 5.0, 5.000_000_000_1], Pacing::Burst);
     h.start();
