@@ -39,8 +39,8 @@ mod search;
 mod worker;
 
 pub use config::SlamConfig;
-use search::{Finished, Job};
-use worker::{Answer, Back};
+use search::{Finished, Found, Job, Searched};
+use worker::Back;
 
 /// A submap: a grid in the local frame and the nodes inserted into it.
 #[derive(Debug)]
@@ -169,7 +169,7 @@ pub struct Slam {
     version: u64,
     /// The finished submaps laid in at the placements of `version`: (version, how many, grid).
     finished_layer: std::sync::Mutex<Option<(u64, usize, LogOddsGrid)>>,
-    /// The closure search: in the step or on its thread.
+    /// The closure search and the optimisations: in the step or on their thread.
     back: Back,
 }
 
@@ -267,13 +267,9 @@ impl Slam {
             out.closures = self.add_node(scan, local, odom, stamp_ns);
             let i = self.nodes.len() - 1;
             for a in self.back.due_at(i) {
-                match a {
-                    Answer::Searched(s) => out.closures += self.join(s),
-                    Answer::Optimized(g, r) => {
-                        self.apply(&g, r);
-                        out.optimized = true;
-                    }
-                }
+                let (closures, optimized) = self.take(a);
+                out.closures += closures;
+                out.optimized |= optimized;
             }
             if self.pending >= self.cfg.optimize_every.max(1) && !self.back.optimizing() {
                 if self.back.optimize(&self.graph, i) {
@@ -433,23 +429,15 @@ impl Slam {
 
     /// Adds a closure edge by hand (tests: a wrong candidate).
     pub fn inject_closure(&mut self, from: usize, to: usize, z: Pose2) {
-        self.graph.add_edge(Edge {
-            from,
-            to,
-            z,
-            info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
-            kind: EdgeKind::Closure,
-            robust: true,
-            outlier: false,
+        self.join(Searched {
+            i: to,
+            found: vec![Found {
+                from,
+                z,
+                score: 0.0,
+            }],
+            ..Searched::default()
         });
-        self.closures.push(Closure {
-            from,
-            to,
-            score: 0.0,
-            outlier: false,
-        });
-        self.counts.closures += 1;
-        self.pending += 1;
     }
 }
 

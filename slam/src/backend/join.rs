@@ -46,11 +46,17 @@ impl Slam {
     /// Waits for what the back end's thread still owes and joins it to the graph.
     fn take_owed(&mut self) {
         for a in self.back.drain() {
-            match a {
-                Answer::Searched(s) => {
-                    self.join(s);
-                }
-                Answer::Optimized(g, r) => self.apply(&g, r),
+            self.take(a);
+        }
+    }
+
+    /// Joins one answer of the thread: (closures added, whether the graph was optimised).
+    pub(super) fn take(&mut self, a: Answer) -> (usize, bool) {
+        match a {
+            Answer::Searched(s) => (self.join(s), false),
+            Answer::Optimized(g, r) => {
+                self.apply(&g, r);
+                (0, true)
             }
         }
     }
@@ -58,7 +64,7 @@ impl Slam {
     /// Takes the thread's optimisation of the graph as it stood at its last node `n`: the
     /// poses up to `n` from it, the nodes added since moved by `n`'s correction (as each new
     /// node follows the last), and the outlier flags of the edges it had.
-    pub(super) fn apply(&mut self, g: &PoseGraph, r: OptimizeReport) {
+    fn apply(&mut self, g: &PoseGraph, r: OptimizeReport) {
         let n = g.poses.len() - 1;
         let correction = g.poses[n].compose(&self.graph.poses[n].inverse());
         for p in &mut self.graph.poses[n + 1..] {
