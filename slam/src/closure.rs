@@ -118,16 +118,23 @@ impl ClosureGrid {
         let (w, h) = (map.width.div_ceil(k), map.height.div_ceil(k));
         // Level 0: the probability of occupancy, the most of each k × k block (0 unknown).
         let mut base = vec![0u8; w * h];
+        // A map's log-odds are sums of a few increments, clamped: a cell's value was most
+        // likely seen before (the same bits, so the same probability).
+        let mut seen = [(f32::NAN.to_bits(), 0u8); 64];
         for row in 0..map.height {
-            for col in 0..map.width {
-                let l = map.cells[row * map.width + col];
+            let cells = &map.cells[row * map.width..(row + 1) * map.width];
+            let out = &mut base[(row / k) * w..(row / k + 1) * w];
+            for (col, &l) in cells.iter().enumerate() {
                 if l.is_nan() {
                     continue;
                 }
-                let p = 1.0 / (1.0 + (-l).exp());
-                let v = (p * 255.0).round() as u8;
-                let c = &mut base[(row / k) * w + col / k];
-                *c = (*c).max(v);
+                let slot = &mut seen[(l.to_bits() ^ (l.to_bits() >> 16)) as usize % 64];
+                if slot.0 != l.to_bits() {
+                    let p = 1.0 / (1.0 + (-l).exp());
+                    *slot = (l.to_bits(), (p * 255.0).round() as u8);
+                }
+                let c = &mut out[col / k];
+                *c = (*c).max(slot.1);
             }
         }
         let mut levels = vec![Level {
@@ -141,18 +148,29 @@ impl ClosureGrid {
             let prev = &levels[lev - 1];
             let pad = (1i32 << lev) - 1;
             let (lw, lh) = (w as i32 + pad, h as i32 + pad);
-            let mut data = vec![0u8; (lw * lh) as usize];
-            for yi in 0..lh {
-                for xi in 0..lw {
-                    let (x, y) = (xi - pad, yi - pad);
-                    let m = prev
-                        .at(x, y)
-                        .max(prev.at(x + s, y))
-                        .max(prev.at(x, y + s))
-                        .max(prev.at(x + s, y + s));
-                    data[(yi * lw + xi) as usize] = m as u8;
+            // The most of the 2 × 2 cells s apart: cell (x, y) of this level is the most of
+            // the previous level's (x, y), (x + s, y), (x, y + s), (x + s, y + s). With this
+            // level's `pad` s more than the previous one's, index i here is index i − s and i
+            // there. Along x, then along y (the same max), a row at a time.
+            let (s, pw, ph) = (s as usize, prev.w as usize, prev.h as usize);
+            let (lw, lh) = (lw as usize, lh as usize);
+            let mut along_x = vec![0u8; lw * ph];
+            for (src, out) in prev.data.chunks_exact(pw).zip(along_x.chunks_exact_mut(lw)) {
+                out[..pw].copy_from_slice(src);
+                for (o, &v) in out[s..s + pw].iter_mut().zip(src) {
+                    *o = (*o).max(v);
                 }
             }
+            let mut data = vec![0u8; lw * lh];
+            for (yp, src) in along_x.chunks_exact(lw).enumerate() {
+                for yi in [yp, yp + s] {
+                    let out = &mut data[yi * lw..(yi + 1) * lw];
+                    for (o, &v) in out.iter_mut().zip(src) {
+                        *o = (*o).max(v);
+                    }
+                }
+            }
+            let (lw, lh) = (lw as i32, lh as i32);
             levels.push(Level {
                 w: lw,
                 h: lh,
@@ -219,9 +237,35 @@ impl ClosureGrid {
                     .collect()
             })
             .collect();
+        // Each rotation's box of cells: a placement whose box lies on the level needs no
+        // check per point.
+        let boxes: Vec<[i32; 4]> = scans
+            .iter()
+            .map(|cells| {
+                cells
+                    .iter()
+                    .fold([i32::MAX, i32::MAX, i32::MIN, i32::MIN], |b, c| {
+                        [
+                            b[0].min(c[0]),
+                            b[1].min(c[1]),
+                            b[2].max(c[0]),
+                            b[3].max(c[1]),
+                        ]
+                    })
+            })
+            .collect();
         let score = |a: usize, dx: i32, dy: i32, lev: usize| -> f64 {
             let l = &self.levels[lev];
-            let s: u32 = scans[a].iter().map(|c| l.at(c[0] + dx, c[1] + dy)).sum();
+            let (ox, oy, b) = (dx + l.pad, dy + l.pad, boxes[a]);
+            let s: u32 = if b[0] + ox >= 0 && b[1] + oy >= 0 && b[2] + ox < l.w && b[3] + oy < l.h {
+                let off = oy * l.w + ox;
+                scans[a]
+                    .iter()
+                    .map(|c| l.data[(c[1] * l.w + c[0] + off) as usize] as u32)
+                    .sum()
+            } else {
+                scans[a].iter().map(|c| l.at(c[0] + dx, c[1] + dy)).sum()
+            };
             s as f64 / (255.0 * n)
         };
         // (score, angle, dx, dy, level)
@@ -347,5 +391,62 @@ mod tests {
             })
             .collect();
         assert!(cg.search(&elsewhere, guess, &cfg, &mut cost).is_none());
+    }
+
+    /// Each level's cell is the most of the finest level's cells in the `2^lev`-sided block
+    /// at it (Hess et al. 2016, eq. 14), cell by cell, and the finest level is each
+    /// `k × k` block's most probable cell, from its log-odds.
+    #[test]
+    fn every_level_holds_the_most_of_its_block_of_finest_cells() {
+        // A 5 cm grid, 3.1 × 1.7 m (not a multiple of the 10 cm search cells), cells of
+        // many values and some unknown.
+        let mut g = LogOddsGrid::new(0.05, 0.0, 0.0, 1.0);
+        g.ensure(-1.5, -0.8, 1.55, 0.85);
+        for (i, c) in g.cells.iter_mut().enumerate() {
+            *c = if i % 7 == 3 {
+                f32::NAN
+            } else {
+                ((i * 37 % 101) as f32 - 50.0) * 0.1
+            };
+        }
+        let cfg = ClosureConfig {
+            depth: 5,
+            ..ClosureConfig::default()
+        };
+        let cg = ClosureGrid::new(&g, &cfg);
+        let base = &cg.levels[0];
+        assert_eq!(base.w as usize, g.width.div_ceil(2));
+        assert_eq!(base.h as usize, g.height.div_ceil(2));
+        for y in 0..base.h {
+            for x in 0..base.w {
+                let mut most = 0u32;
+                for (r, c) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    let (row, col) = (2 * y as usize + r, 2 * x as usize + c);
+                    if row < g.height && col < g.width {
+                        let l = g.cells[row * g.width + col];
+                        if !l.is_nan() {
+                            let p = 1.0 / (1.0 + (-l).exp());
+                            most = most.max((p * 255.0).round() as u32);
+                        }
+                    }
+                }
+                assert_eq!(base.at(x, y), most, "level 0 at ({x}, {y})");
+            }
+        }
+        for (lev, l) in cg.levels.iter().enumerate().skip(1) {
+            let side = 1i32 << lev;
+            assert_eq!(l.pad, side - 1);
+            for y in -l.pad..base.h + 1 {
+                for x in -l.pad..base.w + 1 {
+                    let mut most = 0;
+                    for dy in 0..side {
+                        for dx in 0..side {
+                            most = most.max(base.at(x + dx, y + dy));
+                        }
+                    }
+                    assert_eq!(l.at(x, y), most, "level {lev} at ({x}, {y})");
+                }
+            }
+        }
     }
 }
