@@ -90,14 +90,9 @@ fn bench(c: &mut Criterion) {
     let moved = Pose2::new(pose.x + 0.03, pose.y - 0.02, pose.theta + 0.017);
     let scan2 = lds_scan(&world, &moved);
     c.bench_function("one scan match (point-to-line Gauss-Newton)", |b| {
-        b.iter_batched(
-            || m.clone(),
-            |mut m| {
-                m.pose = pose;
-                black_box(m.on_scan_no_integrate(&scan2, pose))
-            },
-            criterion::BatchSize::LargeInput,
-        )
+        // The match reads the map and leaves it as it was: the same mapper every time, its
+        // map warm as the front end's is after the scan before.
+        b.iter(|| black_box(m.on_scan_no_integrate(black_box(&scan2), pose)))
     });
 
     // The whole ACES log.

@@ -94,16 +94,19 @@ impl Mapper {
                     1.0
                 };
                 used += 1;
+                // h is symmetric: its upper triangle here, the rest below.
                 for a in 0..3 {
-                    b[a] -= w * j[a] * e;
-                    for k in 0..3 {
-                        h[a][k] += w * j[a] * j[k];
+                    let wj = w * j[a];
+                    b[a] -= wj * e;
+                    for k in a..3 {
+                        h[a][k] += wj * j[k];
                     }
                 }
             }
             if used < 20 {
                 return None;
             }
+            (h[1][0], h[2][0], h[2][1]) = (h[0][1], h[0][2], h[1][2]);
             // The prediction as a Gaussian prior, in the same units as the residuals.
             let wt = (self.cfg.residual_m / self.cfg.prior_m).powi(2);
             let wr = (self.cfg.residual_m / self.cfg.prior_rad).powi(2);
