@@ -1,5 +1,8 @@
 //! The pure controller: PID per joint, gravity and dynamics feed-forward, anti-windup, speed
-//! protection and the sampled-loop stability scale (the maths of the crate doc).
+//! protection and the sampled-loop stability scale (the maths of the crate doc), lowered when
+//! the plant applies answers late ([`late`]).
+
+pub mod late;
 
 use beamflow_messages::{Header, JointEffort, JointSetpoint, JointState};
 use beamflow_robots::arm::eigen::TopEigen;
@@ -7,6 +10,7 @@ use beamflow_robots::arm::{ArmModel, JVec, MAX_DOF, gravity_torques, mass_matrix
 use nalgebra::SMatrix;
 
 use crate::Params;
+use late::Lateness;
 
 type Matrix7 = SMatrix<f64, MAX_DOF, MAX_DOF>;
 
@@ -53,6 +57,13 @@ pub struct JointPid {
     period_s: f64,
     /// The stability eigenvalue, tracked tick to tick.
     top: TopEigen<MAX_DOF>,
+    /// How often the plant applied the answers late.
+    pub lateness: Lateness,
+    /// Tests only: keep the stability limit whatever the lateness.
+    #[cfg(test)]
+    unadapted: bool,
+    /// The lowest stability limit used so far.
+    pub min_stability_limit: f64,
 }
 
 /// The largest eigenvalue of dt·M⁻¹Kd the PD may reach (see [`JointPid::damping_scale`]):
@@ -106,6 +117,10 @@ impl JointPid {
             unscaled: false,
             period_s: 1e-3,
             top: TopEigen::default(),
+            lateness: Lateness::default(),
+            #[cfg(test)]
+            unadapted: false,
+            min_stability_limit: STABILITY_LIMIT,
             model,
         })
     }
@@ -174,11 +189,27 @@ impl JointPid {
             (e.eigenvalues[top], e.eigenvectors.column(top).into_owned())
         };
         let lambda = self.top.largest(apply, certify, exact);
-        if lambda > STABILITY_LIMIT {
-            STABILITY_LIMIT / lambda
-        } else {
-            1.0
+        let limit = self.stability_limit();
+        self.min_stability_limit = self.min_stability_limit.min(limit);
+        if lambda > limit { limit / lambda } else { 1.0 }
+    }
+
+    /// The largest eigenvalue of dt·M⁻¹Kd allowed now: [`STABILITY_LIMIT`], lowered while the
+    /// plant applies answers late ([`late`]).
+    pub fn stability_limit(&self) -> f64 {
+        #[cfg(test)]
+        if self.unadapted {
+            return STABILITY_LIMIT;
         }
+        self.lateness.limit(STABILITY_LIMIT)
+    }
+
+    /// Tests only: keep the stability limit whatever the lateness (the oscillation it
+    /// prevents).
+    #[cfg(test)]
+    fn unadapted(mut self) -> Self {
+        self.unadapted = true;
+        self
     }
 
     /// [`JointPid::step`] with the stability scale forced to 1 (tests: the chatter it prevents).
@@ -223,6 +254,9 @@ impl JointPid {
             .map(|l| t.saturating_sub(l) as f64 * 1e-9)
             .unwrap_or(0.0);
         self.last_stamp = Some(t);
+        // Which answer the plant integrated the last step with (before the state resets).
+        let period_ns = (self.period_s * 1.5e9) as u64;
+        self.lateness.on_state(state, n, period_ns);
         self.interlock_ticks += u64::from(self.interlocked);
         // The arm stopped on its own (its controller lost us): restart from the measured
         // state, so that the takeover is bumpless: hold where it is, nothing integrated.
@@ -330,6 +364,8 @@ impl JointPid {
             let u = pd + i_term + g[i];
             tau[i] = u.clamp(-limits[i], limits[i]);
         }
+        let answer = self.model.jvec(&tau).unwrap_or_default();
+        self.lateness.answered(t, answer);
         Some((
             JointEffort {
                 header: Header::new(t, "world"),

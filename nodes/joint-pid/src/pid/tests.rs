@@ -393,3 +393,5 @@ fn the_tracked_stability_scale_is_the_exact_one_within_a_part_in_a_million() {
         "{fallbacks} of 10 000 ticks needed the full decomposition"
     );
 }
+
+mod late;
