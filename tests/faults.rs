@@ -204,3 +204,51 @@ fn a_pid_frozen_for_500_ms_stops_the_arm_and_gets_it_back_when_it_thaws() {
     assert!((0.45..2.0).contains(&back), "{loss}");
     assert_eq!(plant["safety"]["final"], "ok", "{plant}");
 }
+
+/// Answers late for their tick, in numbers: the plant paced at 2× real time gives the PID's
+/// answer half a millisecond, and an answer crossing processes often takes longer, so the plant
+/// integrates many ticks with an older answer (dead time in the PID's velocity loop:
+/// `nodes/joint-pid`, "Late answers lower the limit"). Whatever the share of late answers, no
+/// state may pass a joint's position, speed or torque limit, and no command its own; the PID's
+/// summary says how many of its answers it found late. With the PID's limit left as tuned
+/// (`LATE_SLOPE` 0), three runs of this test failed: 204–1 067 states over a speed limit, up
+/// to 38× it, every commanded effort within its limit.
+#[test]
+fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its_limits() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new();
+    let text = realtime_tracking(&shipped_dataflow_in(&s, "tracking.yaml"))
+        .replace("time: realtime", "time: realtime\n      speed: 2");
+    let flow = s.write("flow.yaml", &text);
+    let mut run = Running::start(&flow, &["--for", "8s", "--timeout", "120s"]);
+    let code = run.wait(Duration::from_secs(120));
+    let (eval, plant) = (json(&s, "evaluation.json"), json(&s, "plant-summary.json"));
+    let out = run.stdout();
+    let pid = out
+        .lines()
+        .find_map(|l| l.split("joint-pid summary: ").nth(1))
+        .and_then(|j| serde_json::from_str::<serde_json::Value>(j).ok())
+        .unwrap_or_else(|| panic!("no PID summary: {out}"));
+    let ticks = plant["counters"]["ticks"].as_f64().expect("ticks");
+    let missed = plant["counters"]["missed"].as_f64().expect("missed");
+    println!(
+        "plant at 2× real time: {:.1} % of the ticks without their answer; the PID found {} late and {} on \
+         time, limit down to {:.3}; state limits {}; commanded effort {}; safety {}",
+        100.0 * missed / ticks,
+        pid["late_answers"],
+        pid["on_time_answers"],
+        pid["min_stability_limit"].as_f64().unwrap_or(f64::NAN),
+        eval["state_limits"],
+        eval["commanded_effort"],
+        plant["safety"],
+    );
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        missed / ticks > 0.05,
+        "too few late answers to test: {plant}"
+    );
+    assert!(pid["late_answers"].as_u64() > Some(0), "{pid}");
+    assert_eq!(eval["state_limits"]["violations"], 0, "{eval}");
+    assert_eq!(eval["commanded_effort"]["violations"], 0, "{eval}");
+    assert_eq!(plant["counters"]["stop_hits"], 0, "{plant}");
+}
