@@ -59,7 +59,9 @@ pub struct JointState {
     pub position: Vec<f64>,
     /// Joint velocities, rad/s.
     pub velocity: Vec<f64>,
-    /// Joint torques, N·m.
+    /// Joint torques, N·m: from `arm-plant`, the torque it integrated over the step that ends
+    /// at this state (so a controller can tell whether its answer came in time); from a real
+    /// arm, its measured torques.
     pub effort: Vec<f64>,
     /// The arm controller's safety state when it is not `ok` (braking, braked): the arm is
     /// not under its controller's command. Absent while `ok`, and from sources that report

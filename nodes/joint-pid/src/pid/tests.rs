@@ -214,6 +214,12 @@ fn stale_setpoint_holds_the_last_commanded_position_and_invalid_state_gives_noth
     );
 }
 
+/// The report arm's start pose in the tracking dataflows (its `home`), rad.
+fn start_pose(m: &ArmModel) -> JVec {
+    let deg = [0.0f64, 30.0, -45.0, 0.0, 75.0, 0.0];
+    m.jvec(&deg.map(f64::to_radians)).expect("q0")
+}
+
 fn pid_model() -> &'static ArmModel {
     static M: std::sync::OnceLock<ArmModel> = std::sync::OnceLock::new();
     M.get_or_init(model)
@@ -227,16 +233,7 @@ fn pid_model() -> &'static ArmModel {
 #[test]
 fn the_dataflow_gains_are_scaled_to_a_stable_sampled_loop() {
     let m = model();
-    let q0 = m
-        .jvec(&[
-            0.0,
-            30f64.to_radians(),
-            -45f64.to_radians(),
-            0.0,
-            75f64.to_radians(),
-            0.0,
-        ])
-        .expect("q0");
+    let q0 = start_pose(&m);
     let p = Params {
         kp: vec![38926.9, 62055.1, 16438.6, 693.4, 656.7, 72.0],
         ki: vec![77853.8, 124110.2, 32877.2, 1386.8, 1313.4, 144.0],

@@ -4,24 +4,15 @@ use super::*;
 
 /// The report arm following a small motion (0.02 rad on every joint, 4 s period, and a 2 mrad
 /// step up at 1 s and 5 s, down at 3 s: a tracker's correction) for 6 s at 1 kHz with the
-/// dataflows' gains, the plant applying a fraction of the answers late: after a
-/// late answer it integrates with the last one it had, as `arm-plant` does in real time.
-/// A run of `len` late answers starts on an on-time tick with probability `p` (seeded), from
-/// 0.1 s on (the plant is taken over on time, as `arm-plant` requires). Returns the peak speed as a fraction of each joint's limit, over all joints, and
-/// the controller.
+/// dataflows' gains, the plant applying a fraction of the answers late: after a late answer it
+/// integrates with the last one it had, as `arm-plant` does in real time. A run of `len` late
+/// answers starts on an on-time tick with probability `p` (seeded), from 0.1 s on (the plant is
+/// taken over on time, as `arm-plant` requires). Returns the peak speed as a fraction of each
+/// joint's limit, over all joints, and the controller.
 fn with_late_answers(p: f64, len: u32, adapted: bool) -> (f64, JointPid) {
     let amp = 0.02;
     let m = pid_model();
-    let q0 = m
-        .jvec(&[
-            0.0,
-            30f64.to_radians(),
-            -45f64.to_radians(),
-            0.0,
-            75f64.to_radians(),
-            0.0,
-        ])
-        .expect("q0");
+    let q0 = start_pose(m);
     let (kp, ki, kd) = JointPid::tuned_gains(m, 100.0, 2.0);
     let params = Params {
         kp: kp.as_slice()[..6].to_vec(),
