@@ -7,20 +7,22 @@
 //! `v ← v + g·(v_cmd − v)` with a dead time of d ticks the loop is stable only while
 //! `g < 2 sin(π / (2(2d + 1)))`: 2 with none, 1 with one tick, 0.62 with two, 0.45 with three
 //! (the roots of `z^{d+1} − z^d + g` leave the unit circle there; checked numerically for
-//! d = 0 to 4). The PID runs its
-//! least-inert direction at g = 1 ([`super::STABILITY_LIMIT`]), so under load, with a third of
-//! the answers late in runs of two or three, the loop oscillated and the light wrist joint θ6
-//! reached 2–6× its speed limit while every commanded effort stayed within its limit (a CI run
-//! and 2 of 15 runs beside two busy loops; the sweep in the unit tests reproduces it).
+//! d = 0 to 4). The PID runs its least-inert direction at g = 1 ([`super::STABILITY_LIMIT`]),
+//! so under load, with a third of the answers late in runs of two or three, the loop oscillated
+//! and the light wrist joint θ6 reached 2–6× its speed limit while every commanded effort
+//! stayed within its limit (a CI run and 2 of 15 runs beside two busy loops; the sweep in the
+//! unit tests reproduces it).
 //!
 //! The plant says which effort it applied: each state's `effort` is the torque it integrated
 //! over the step that ends at that state. When that is not, bit for bit, the PID's answer to the
 //! state before, the answer was late. The late fraction is a moving average over about twenty
 //! answers, and the loop's stability limit is lowered with it: `1 − 1.3·late`, down to 0.15.
-//! The slope is read off a sweep of fixed limits against late answers (the unit tests'
-//! plant): at 29 % late in single ticks a limit of 0.7 held the speeds, at 44 % in runs of two
-//! 0.5 did, at 55 % in runs of three 0.3 did. With it, no joint of that sweep passed 7 % of its
-//! speed limit where the tuned loop reached up to 146 times it. In lockstep every answer is on
+//! The slope was read off a sweep of fixed limits against late answers, run once on the unit
+//! tests' plant while this was written and not kept (each case started with a setpoint step):
+//! at 29 % late in single ticks a limit of 0.7 held the speeds, at 44 % in runs of two 0.5 did,
+//! at 55 % in runs of three 0.3 did. With the slope, no joint of the kept sweep
+//! (`late_answers_slow_the_loop_so_that_no_joint_overspeeds`) passes 7 % of its speed limit,
+//! where the loop as tuned reaches up to 146 times it. In lockstep every answer is on
 //! time: the limit stays exactly 1 and the run is the same, bit for bit.
 //!
 //! A plant whose `effort` is a measured torque (a real arm) never echoes an answer: the
@@ -82,11 +84,6 @@ impl Lateness {
     /// Notes the answer to the state stamped `stamp`.
     pub fn answered(&mut self, stamp: u64, effort: JVec) {
         self.last = Some((stamp, effort));
-    }
-
-    /// The moving late fraction, 0 to 1.
-    pub fn fraction(&self) -> f64 {
-        self.late
     }
 
     /// The stability limit `limit` lowered for the lateness.
