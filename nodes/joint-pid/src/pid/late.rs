@@ -87,11 +87,8 @@ impl Lateness {
     }
 
     /// The stability limit `limit` lowered for the lateness.
+    /// With no late answer it is `limit` exactly.
     pub fn limit(&self, limit: f64) -> f64 {
-        if self.late == 0.0 {
-            limit
-        } else {
-            (limit * (1.0 - LATE_SLOPE * self.late)).max(MIN_STABILITY_LIMIT)
-        }
+        (limit * (1.0 - LATE_SLOPE * self.late)).max(MIN_STABILITY_LIMIT)
     }
 }

@@ -15,9 +15,9 @@ fn with_late_answers(p: f64, len: u32, adapted: bool) -> (f64, JointPid) {
     let q0 = start_pose(m);
     let (kp, ki, kd) = JointPid::tuned_gains(m, 100.0, 2.0);
     let params = Params {
-        kp: kp.as_slice()[..6].to_vec(),
-        ki: ki.as_slice()[..6].to_vec(),
-        kd: kd.as_slice()[..6].to_vec(),
+        kp: m.slice(&kp).to_vec(),
+        ki: m.slice(&ki).to_vec(),
+        kd: m.slice(&kd).to_vec(),
         dynamics_feedforward: true,
         ..params(0.0, 0.0, 0.0)
     };
@@ -62,8 +62,7 @@ fn with_late_answers(p: f64, len: u32, adapted: bool) -> (f64, JointPid) {
         }
         plant.step(&applied);
         for j in 0..6 {
-            let f = plant.qd[j].abs() / m.joints[j].limits.velocity_rad_s;
-            peak = peak.max(f);
+            peak = peak.max(plant.qd[j].abs() / m.joints[j].limits.velocity_rad_s);
         }
     }
     (peak, pid)
