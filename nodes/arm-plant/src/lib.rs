@@ -19,138 +19,23 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use beamflow_kit::{KindSpec, Node, ParamError, PortSpec, parse_params};
+use beamflow_kit::{KindSpec, Node, PortSpec};
 use beamflow_messages::{Header, JointEffort, JointState, Message, SafetyCode, SafetyState};
 use beamflow_robots::arm::{ArmModel, ArmState, JVec, load_model, rk4_step};
-use serde::Deserialize;
 
 pub use beamflow_kit::TimeMode;
 
 mod lockstep;
+mod params;
 mod realtime;
 pub mod resume;
 pub mod safety;
 
 use lockstep::percentile;
 pub use lockstep::{CLOCK_DECIMATION, Lockstep, OFFER_EVERY, PlantOut};
+pub use params::Params;
 pub use safety::SafetyParams;
 use safety::{Mode, STOPPED_RAD_S, Watchdog, braking_torque};
-
-/// Parameters.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// Arm description (relative to the dataflow file's folder).
-    pub model: String,
-    /// Initial joint positions, degrees (default: the model's `home`, else all zero).
-    #[serde(default)]
-    pub q0_deg: Option<Vec<f64>>,
-    /// Integration step, s.
-    #[serde(default = "default_dt")]
-    pub dt_s: f64,
-    /// Time mode.
-    #[serde(default)]
-    pub time: TimeMode,
-    /// Real-time factor in `realtime` mode.
-    #[serde(default = "default_speed")]
-    pub speed: f64,
-    /// Lockstep: wall time to wait for a tick's effort before reusing the last one, ms.
-    #[serde(default = "default_timeout_ms")]
-    pub effort_timeout_ms: f64,
-    /// Lockstep: wall time to wait for the controller's first effort, s.
-    #[serde(default = "default_startup_s")]
-    pub startup_timeout_s: f64,
-    /// Viscous friction added to every joint, N·m·s/rad (KUKA publishes none; an assumption).
-    #[serde(default = "default_friction")]
-    pub friction_nms_rad: f64,
-    /// Efforts beyond this many times the torque limit are rejected rather than saturated.
-    #[serde(default = "default_reject_factor")]
-    pub reject_factor: f64,
-    /// No valid effort for this long (simulated time) stops the arm, ms.
-    #[serde(default = "default_command_timeout_ms")]
-    pub command_timeout_ms: f64,
-    /// A braked arm is taken over after this long of on-time holding answers, ms.
-    #[serde(default = "default_resume_ms")]
-    pub resume_ms: f64,
-    /// A takeover effort is within this fraction of each torque limit of the holding torque.
-    #[serde(default = "default_takeover_fraction")]
-    pub takeover_fraction: f64,
-    /// Where to write the run summary (JSON), if anywhere.
-    #[serde(default)]
-    pub summary_path: Option<String>,
-}
-
-fn default_command_timeout_ms() -> f64 {
-    20.0
-}
-fn default_resume_ms() -> f64 {
-    20.0
-}
-fn default_takeover_fraction() -> f64 {
-    0.1
-}
-
-fn default_dt() -> f64 {
-    1e-3
-}
-fn default_speed() -> f64 {
-    1.0
-}
-fn default_timeout_ms() -> f64 {
-    200.0
-}
-fn default_startup_s() -> f64 {
-    30.0
-}
-fn default_friction() -> f64 {
-    0.1
-}
-fn default_reject_factor() -> f64 {
-    1.5
-}
-
-impl Params {
-    /// Parses and range-checks.
-    pub fn parse(value: &serde_json::Value) -> Result<Self, ParamError> {
-        let p: Params = parse_params(value)?;
-        if !(p.dt_s > 0.0 && p.dt_s <= 0.01) {
-            return Err(ParamError::at(
-                "dt_s",
-                format!("{} is not in (0, 0.01] s", p.dt_s),
-            ));
-        }
-        if !(p.speed > 0.0 && p.speed.is_finite()) {
-            return Err(ParamError::at("speed", format!("{} must be > 0", p.speed)));
-        }
-        if !(p.effort_timeout_ms > 0.0 && p.friction_nms_rad >= 0.0 && p.reject_factor >= 1.0) {
-            return Err(ParamError::at(
-                "",
-                "effort_timeout_ms > 0, friction_nms_rad ≥ 0 and reject_factor ≥ 1",
-            ));
-        }
-        if !(p.command_timeout_ms >= p.dt_s * 1e3
-            && p.resume_ms >= 0.0
-            && p.takeover_fraction > 0.0
-            && p.takeover_fraction <= 1.0)
-        {
-            return Err(ParamError::at(
-                "",
-                "command_timeout_ms ≥ one tick, resume_ms ≥ 0 and takeover_fraction in (0, 1]",
-            ));
-        }
-        Ok(p)
-    }
-
-    /// The safety parameters in ticks.
-    pub fn safety(&self) -> SafetyParams {
-        let ticks = |ms: f64| (ms * 1e-3 / self.dt_s).round() as u64;
-        SafetyParams {
-            timeout_ticks: ticks(self.command_timeout_ms).max(1),
-            resume_ticks: ticks(self.resume_ms).max(1),
-            takeover_fraction: self.takeover_fraction,
-        }
-    }
-}
 
 /// Counters of the plant.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -283,7 +168,17 @@ impl ArmPlant {
                 if mode == Mode::Release {
                     self.effort = self.pending; // the brakes release: the takeover's effort
                 }
-                self.state = rk4_step(&self.model, &self.state, &self.effort, self.dt_s);
+                let next = rk4_step(&self.model, &self.state, &self.effort, self.dt_s);
+                let fraction = self.safety.speed_fraction();
+                match safety::overspeed(&self.model, &next, fraction) {
+                    None => self.state = next,
+                    Some(cause) => {
+                        // Not taken: the arm brakes from where it is, on this tick.
+                        self.safety.overspeed(self.counters.ticks, cause);
+                        self.effort = braking_torque(&self.model, &self.state, self.dt_s);
+                        self.state = rk4_step(&self.model, &self.state, &self.effort, self.dt_s);
+                    }
+                }
             }
             Mode::Brake => {
                 self.effort = braking_torque(&self.model, &self.state, self.dt_s);
@@ -459,6 +354,7 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         "refused_takeovers": w.refused,
         "stopped_s": w.stopped_ticks as f64 * p.dt_s,
         "longest_silence_ms": w.longest_silence_ticks as f64 * p.dt_s * 1e3,
+        "overspeed_stops": w.overspeed_stops,
         "command_timeout_ms": p.command_timeout_ms,
         "final": w.code(),
     });

@@ -202,6 +202,7 @@ mod tests {
             timeout_ticks: 10,
             resume_ticks: 1,
             takeover_fraction: 0.1,
+            speed_fraction: 1.0,
         };
         let plant = ArmPlant::new(model, q0, 0.0, 1e-3, 1.5, safety);
         Harness::new(Lockstep::new(

@@ -18,6 +18,14 @@
 //!   `ok`) asks exactly that; one that would jerk the arm toward an old setpoint is refused,
 //!   counted, and the arm stays braked.
 //! - The arm also starts braked, "waiting for a controller", and is taken over the same way.
+//! - **Speed monitor.** A step that would end with a joint faster than `speed_fraction` of its
+//!   speed limit is not taken: the arm brakes from where it is, as after a timeout, and the
+//!   stop says which joint and how fast ([`overspeed`]). A real arm's safety controller
+//!   watches each axis's speed and stops the arm past a set limit (KUKA's axis-specific
+//!   velocity monitoring in KUKA.SafeOperation; category 1 stops of IEC 60204-1 §9.2.2 as
+//!   above). The plant sees a joint's speed once a tick, and a wrist joint can pass its
+//!   limit within one (θ7, from rest with every joint at its full torque, reached 1.6× its
+//!   limit in one tick), so it checks the end of each step before taking it.
 
 use beamflow_messages::{Header, SafetyCode, SafetyState};
 use beamflow_robots::arm::{ArmModel, ArmState, JVec, gravity_torques, rnea};
@@ -36,6 +44,9 @@ pub struct SafetyParams {
     /// How far from the holding torque a takeover effort may be, as a fraction of each joint's
     /// torque limit.
     pub takeover_fraction: f64,
+    /// The speed monitor's threshold, as a fraction of each joint's speed limit (`INFINITY`:
+    /// off, for tests of what lies behind it).
+    pub speed_fraction: f64,
 }
 
 /// What a tick's answer was.
@@ -85,6 +96,8 @@ pub struct Watchdog {
     pub stopped_ticks: u64,
     /// Longest run of ticks without a valid answer while under command.
     pub longest_silence_ticks: u64,
+    /// Stops by the speed monitor (counted in `stops` too).
+    pub overspeed_stops: u64,
     changed: bool,
 }
 
@@ -106,6 +119,7 @@ impl Watchdog {
             refused: 0,
             stopped_ticks: 0,
             longest_silence_ticks: 0,
+            overspeed_stops: 0,
             changed: true,
         }
     }
@@ -198,6 +212,20 @@ impl Watchdog {
         }
     }
 
+    /// The speed monitor's threshold (fraction of each speed limit).
+    pub fn speed_fraction(&self) -> f64 {
+        self.p.speed_fraction
+    }
+
+    /// The speed monitor tripped on tick `k`'s step (`cause` says how): the arm brakes from
+    /// where it is, on this tick.
+    pub fn overspeed(&mut self, k: u64, cause: String) {
+        self.stops += 1;
+        self.overspeed_stops += 1;
+        self.stopped_ticks += 1;
+        self.enter(SafetyCode::Braking, cause, k);
+    }
+
     fn enter(&mut self, code: SafetyCode, cause: String, k: u64) {
         self.code = code;
         self.cause = cause;
@@ -233,6 +261,29 @@ pub fn holds(model: &ArmModel, q: &JVec, effort: &[f64], fraction: f64) -> bool 
         .iter()
         .enumerate()
         .all(|(i, e)| (e - g[i]).abs() <= fraction * limits[i])
+}
+
+/// What the speed monitor says of a step that ends at `next`: the joint furthest past
+/// `fraction` of its speed limit, as a stop's cause, or `None` when every joint is within it.
+pub fn overspeed(model: &ArmModel, next: &ArmState, fraction: f64) -> Option<String> {
+    let (mut worst, mut ratio) = (None, fraction);
+    for (i, j) in model.joints.iter().enumerate() {
+        let r = next.qd[i].abs() / j.limits.velocity_rad_s;
+        // NaN (a step the dynamics could not take) trips it too.
+        if r > ratio || r.is_nan() {
+            (worst, ratio) = (Some(i), if r.is_nan() { f64::INFINITY } else { r });
+        }
+    }
+    worst.map(|i| {
+        let j = &model.joints[i];
+        format!(
+            "speed monitor: {} would reach {:.3} rad/s, {:.1} % of its {:.3} rad/s limit",
+            j.name,
+            next.qd[i].abs(),
+            100.0 * ratio,
+            j.limits.velocity_rad_s
+        )
+    })
 }
 
 /// The braking torque at `s` over a tick of `dt_s`: the inverse dynamics of stopping every joint
@@ -274,6 +325,7 @@ mod tests {
         timeout_ticks: 10,
         resume_ticks: 3,
         takeover_fraction: 0.1,
+        speed_fraction: 1.0,
     };
 
     fn taken_over() -> Watchdog {

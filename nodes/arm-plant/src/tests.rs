@@ -5,14 +5,21 @@ const SAFETY: SafetyParams = SafetyParams {
     timeout_ticks: 10,
     resume_ticks: 20,
     takeover_fraction: 0.1,
+    speed_fraction: 1.0,
 };
 
+mod speed;
+
 fn plant() -> ArmPlant {
+    plant_with(SAFETY)
+}
+
+fn plant_with(safety: SafetyParams) -> ArmPlant {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/lbr-iiwa-report.yaml");
     let m = load_model(&path).expect("model");
     let q0 = m.jvec(&[0.0, 0.5, -0.8, 0.0, 1.3, 0.0]).expect("q0");
-    ArmPlant::new(m, q0, 0.1, 1e-3, 1.5, SAFETY)
+    ArmPlant::new(m, q0, 0.1, 1e-3, 1.5, safety)
 }
 
 fn effort(p: &ArmPlant, tau: &JVec) -> JointEffort {
@@ -28,7 +35,11 @@ fn gravity(p: &ArmPlant) -> JointEffort {
 
 /// A plant a holding controller has taken over (the brakes released).
 fn taken_over() -> ArmPlant {
-    let mut p = plant();
+    taken_over_with(SAFETY)
+}
+
+fn taken_over_with(safety: SafetyParams) -> ArmPlant {
+    let mut p = plant_with(safety);
     assert_eq!(p.safety.code(), SafetyCode::Braked, "the arm starts braked");
     for _ in 0..SAFETY.resume_ticks {
         let g = gravity(&p);
@@ -78,9 +89,13 @@ fn bad_efforts_are_rejected_and_the_last_valid_one_kept() {
     assert_eq!(p.counters.saturated, 1);
 }
 
+/// What lies behind the speed monitor: with it off, the hard stops still hold.
 #[test]
 fn hard_stops_hold_whatever_the_torque() {
-    let mut p = taken_over();
+    let mut p = taken_over_with(SafetyParams {
+        speed_fraction: f64::INFINITY,
+        ..SAFETY
+    });
     let limits = p.model().effort_limits();
     for _ in 0..5000 {
         let max = effort(&p, &limits);
