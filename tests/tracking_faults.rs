@@ -279,3 +279,55 @@ async fn a_torque_over_its_limit_is_caught_on_the_command_though_the_plant_clamp
         "{c}"
     );
 }
+
+/// The plant's speed monitor set to 5 % of every speed limit, below the ~10 % the breathing
+/// run reaches with it at 100 % (`dataflow.yaml`: `max_speed_fraction_of_limit` 0.095): each
+/// step that would pass it is not taken, the arm stops, braked, and the PID takes it over
+/// again. Scored from outside the plant: no state the tracker saw passed 5 %, the evaluator
+/// finds every stop as an arm stop with the beam off at it and never on while stopped.
+#[test]
+fn a_speed_monitor_set_low_stops_the_arm_before_any_joint_passes_it() {
+    let _guard = SERIAL.blocking_lock();
+    let s = Scratch::new();
+    let text = shipped_dataflow_in(&s, "tracking.yaml").replace(
+        "time: lockstep",
+        "time: lockstep\n      speed_monitor_fraction: 0.05",
+    );
+    let mut run = Running::start(
+        &s.write("flow.yaml", &text),
+        &["--for", "6s", "--timeout", "120s"],
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(120)),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let (plant, eval) = (s.json("plant-summary.json"), s.json("evaluation.json"));
+    let tracker = summary(&s);
+    let stops = plant["safety"]["overspeed_stops"]
+        .as_u64()
+        .expect("overspeed_stops");
+    let losses = eval["controller_losses"].as_array().expect("losses");
+    let speed = tracker["max_speed_fraction_of_limit"]
+        .as_f64()
+        .expect("speed");
+    println!(
+        "monitor at 5 %: {stops} stops, {} arm stops scored, the fastest state at {:.4} of a limit",
+        losses.len(),
+        speed
+    );
+    assert!(stops >= 10, "{plant}");
+    assert_eq!(
+        plant["safety"]["stops"], stops,
+        "only the monitor stopped it: {plant}"
+    );
+    assert!(speed <= 0.05, "a state passed the monitor: {speed}");
+    assert_eq!(eval["state_limits"]["violations"], 0, "{eval}");
+    assert_eq!(losses.len() as u64, stops, "{eval}");
+    for l in losses {
+        assert_eq!(l["kind"], "arm stop", "{l}");
+        assert_eq!(l["beam_on_while_stopped"], 0, "{l}");
+        assert!(l["beam_off_after_ms"].as_f64() <= Some(1.0), "{l}");
+    }
+}

@@ -45,6 +45,13 @@ impl Scratch {
         self.0.path().join(name)
     }
 
+    /// The JSON file `name` the run wrote here (a summary), parsed.
+    pub fn json(&self, name: &str) -> serde_json::Value {
+        let text =
+            std::fs::read_to_string(self.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{name}: {e}"))
+    }
+
     /// Writes `text` with `{probe}` replaced by the probe's path.
     pub fn write(&self, name: &str, text: &str) -> PathBuf {
         let p = self.path(name);
