@@ -67,11 +67,6 @@ fn the_same_each_way(what: &str, name: &str, files: &[&str]) -> Scratch {
     first
 }
 
-/// The JSON file `f` of run `s`.
-fn json(s: &Scratch, f: &str) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(s.path(f)).expect(f)).expect("json")
-}
-
 #[test]
 fn the_aces_replay_is_the_same_twice_as_processes_and_in_one_process() {
     let files = [
@@ -104,7 +99,7 @@ fn the_house_mapping_is_the_same_twice_as_processes_and_in_one_process() {
     let first = the_same_each_way("mapping", "mapping.yaml", &files);
     // No tick waited out a schedule, and the explorer finished: the sameness is the
     // lockstep's, not luck.
-    let e = json(&first, "explorer-summary.json");
+    let e = first.json("explorer-summary.json");
     assert_eq!(e["done"], true, "{e}");
     assert_eq!(
         e["schedule_waits_given_up"],
@@ -124,7 +119,7 @@ fn the_tracking_loop_is_the_same_twice_as_processes_and_in_one_process() {
     ];
     let first = the_same_each_way("tracking", "tracking.yaml", &files);
     // No state waited out its schedule: the sameness is the lockstep's, not luck.
-    let s = json(&first, "tracking-summary.json");
+    let s = first.json("tracking-summary.json");
     assert_eq!(
         s["schedule_waits_given_up"],
         serde_json::json!({"target": 0, "truth": 0, "aim": 0, "proximity": 0}),
@@ -186,11 +181,11 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     };
     let run_plan = |args: &[&str]| run_edited("treatment.yaml", args, longer_waits);
     let runs = [run_plan(&[]), run_plan(&[]), run_plan(&["--one-process"])];
-    let record = json(&runs[0], "record.json");
+    let record = runs[0].json("record.json");
     assert_eq!(record["delivered"], true, "{record}");
     // No state waited out its schedule: the sameness is the lockstep's, not luck.
     for s in &runs {
-        let (r, t) = (json(s, "record.json"), json(s, "tracking-summary.json"));
+        let (r, t) = (s.json("record.json"), s.json("tracking-summary.json"));
         assert_eq!(
             r["schedule_waits_given_up"],
             serde_json::json!({"tracking": 0, "proximity": 0}),
@@ -210,7 +205,7 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
         for k in ["setpoint_waits_timed_out", "proximity_waits_given_up"] {
             assert_eq!(pid[k], 0, "{pid}");
         }
-        let plant = json(s, "plant-summary.json");
+        let plant = s.json("plant-summary.json");
         assert_eq!(plant["counters"]["missed"], 0, "{plant}");
     }
     for (what, other) in [
@@ -219,8 +214,8 @@ fn a_treatment_gives_the_same_dose_grid_twice_and_in_one_process() {
     ] {
         the_same(what, &runs[0], other, &["dose.nrrd", "record.json"]);
         assert_eq!(
-            json(&runs[0], "dose-summary.json")["delivered"],
-            json(other, "dose-summary.json")["delivered"],
+            runs[0].json("dose-summary.json")["delivered"],
+            other.json("dose-summary.json")["delivered"],
             "{what}: the dose scores differ"
         );
     }

@@ -30,11 +30,6 @@ fn realtime_flow(s: &Scratch, restart: &str) -> std::path::PathBuf {
     s.write("flow.yaml", &text)
 }
 
-fn json(s: &Scratch, name: &str) -> serde_json::Value {
-    let text = std::fs::read_to_string(s.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
-    serde_json::from_str(&text).expect("json")
-}
-
 /// Runs the flow for `seconds`, does `fault` to the PID 3 s in, and returns the evaluation,
 /// the plant's summary and the launcher's exit code; checks that the kit's watchdog on the
 /// plant's `effort` input (`max_age: 20ms` in the shipped file) saw the silence, of at least
@@ -72,8 +67,8 @@ fn run_with_fault(
         "longest gap {gap} ms, less than {gap_ms}: {watched}"
     );
     (
-        json(s, "evaluation.json"),
-        json(s, "plant-summary.json"),
+        s.json("evaluation.json"),
+        s.json("plant-summary.json"),
         code,
     )
 }
@@ -223,7 +218,7 @@ fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its
     let flow = s.write("flow.yaml", &text);
     let mut run = Running::start(&flow, &["--for", "8s", "--timeout", "120s"]);
     let code = run.wait(Duration::from_secs(120));
-    let (eval, plant) = (json(&s, "evaluation.json"), json(&s, "plant-summary.json"));
+    let (eval, plant) = (s.json("evaluation.json"), s.json("plant-summary.json"));
     let out = run.stdout();
     let pid = out
         .lines()

@@ -227,12 +227,6 @@ fn realtime(text: &str) -> String {
     text.replace("time: lockstep ", "time: realtime ")
 }
 
-fn json(s: &Scratch, f: &str) -> serde_json::Value {
-    let p = s.path(f);
-    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
-        .expect("json")
-}
-
 /// The run and its daemon both end with 0 (the daemon, `--once`, once the run has).
 fn both_end_well(run: &mut Running, daemon: &mut Daemon) {
     assert_eq!(
@@ -302,7 +296,7 @@ fn the_tracking_loop_split_over_two_hosts_scores_as_on_one() {
         );
     };
     assert_eq!(n, files.len());
-    let rms = json(&two, "evaluation.json")["beam_point_error_mm"]["rms"]
+    let rms = two.json("evaluation.json")["beam_point_error_mm"]["rms"]
         .as_f64()
         .expect("rms");
     assert!(rms > 0.0 && rms < 1.0, "beam-point error RMS {rms} mm");
@@ -329,7 +323,7 @@ fn a_link_cut_for_2_s_is_a_safe_hold_and_the_loop_recovers() {
     hosts.cut(Duration::from_secs(2));
     both_end_well(&mut run, &mut daemon);
 
-    let plant = json(&s, "plant-summary.json");
+    let plant = s.json("plant-summary.json");
     let safety = &plant["safety"];
     eprintln!("plant: {}", plant["counters"]);
     eprintln!("plant safety: {safety}");
@@ -339,7 +333,7 @@ fn a_link_cut_for_2_s_is_a_safe_hold_and_the_loop_recovers() {
     );
     assert_eq!(safety["final"], "ok", "not recovered: {safety}");
     assert_eq!(plant["counters"]["stop_hits"], 0, "hard-stop hits: {plant}");
-    let eval = json(&s, "evaluation.json");
+    let eval = s.json("evaluation.json");
     let losses = eval["controller_losses"].as_array().expect("losses");
     assert!(!losses.is_empty(), "the evaluator saw no loss: {eval}");
     // Every loss (a loaded machine may add short ones, late answers in real time) is safe:
@@ -542,9 +536,9 @@ fn a_closed_scope_across_hosts_admits_the_keyed_daemon_and_no_one_else() {
         );
     }
     drop(impostors);
-    let plant = json(&s, "plant-summary.json");
+    let plant = s.json("plant-summary.json");
     assert_eq!(plant["counters"]["stop_hits"], 0, "hard-stop hits: {plant}");
-    let rms = json(&s, "evaluation.json")["beam_point_error_mm"]["rms"]
+    let rms = s.json("evaluation.json")["beam_point_error_mm"]["rms"]
         .as_f64()
         .expect("rms");
     // The loop runs across the hosts in the closed scope: within the clinical 2 mm. This is

@@ -18,14 +18,6 @@ use std::time::Duration;
 
 use common::*;
 
-fn json(s: &Scratch, name: &str) -> serde_json::Value {
-    let path = s.path(name);
-    serde_json::from_str(
-        &std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
-    )
-    .expect("json")
-}
-
 fn full() -> bool {
     std::env::var("BEAMFLOW_TEST_FULL_TREATMENT").is_ok_and(|v| v == "1")
 }
@@ -82,9 +74,9 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
         "the treatment ends the run: {}",
         run.stdout()
     );
-    let record = json(&s, "record.json");
-    let eval = json(&s, "evaluation.json");
-    let monitor = json(&s, "proximity-summary.json");
+    let record = s.json("record.json");
+    let eval = s.json("evaluation.json");
+    let monitor = s.json("proximity-summary.json");
     let beams = record["beams"].as_array().expect("beams");
     assert_eq!(record["delivered"], true, "{record}");
     assert!(beams.len() >= 20, "{} beams", beams.len());
@@ -172,7 +164,7 @@ fn a_whole_plan_is_delivered_with_every_beam_on_state_within_2_mm_of_the_true_ta
     // The dose (the dose node, from the beam log): with tracking and gating the GTV gets its
     // prescription (D95 ≥ 98 %) and the dose matches the planned one (gamma 3 %/1 mm ≥ 95 %
     // over the GTV); every MU of the record is in it.
-    let dose = json(&s, "dose-summary.json");
+    let dose = s.json("dose-summary.json");
     let rx = dose["scoring"]["rx_gy"].as_f64().expect("rx");
     let expected_rx = if full() { 10.0 } else { 0.8 };
     assert!((rx - expected_rx).abs() < 1e-9, "{dose}");
@@ -284,9 +276,9 @@ fn when_the_proximity_monitor_dies_the_beam_goes_off_the_arm_holds_and_the_plan_
         "{}",
         run.stderr()
     );
-    let record = json(&s, "record.json");
-    let eval = json(&s, "evaluation.json");
-    let tracker = json(&s, "tracking-summary.json");
+    let record = s.json("record.json");
+    let eval = s.json("evaluation.json");
+    let tracker = s.json("tracking-summary.json");
     println!(
         "monitor killed: pauses {}, tracker status {}",
         record["pauses_by_reason"], tracker["status_s"]
@@ -363,9 +355,9 @@ fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_cont
         "{}",
         run.stderr()
     );
-    let monitor = json(&s, "proximity-summary.json");
-    let couch = json(&s, "couch-summary.json");
-    let record = json(&s, "record.json");
+    let monitor = s.json("proximity-summary.json");
+    let couch = s.json("couch-summary.json");
+    let record = s.json("record.json");
     println!(
         "couch toward the arm: monitor {monitor}\ncouch {couch}\npauses {}",
         record["pauses_by_reason"]
@@ -413,7 +405,7 @@ fn when_the_couch_is_commanded_toward_the_arm_the_monitor_stops_both_before_cont
             }
         }
     }
-    let eval = json(&s, "evaluation.json");
+    let eval = s.json("evaluation.json");
     assert_eq!(eval["beam"]["beam_on_over_limit"], 0, "{}", eval["beam"]);
     // The offsets the images showed once the couch moved were not "corrected" by the
     // treatment: beyond its automatic range, no couch command of its own. (Whether a beam was on
@@ -455,9 +447,9 @@ fn a_5_mm_patient_shift_mid_beam_turns_the_beam_off_the_couch_corrects_and_the_b
         "{}",
         run.stderr()
     );
-    let record = json(&s, "record.json");
-    let eval = json(&s, "evaluation.json");
-    let couch = json(&s, "couch-summary.json");
+    let record = s.json("record.json");
+    let eval = s.json("evaluation.json");
+    let couch = s.json("couch-summary.json");
     assert_eq!(record["delivered"], true, "{record}");
 
     // One correction, from the first image acquired after the shift.

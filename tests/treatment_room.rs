@@ -13,14 +13,6 @@ fn flow(s: &Scratch) -> std::path::PathBuf {
     s.write("flow.yaml", &shipped_dataflow_in(s, "treatment-room.yaml"))
 }
 
-fn json(s: &Scratch, name: &str) -> serde_json::Value {
-    let path = s.path(name);
-    serde_json::from_str(
-        &std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
-    )
-    .expect("json")
-}
-
 #[test]
 fn the_monitor_answers_every_state_and_keeps_the_interlock_off_on_a_clear_run() {
     let s = Scratch::new();
@@ -31,8 +23,8 @@ fn the_monitor_answers_every_state_and_keeps_the_interlock_off_on_a_clear_run() 
         "{}",
         run.stderr()
     );
-    let monitor = json(&s, "proximity-summary.json");
-    let plant = json(&s, "plant-summary.json");
+    let monitor = s.json("proximity-summary.json");
+    let plant = s.json("plant-summary.json");
     let ticks = plant["ticks"].as_u64().expect("ticks");
     // Every state the plant published (state 0 and one per tick) that reached the monitor was
     // answered. Zenoh drops a sample whose link queue stays full for 10 ms
@@ -83,7 +75,7 @@ fn when_the_plant_dies_the_state_goes_stale_and_the_interlock_rises() {
         "{}",
         run.stdout()
     );
-    let monitor = json(&s, "proximity-summary.json");
+    let monitor = s.json("proximity-summary.json");
     println!("plant killed: {monitor}");
     assert!(
         monitor["states"].as_u64().expect("states") > 100,
