@@ -207,8 +207,10 @@ fn a_pid_frozen_for_500_ms_stops_the_arm_and_gets_it_back_when_it_thaws() {
 /// state may pass a joint's position, speed or torque limit, and no command its own; the PID's
 /// summary says how many of its answers it found late. With the PID's limit left as tuned
 /// (`LATE_SLOPE` 0), three runs of this test failed: 204–1 067 states over a speed limit, up
-/// to 38× it, every commanded effort within its limit. On an idle machine 12–83 % of the ticks
-/// go without their answer; beside two busy loops (73–87 %) it fails (README, "Not fixed").
+/// to 38× it, every commanded effort within its limit (before the plant's speed monitor,
+/// which now stops the arm at such a step). On an idle machine 12–83 % of the ticks go without
+/// their answer; beside two busy loops 71–84 %, held by the speed monitor (README, "The speed
+/// monitor"), and once 99.9 %, too many for the arm to be taken over at all.
 #[test]
 fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its_limits() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
