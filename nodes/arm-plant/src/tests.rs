@@ -33,6 +33,19 @@ fn gravity(p: &ArmPlant) -> JointEffort {
     effort(p, &gravity_torques(p.model(), &p.state.q))
 }
 
+/// A velocity loop on top of gravity toward `fraction` of every joint's speed limit (a
+/// transit), its torques clamped to the limits.
+fn transit(p: &ArmPlant, fraction: f64) -> JointEffort {
+    let m = p.model();
+    let (v_des, limits) = (m.velocity_limits() * fraction, m.effort_limits());
+    let mut tau =
+        gravity_torques(m, &p.state.q) + (limits * 0.05).component_mul(&(v_des - p.state.qd));
+    for i in 0..m.dof() {
+        tau[i] = tau[i].clamp(-limits[i], limits[i]);
+    }
+    effort(p, &tau)
+}
+
 /// A plant a holding controller has taken over (the brakes released).
 fn taken_over() -> ArmPlant {
     taken_over_with(SAFETY)
@@ -132,13 +145,9 @@ fn a_braked_arm_ignores_efforts_that_would_move_it() {
 #[test]
 fn controller_loss_brakes_on_the_path_and_holds() {
     let mut p = taken_over();
-    // A transit at half of every joint's speed limit (a velocity loop on top of gravity).
-    let v_des = p.model().velocity_limits() * 0.5;
-    let kd = p.model().effort_limits() * 0.05;
+    // A transit at half of every joint's speed limit.
     for _ in 0..300 {
-        let g = gravity_torques(p.model(), &p.state.q);
-        let tau = g + kd.component_mul(&(v_des - p.state.qd));
-        let e = effort(&p, &tau);
+        let e = transit(&p, 0.5);
         p.command(&e);
         p.step();
     }

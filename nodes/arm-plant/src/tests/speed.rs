@@ -10,23 +10,44 @@ fn speed_fraction(p: &ArmPlant) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// A controller gone wrong that still commands within every torque limit: a velocity loop
-/// toward 1.5× every joint's speed limit, its direction flipped every `period` ticks.
+/// A controller gone wrong that still commands within every torque limit: a transit toward
+/// 1.5× every joint's speed limit, its direction flipped every `period` ticks.
 fn runaway(p: &ArmPlant, period: u64) -> JointEffort {
-    let sign = if (p.counters.ticks / period).is_multiple_of(2) {
-        1.0
-    } else {
-        -1.0
+    let even = (p.counters.ticks / period).is_multiple_of(2);
+    transit(p, if even { 1.5 } else { -1.5 })
+}
+
+/// One tick can carry a wrist joint past its limit: from rest, every joint at its full torque,
+/// the step would end with θ7 at 1.6× its speed limit (the monitor off); with it on, that step
+/// is not taken and the stop names θ7.
+#[test]
+fn a_wrist_joint_passes_its_limit_within_one_tick() {
+    let off = SafetyParams {
+        speed_fraction: f64::INFINITY,
+        ..SAFETY
     };
-    let m = p.model();
-    let v_des = m.velocity_limits() * (1.5 * sign);
-    let limits = m.effort_limits();
-    let mut tau =
-        gravity_torques(m, &p.state.q) + (limits * 0.05).component_mul(&(v_des - p.state.qd));
-    for i in 0..m.dof() {
-        tau[i] = tau[i].clamp(-limits[i], limits[i]);
-    }
-    effort(p, &tau)
+    let mut control = taken_over_with(off);
+    let full = effort(&control, &control.model().effort_limits());
+    control.command(&full);
+    control.step();
+    let theta7 = control.state.qd[5].abs() / control.model().joints[5].limits.velocity_rad_s;
+    assert_eq!(control.model().joints[5].name, "theta7");
+    assert!(
+        theta7 > 1.5 && theta7 < 1.7,
+        "θ7 at {theta7}× its limit after one tick"
+    );
+
+    let mut p = taken_over();
+    let full = effort(&p, &p.model().effort_limits());
+    p.command(&full);
+    p.step();
+    assert_eq!(p.safety.overspeed_stops, 1);
+    let cause = p.safety.message(p.counters.ticks).cause;
+    assert!(
+        cause.starts_with("speed monitor: theta7 would reach"),
+        "{cause}"
+    );
+    assert!(speed_fraction(&p) <= 1.0, "{}", speed_fraction(&p));
 }
 
 #[test]
@@ -87,11 +108,8 @@ fn no_state_passes_a_speed_limit_whatever_the_torque() {
 fn a_motion_within_the_limits_is_the_same_with_the_monitor() {
     let run = |safety: SafetyParams| {
         let mut p = taken_over_with(safety);
-        let v_des = p.model().velocity_limits() * 0.5;
-        let kd = p.model().effort_limits() * 0.05;
         for _ in 0..500 {
-            let g = gravity_torques(p.model(), &p.state.q);
-            let e = effort(&p, &(g + kd.component_mul(&(v_des - p.state.qd))));
+            let e = transit(&p, 0.5);
             p.command(&e);
             p.step();
         }
@@ -105,20 +123,17 @@ fn a_motion_within_the_limits_is_the_same_with_the_monitor() {
     assert_eq!(run(SAFETY), run(off));
 }
 
-/// A lower threshold stops the arm earlier: at 60 % the half-speed transit above runs, a
-/// transit at 80 % of the limits is stopped before any joint passes 60 %.
+/// A lower threshold stops the arm earlier: at 60 %, a transit toward 80 % of the limits is
+/// stopped once, before any joint passes 60 % and after one passed 50 %.
 #[test]
 fn the_threshold_is_a_fraction_of_each_limit() {
     let mut p = taken_over_with(SafetyParams {
         speed_fraction: 0.6,
         ..SAFETY
     });
-    let v_des = p.model().velocity_limits() * 0.8;
-    let kd = p.model().effort_limits() * 0.05;
     let mut peak: f64 = 0.0;
     for _ in 0..500 {
-        let g = gravity_torques(p.model(), &p.state.q);
-        let e = effort(&p, &(g + kd.component_mul(&(v_des - p.state.qd))));
+        let e = transit(&p, 0.8);
         p.command(&e);
         p.step();
         peak = peak.max(speed_fraction(&p));
