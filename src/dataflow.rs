@@ -9,6 +9,8 @@ use serde::Deserialize;
 
 use crate::kinds;
 
+mod group;
+
 /// A dataflow file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -377,6 +379,7 @@ impl Dataflow {
                 reliable: self.is_lockstep(),
                 max_age_ms,
                 state_dir: None,
+                lane_cpu: None,
             },
             start,
             extra_env: decl.env.clone(),
@@ -386,50 +389,6 @@ impl Dataflow {
             terminal: decl.wants_terminal(),
             members: Vec::new(),
             machine: decl.machine.clone(),
-        })
-    }
-
-    /// The plan of one process running `decls` (a `group:`, named `name`): the members' plans,
-    /// with the restart policy they share (`never` unless all agree), the fewest restarts any
-    /// allows, every variable of their `env:`, and the union of their CPU sets (any CPU if one
-    /// of them has none).
-    pub fn plan_group(
-        &self,
-        name: &str,
-        decls: &[&NodeDecl],
-        zenoh: &ZenohScope,
-    ) -> Option<NodePlan> {
-        let plans: Vec<NodePlan> = decls
-            .iter()
-            .map(|d| self.plan_node(d, zenoh))
-            .collect::<Option<_>>()?;
-        let first = plans.first()?.clone();
-        let restart = if plans.iter().all(|p| p.restart == first.restart) {
-            first.restart
-        } else {
-            Restart::Never
-        };
-        let cpu_affinity = plans
-            .iter()
-            .map(|p| p.cpu_affinity.clone())
-            .collect::<Option<Vec<_>>>()
-            .map(|sets| {
-                let mut all: Vec<usize> = sets.into_iter().flatten().collect();
-                all.sort_unstable();
-                all.dedup();
-                all
-            });
-        Some(NodePlan {
-            id: name.to_owned(),
-            start: first.start.clone(),
-            env: first.env.clone(),
-            extra_env: plans.iter().flat_map(|p| p.extra_env.clone()).collect(),
-            restart,
-            max_restarts: plans.iter().map(|p| p.max_restarts).min().unwrap_or(0),
-            cpu_affinity,
-            terminal: false,
-            machine: first.machine.clone(),
-            members: plans.into_iter().map(|p| p.env).collect(),
         })
     }
 }

@@ -101,6 +101,10 @@ pub struct NodeEnv {
     /// core takes it as its own timeout for that stream ([`crate::Node::max_age`]).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub max_age_ms: BTreeMap<String, f64>,
+    /// In a process shared with nodes pinned to other CPUs: the CPU whose delivery thread runs
+    /// this node's callbacks (its lane, `crate::inline`; the first CPU of its `cpu_affinity`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lane_cpu: Option<usize>,
     /// The node's folder for what it keeps across its restarts in this run ([`crate::Keep`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub state_dir: Option<String>,
@@ -277,6 +281,8 @@ impl NodeEnv {
             dataflow_dir: get(DATAFLOW_DIR),
             run_until_ns,
             state_dir: get(STATE_DIR),
+            // Only a group's members have a lane; they read their env from the group's JSON.
+            lane_cpu: None,
         })
     }
 }
@@ -324,6 +330,7 @@ mod tests {
             reliable: true,
             max_age_ms: [("clock".to_owned(), 20.0)].into(),
             state_dir: Some("/run/beamflow/runs/7.state/target".into()),
+            lane_cpu: None,
         };
         let vars: BTreeMap<String, String> = env.to_vars().into_iter().collect();
         assert_eq!(vars["BEAMFLOW_INPUT_CLOCK"], "demo/plant/state");

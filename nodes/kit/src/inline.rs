@@ -12,17 +12,182 @@
 //!
 //! Between processes nothing is ever queued: samples arrive on Zenoh's receive threads, where
 //! no delivery is running, and each callback runs at once as before.
+//!
+//! **Lanes.** A shared process whose nodes the dataflow pins to different CPUs (`cpu_affinity`)
+//! gives each CPU a *lane*: one delivery thread, pinned there, that runs the deliveries of the
+//! nodes pinned to it ([`deliver_on`]). `dataflows/tracking.yaml` puts the plant and the PID
+//! (the loop's critical path) on CPU 0 and the tracker, target-motion and the evaluator on
+//! CPU 1, so in one process the second group runs beside the first instead of after it, as it
+//! does in separate processes. A node's deliveries still run one at a time (its lock), and
+//! what a node publishes reaches its readers in order on each lane; the lockstep joins make
+//! the results independent of how the two lanes interleave, as they do between processes.
+//! A lane's thread spins for [`LANE_SPIN`] after its last delivery before it sleeps, so at
+//! 1 kHz and faster the hand-over costs no wake-up.
 
 use std::cell::{Cell, RefCell};
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, OnceLock};
+use std::time::{Duration, Instant};
 
 type Delivery = Box<dyn FnOnce() + Send>;
+
+/// How long a lane's thread polls for work after its last delivery before it sleeps.
+pub const LANE_SPIN: Duration = Duration::from_micros(50);
+
+/// One lane: its queue and the thread that runs it.
+struct Lane {
+    queue: Mutex<LaneQueue>,
+    pending: AtomicUsize,
+    wake: Condvar,
+}
+
+#[derive(Default)]
+struct LaneQueue {
+    /// Deliveries to nodes that feed others, in arrival order: run first.
+    feeding: VecDeque<Delivery>,
+    /// Deliveries to sinks (no node reads their outputs: an evaluator), in arrival order.
+    sinks: VecDeque<Delivery>,
+    sleeping: bool,
+}
+
+/// Deliveries to sinks a lane lets wait behind those to feeding nodes, at most: past it, the
+/// oldest sink delivery goes first. A sink (the evaluator) then stays within a few ticks of
+/// the streams it joins, as between processes; unbounded, a busy lane starved it for seconds
+/// and its joins of one stream with another found their partners gone.
+pub const SINK_BACKLOG: usize = 8;
+
+impl LaneQueue {
+    fn pop(&mut self) -> Option<Delivery> {
+        if self.sinks.len() >= SINK_BACKLOG {
+            return self.sinks.pop_front();
+        }
+        self.feeding.pop_front().or_else(|| self.sinks.pop_front())
+    }
+}
+
+/// The lanes of this process, by CPU, each started on first use.
+fn lane(cpu: usize) -> Arc<Lane> {
+    static LANES: OnceLock<Mutex<HashMap<usize, Arc<Lane>>>> = OnceLock::new();
+    let lanes = LANES.get_or_init(Default::default);
+    let mut lanes = lanes.lock().unwrap_or_else(|e| e.into_inner());
+    lanes
+        .entry(cpu)
+        .or_insert_with(|| {
+            let lane = Arc::new(Lane {
+                queue: Mutex::new(LaneQueue::default()),
+                pending: AtomicUsize::new(0),
+                wake: Condvar::new(),
+            });
+            let l = lane.clone();
+            let spawned = std::thread::Builder::new()
+                .name(format!("lane-cpu{cpu}"))
+                .spawn(move || run_lane(cpu, &l));
+            if let Err(e) = spawned {
+                tracing::error!("starting the delivery thread of CPU {cpu}: {e}");
+            }
+            lane
+        })
+        .clone()
+}
+
+/// Pins the calling thread to `cpu`; a CPU the machine does not offer leaves it unpinned.
+fn pin_to(cpu: usize) {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return;
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes bit `cpu` (< CPU_SETSIZE)
+    // within it, and sched_setaffinity(0, ..) only reads it, for the calling thread.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        tracing::warn!(
+            "delivery thread of CPU {cpu}: could not pin it ({}); it runs unpinned",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+/// A lane's thread: runs its deliveries one at a time, each as [`deliver`] would, those to
+/// nodes that feed others before those to sinks (the tracker's answer, which the PID waits
+/// for, before the evaluator's scoring of the same state), up to [`SINK_BACKLOG`].
+fn run_lane(cpu: usize, lane: &Lane) {
+    pin_to(cpu);
+    ON_LANE.set(Some(cpu));
+    loop {
+        let next = {
+            let mut q = lane.queue.lock().unwrap_or_else(|e| e.into_inner());
+            let mut idle_since: Option<Instant> = None;
+            loop {
+                if let Some(d) = q.pop() {
+                    lane.pending.fetch_sub(1, Ordering::Relaxed);
+                    break d;
+                }
+                let since = *idle_since.get_or_insert_with(Instant::now);
+                if since.elapsed() < LANE_SPIN {
+                    drop(q);
+                    while lane.pending.load(Ordering::Relaxed) == 0 && since.elapsed() < LANE_SPIN {
+                        std::hint::spin_loop();
+                    }
+                    q = lane.queue.lock().unwrap_or_else(|e| e.into_inner());
+                } else {
+                    q.sleeping = true;
+                    q = lane.wake.wait(q).unwrap_or_else(|e| e.into_inner());
+                    q.sleeping = false;
+                    idle_since = None;
+                }
+            }
+        };
+        deliver(next);
+    }
+}
+
+/// Runs `f` (a subscriber's callback) on the lane of `cpu`: at once (as [`deliver`]) when this
+/// thread is that lane's, or with no lane; otherwise queued for the lane's thread, behind the
+/// deliveries to nodes that feed others when `sink` (the node's outputs have no readers).
+pub(crate) fn deliver_on(cpu: Option<usize>, sink: bool, f: impl FnOnce() + Send + 'static) {
+    let Some(cpu) = cpu else {
+        return deliver(f);
+    };
+    if ON_LANE.get() == Some(cpu) {
+        return deliver(f);
+    }
+    let lane = LANE_CACHE.with(|c| {
+        let mut c = c.borrow_mut();
+        if let Some((_, l)) = c.iter().find(|(k, _)| *k == cpu) {
+            return l.clone();
+        }
+        let l = lane(cpu);
+        c.push((cpu, l.clone()));
+        l
+    });
+    let wake = {
+        let mut q = lane.queue.lock().unwrap_or_else(|e| e.into_inner());
+        if sink {
+            q.sinks.push_back(Box::new(f));
+        } else {
+            q.feeding.push_back(Box::new(f));
+        }
+        lane.pending.fetch_add(1, Ordering::Relaxed);
+        q.sleeping
+    };
+    if wake {
+        lane.wake.notify_one();
+    }
+}
 
 thread_local! {
     /// Whether a delivery or a kit publish is running on this thread.
     static BUSY: Cell<bool> = const { Cell::new(false) };
     /// Deliveries that arrived meanwhile, in arrival order.
     static QUEUED: RefCell<VecDeque<Delivery>> = const { RefCell::new(VecDeque::new()) };
+    /// The CPU whose lane this thread runs, if it is a lane's thread.
+    static ON_LANE: Cell<Option<usize>> = const { Cell::new(None) };
+    /// The lanes this thread has handed deliveries to (no lock to find them again).
+    static LANE_CACHE: RefCell<Vec<(usize, Arc<Lane>)>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Runs `f` (a subscriber's callback) now, or queues it when this thread is already busy
@@ -124,6 +289,60 @@ mod tests {
         assert_eq!(
             *log.lock().expect("lock"),
             ["first reader", "second reader", "its answer"]
+        );
+    }
+
+    /// A lane runs its deliveries on its own thread, one at a time: those to nodes that feed
+    /// others first, each kind in arrival order; one handed over from the lane itself runs at
+    /// once, as on any delivery thread.
+    #[test]
+    fn a_lane_runs_feeding_deliveries_before_sinks_on_its_own_thread() {
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let (hold_tx, hold_rx) = std::sync::mpsc::channel::<()>();
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        // CPU 0 exists on every machine; the lane is this test's (no other test uses lanes).
+        let l = log.clone();
+        deliver_on(Some(0), false, move || {
+            let name = std::thread::current().name().map(str::to_owned);
+            l.lock().expect("lock").push(name.unwrap_or_default());
+            let _ = hold_rx.recv();
+        });
+        for (sink, what) in [
+            (true, "sink a"),
+            (false, "feed b"),
+            (true, "sink c"),
+            (false, "feed d"),
+        ] {
+            let l = log.clone();
+            deliver_on(Some(0), sink, move || {
+                l.lock().expect("lock").push(what.to_owned())
+            });
+        }
+        let l = log.clone();
+        deliver_on(Some(0), true, move || {
+            // Handed over from the lane's own thread: runs inside this delivery's turn.
+            let inner = l.clone();
+            deliver_on(Some(0), false, move || {
+                inner.lock().expect("lock").push("inner".into());
+                let _ = done_tx.send(());
+            });
+            l.lock().expect("lock").push("last".into());
+        });
+        hold_tx.send(()).expect("release");
+        done_rx
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .expect("the lane ran everything");
+        assert_eq!(
+            *log.lock().expect("lock"),
+            [
+                "lane-cpu0",
+                "feed b",
+                "feed d",
+                "sink a",
+                "sink c",
+                "last",
+                "inner"
+            ]
         );
     }
 

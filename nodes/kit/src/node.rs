@@ -231,6 +231,7 @@ impl Node {
             Checker::<M>::new(&self.env.id, counters.clone()),
             on_sample,
         )));
+        let (lane, sink) = (self.env.lane_cpu, self.env.readers.is_empty());
         let subscriber = self
             .session
             .declare_subscriber(key.clone())
@@ -238,7 +239,7 @@ impl Node {
             // runs on this thread waits its turn instead of running inside it.
             .callback(move |sample| {
                 let handler = handler.clone();
-                crate::inline::deliver(move || {
+                crate::inline::deliver_on(lane, sink, move || {
                     let Ok(mut guard) = handler.lock() else {
                         return;
                     };

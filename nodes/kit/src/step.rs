@@ -254,13 +254,14 @@ impl<S: Step> Driver<S> {
         };
         let key = format!("{}/@beamflow/{writer}/done", env.namespace);
         let driven = self.driven.clone();
+        let (lane, sink) = (env.lane_cpu, env.readers.is_empty());
         let sub = self
             .node
             .session()
             .declare_subscriber(key.clone())
             .callback(move |_| {
                 let driven = driven.clone();
-                crate::inline::deliver(move || {
+                crate::inline::deliver_on(lane, sink, move || {
                     if let Ok(mut d) = driven.lock() {
                         d.call(|core, now, out| core.on_input(now, make(), out));
                     }
