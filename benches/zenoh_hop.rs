@@ -75,12 +75,7 @@ fn subscriber(spin: bool) {
     let endpoint = std::env::var(ENDPOINT).expect("endpoint");
     let session = zenoh::open(peer_config(&endpoint)).wait().expect("open");
     let sub = session.declare_subscriber("hop/ping").wait().expect("sub");
-    let pong = session
-        .declare_publisher("hop/pong")
-        .encoding(encoding())
-        .express(true)
-        .wait()
-        .expect("pub");
+    let pong = express_publisher(&session, "hop/pong");
     println!("ready");
     let mut one_way = Vec::with_capacity(10_000);
     loop {
@@ -127,7 +122,21 @@ struct Hop {
     _session: zenoh::Session,
 }
 
-fn start(spin: bool) -> Hop {
+/// An express publisher of JointState samples on `key`.
+fn express_publisher(
+    session: &zenoh::Session,
+    key: &'static str,
+) -> zenoh::pubsub::Publisher<'static> {
+    session
+        .declare_publisher(key)
+        .encoding(encoding())
+        .express(true)
+        .wait()
+        .expect("pub")
+}
+
+/// A router session on a free loopback port (as `beamflow run` opens its scope), and its endpoint.
+fn router() -> (zenoh::Session, String) {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("port")
@@ -140,12 +149,12 @@ fn start(spin: bool) -> Hop {
     c.insert_json5("scouting/multicast/enabled", "false")
         .expect("scouting");
     let session = zenoh::open(c).wait().expect("open router");
-    let ping = session
-        .declare_publisher("hop/ping")
-        .encoding(encoding())
-        .express(true)
-        .wait()
-        .expect("pub");
+    (session, endpoint)
+}
+
+fn start(spin: bool) -> Hop {
+    let (session, endpoint) = router();
+    let ping = express_publisher(&session, "hop/ping");
     let pong = session.declare_subscriber("hop/pong").wait().expect("sub");
     let mut child = Command::new(std::env::current_exe().expect("exe"))
         .env(ROLE, if spin { "spin" } else { "block" })
@@ -249,12 +258,7 @@ fn echo() {
     pin_from_env();
     let endpoint = std::env::var(ENDPOINT).expect("endpoint");
     let session = zenoh::open(peer_config(&endpoint)).wait().expect("open");
-    let pong = session
-        .declare_publisher("hop/pong")
-        .encoding(encoding())
-        .express(true)
-        .wait()
-        .expect("pub");
+    let pong = express_publisher(&session, "hop/pong");
     let (done_tx, done_rx) = std::sync::mpsc::channel();
     let _sub = session
         .declare_subscriber("hop/ping")
@@ -277,26 +281,8 @@ fn echo() {
 /// inside the callback that received the last answer. Prints `floor n p50_ns p99_ns`.
 fn floor_driver() {
     pin_from_env();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("port")
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"router\"").expect("mode");
-    c.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
-        .expect("listen");
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    let session = zenoh::open(c).wait().expect("open router");
-    let ping = std::sync::Arc::new(
-        session
-            .declare_publisher("hop/ping")
-            .encoding(encoding())
-            .express(true)
-            .wait()
-            .expect("pub"),
-    );
+    let (session, endpoint) = router();
+    let ping = std::sync::Arc::new(express_publisher(&session, "hop/ping"));
     let echo_cpu = std::env::var("BEAMFLOW_HOP_ECHO_CPU").ok();
     let mut cmd = Command::new(std::env::current_exe().expect("exe"));
     cmd.env(ROLE, "echo")
