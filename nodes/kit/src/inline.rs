@@ -21,8 +21,9 @@
 //! does in separate processes. A node's deliveries still run one at a time (its lock), and
 //! what a node publishes reaches its readers in order on each lane; the lockstep joins make
 //! the results independent of how the two lanes interleave, as they do between processes.
-//! A lane's thread spins for [`LANE_SPIN`] after its last delivery before it sleeps, so at
-//! 1 kHz and faster the hand-over costs no wake-up.
+//! A lane's thread spins for [`LANE_SPIN`] after its last delivery before it sleeps, so a
+//! loop that hands over more often than that (the lockstep loop, every ~20 µs) costs no
+//! wake-up; a paced 1 kHz loop wakes the thread each tick.
 
 use std::cell::{Cell, RefCell};
 use std::collections::{HashMap, VecDeque};
@@ -66,29 +67,36 @@ impl LaneQueue {
     }
 }
 
-/// The lanes of this process, by CPU, each started on first use.
-fn lane(cpu: usize) -> Arc<Lane> {
+/// The lanes of this process, by CPU, each started on first use; `None` when its thread could
+/// not be started (the caller then delivers on its own thread, as without lanes).
+fn lane(cpu: usize) -> Option<Arc<Lane>> {
     static LANES: OnceLock<Mutex<HashMap<usize, Arc<Lane>>>> = OnceLock::new();
     let lanes = LANES.get_or_init(Default::default);
     let mut lanes = lanes.lock().unwrap_or_else(|e| e.into_inner());
-    lanes
-        .entry(cpu)
-        .or_insert_with(|| {
-            let lane = Arc::new(Lane {
-                queue: Mutex::new(LaneQueue::default()),
-                pending: AtomicUsize::new(0),
-                wake: Condvar::new(),
-            });
-            let l = lane.clone();
-            let spawned = std::thread::Builder::new()
-                .name(format!("lane-cpu{cpu}"))
-                .spawn(move || run_lane(cpu, &l));
-            if let Err(e) = spawned {
-                tracing::error!("starting the delivery thread of CPU {cpu}: {e}");
-            }
-            lane
-        })
-        .clone()
+    if let Some(l) = lanes.get(&cpu) {
+        return Some(l.clone());
+    }
+    let lane = Arc::new(Lane {
+        queue: Mutex::new(LaneQueue::default()),
+        pending: AtomicUsize::new(0),
+        wake: Condvar::new(),
+    });
+    let l = lane.clone();
+    let spawned = std::thread::Builder::new()
+        .name(format!("lane-cpu{cpu}"))
+        .spawn(move || run_lane(cpu, &l));
+    match spawned {
+        Ok(_) => {
+            lanes.insert(cpu, lane.clone());
+            Some(lane)
+        }
+        Err(e) => {
+            tracing::error!(
+                "starting the delivery thread of CPU {cpu}: {e}; its nodes' callbacks run where their samples arrive"
+            );
+            None
+        }
+    }
 }
 
 /// Pins the calling thread to `cpu`; a CPU the machine does not offer leaves it unpinned.
@@ -158,12 +166,15 @@ pub(crate) fn deliver_on(cpu: Option<usize>, sink: bool, f: impl FnOnce() + Send
     let lane = LANE_CACHE.with(|c| {
         let mut c = c.borrow_mut();
         if let Some((_, l)) = c.iter().find(|(k, _)| *k == cpu) {
-            return l.clone();
+            return Some(l.clone());
         }
-        let l = lane(cpu);
+        let l = lane(cpu)?;
         c.push((cpu, l.clone()));
-        l
+        Some(l)
     });
+    let Some(lane) = lane else {
+        return deliver(f);
+    };
     let wake = {
         let mut q = lane.queue.lock().unwrap_or_else(|e| e.into_inner());
         if sink {
