@@ -6,7 +6,7 @@ use serde::{Serialize, de::DeserializeOwned};
 pub const MEDIA_TYPE: &str = "application/cbor";
 
 /// A wire type: serde-serialisable, with a schema name and a value check.
-pub trait Message: Serialize + DeserializeOwned + Clone + 'static {
+pub trait Message: Serialize + DeserializeOwned + Clone + Send + 'static {
     /// Type name, e.g. `JointState`.
     const TYPE: &'static str;
     /// Schema name carried in the Zenoh encoding, e.g. `beamflow/JointState/v1`.

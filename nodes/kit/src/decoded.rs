@@ -1,21 +1,22 @@
-//! One decode per sample per thread: the readers of one sample in one process (the state of
+//! One decode per sample per process: the readers of one sample in one process (the state of
 //! the tracking loop goes to four co-located nodes) share the first one's decoded message.
 //!
-//! The cache holds the last valid message of each type decoded on this thread, with the bytes
+//! The cache holds the last valid message of each type decoded in this process, with the bytes
 //! it came from; a sample with the same bytes and encoding is that message again (decoding is
-//! a pure function of them), so a reader gets a clone instead of a second decode. Nothing is
-//! shared across threads, and a different payload is decoded as ever. Only a process of
-//! several nodes (`run_group`) keeps the cache: alone, a node would pay a copy of every
-//! payload for nothing.
+//! a pure function of them), so a reader gets a clone instead of a second decode, on whichever
+//! thread it runs (the lanes of `inline`: the plant's state, decoded or offered on CPU 0's
+//! lane, reaches the tracker on CPU 1's). A different payload is decoded as ever. Only a
+//! process of several nodes (`run_group`) keeps the cache: alone, a node would pay a copy of
+//! every payload for nothing.
 //!
 //! A co-located publisher goes one step further ([`offer`]): the message it is about to put is
-//! put in the cache with its bytes, so its readers on this thread take it without decoding at
+//! put in the cache with its bytes, so its readers in this process take it without decoding at
 //! all. Decoding the bytes would give the same message (CBOR carries every field exactly; a
 //! test below encodes and decodes each message type of the tracking loop, optional fields set
 //! and not), and the message is checked as a decode would check it.
 
 use std::any::{Any, TypeId};
-use std::cell::RefCell;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use beamflow_messages::{DecodeError, Message, decode};
@@ -24,11 +25,18 @@ struct Entry {
     ty: TypeId,
     encoding: String,
     payload: Vec<u8>,
-    message: Box<dyn Any>,
+    message: Box<dyn Any + Send>,
+    /// When it was last written (the cache's own count): the oldest goes first.
+    written: u64,
 }
 
-/// Types remembered per thread (the loop's state, effort, setpoint and status, and a few more).
-const ENTRIES: usize = 8;
+/// Messages remembered per type: the last few, since a reader that lags (the evaluator, a sink
+/// its lane serves last, up to `inline::SINK_BACKLOG` deliveries behind) reads a state after
+/// the plant has offered the next one.
+const DEPTH: usize = 4;
+
+/// Messages remembered in all (the loop's state, effort, setpoint and status, and a few more).
+const ENTRIES: usize = 8 * DEPTH;
 
 /// Whether this process shares decodes ([`share`]).
 static SHARED: AtomicBool = AtomicBool::new(false);
@@ -38,26 +46,29 @@ pub(crate) fn share(on: bool) {
     SHARED.store(on, Ordering::Relaxed);
 }
 
-thread_local! {
-    static LAST: RefCell<Vec<Entry>> = const { RefCell::new(Vec::new()) };
+#[derive(Default)]
+struct Cache {
+    writes: u64,
+    entries: Vec<Entry>,
 }
 
-/// [`decode`], sharing the result with the next reader of the same sample on this thread.
-pub(crate) fn decode_shared<M: Message + Clone + 'static>(
-    encoding: &str,
-    payload: &[u8],
-) -> Result<M, DecodeError> {
+/// The last messages of each type, with their bytes: held for a lookup or an update only (a
+/// compare of the bytes and a clone, well under a microsecond).
+static LAST: Mutex<Cache> = Mutex::new(Cache {
+    writes: 0,
+    entries: Vec::new(),
+});
+
+fn last() -> std::sync::MutexGuard<'static, Cache> {
+    LAST.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// [`decode`], sharing the result with the next reader of the same sample in this process.
+pub(crate) fn decode_shared<M: Message>(encoding: &str, payload: &[u8]) -> Result<M, DecodeError> {
     if !SHARED.load(Ordering::Relaxed) {
         return decode::<M>(encoding, payload);
     }
-    let ty = TypeId::of::<M>();
-    let hit = LAST.with(|c| {
-        c.borrow()
-            .iter()
-            .find(|e| e.ty == ty && e.payload == payload && e.encoding == encoding)
-            .and_then(|e| e.message.downcast_ref::<M>().cloned())
-    });
-    if let Some(m) = hit {
+    if let Some(m) = cached::<M>(encoding, payload) {
         return Ok(m);
     }
     let message = decode::<M>(encoding, payload)?;
@@ -65,8 +76,18 @@ pub(crate) fn decode_shared<M: Message + Clone + 'static>(
     Ok(message)
 }
 
+/// The message remembered for `payload` with `encoding`, if it still is.
+fn cached<M: Message>(encoding: &str, payload: &[u8]) -> Option<M> {
+    let ty = TypeId::of::<M>();
+    last()
+        .entries
+        .iter()
+        .find(|e| e.ty == ty && e.payload == payload && e.encoding == encoding)
+        .and_then(|e| e.message.downcast_ref::<M>().cloned())
+}
+
 /// The message `message`, about to be put as `payload` with `encoding`, offered to this
-/// thread's readers of that sample ([`decode_shared`] finds it), if it passes the checks a
+/// process's readers of that sample ([`decode_shared`] finds it), if it passes the checks a
 /// decode makes.
 pub(crate) fn offer<M: Message>(encoding: &str, payload: &[u8], message: &M) {
     if SHARED.load(Ordering::Relaxed)
@@ -77,33 +98,41 @@ pub(crate) fn offer<M: Message>(encoding: &str, payload: &[u8], message: &M) {
     }
 }
 
-/// Keeps `message` as this thread's last `M`, decoded from `payload`.
+/// Keeps `message`, decoded from `payload`, among this process's last [`DEPTH`] of its type.
 fn remember<M: Message>(encoding: &str, payload: &[u8], message: &M) {
     let ty = TypeId::of::<M>();
-    LAST.with(|c| {
-        let mut c = c.borrow_mut();
-        // The type's entry again, its buffers reused (one per sample at 1 kHz).
-        if let Some(e) = c.iter_mut().find(|e| e.ty == ty)
-            && let Some(m) = e.message.downcast_mut::<M>()
-        {
-            m.clone_from(message);
-            e.payload.clear();
-            e.payload.extend_from_slice(payload);
-            if e.encoding != encoding {
-                e.encoding = encoding.to_owned();
-            }
-            return;
+    let mut cache = last();
+    cache.writes += 1;
+    let written = cache.writes;
+    let c = &mut cache.entries;
+    // The type's oldest entry again, its buffers reused (one per sample at 1 kHz).
+    if c.iter().filter(|e| e.ty == ty).count() >= DEPTH
+        && let Some(e) = c
+            .iter_mut()
+            .filter(|e| e.ty == ty)
+            .min_by_key(|e| e.written)
+        && let Some(m) = e.message.downcast_mut::<M>()
+    {
+        m.clone_from(message);
+        e.payload.clear();
+        e.payload.extend_from_slice(payload);
+        if e.encoding != encoding {
+            e.encoding = encoding.to_owned();
         }
-        c.retain(|e| e.ty != ty);
-        if c.len() >= ENTRIES {
-            c.remove(0);
-        }
-        c.push(Entry {
-            ty,
-            encoding: encoding.to_owned(),
-            payload: payload.to_vec(),
-            message: Box::new(message.clone()),
-        });
+        e.written = written;
+        return;
+    }
+    if c.len() >= ENTRIES
+        && let Some(oldest) = (0..c.len()).min_by_key(|&i| c[i].written)
+    {
+        c.swap_remove(oldest);
+    }
+    c.push(Entry {
+        ty,
+        encoding: encoding.to_owned(),
+        payload: payload.to_vec(),
+        message: Box::new(message.clone()),
+        written,
     });
 }
 
@@ -158,6 +187,49 @@ mod tests {
         let bad_bytes = encode(&bad).expect("encodes");
         offer(&enc, &bad_bytes, &bad);
         assert!(decode_shared::<JointState>(&enc, &bad_bytes).is_err());
+    }
+
+    /// A message offered on one thread is taken on another without a decode, and so are the
+    /// last few of its type: a reader that lags by a few samples still finds its own.
+    #[test]
+    fn an_offer_reaches_readers_on_other_threads_and_a_lagging_one() {
+        use beamflow_messages::Pose2D;
+        // `remember` and `cached` directly (other tests of this binary switch sharing off),
+        // on a type no other test here puts in the cache.
+        let enc = format!("{MEDIA_TYPE};{}", Pose2D::SCHEMA);
+        let sent: Vec<(Pose2D, Vec<u8>)> = (0..DEPTH as u64)
+            .map(|k| {
+                let m = Pose2D {
+                    header: Header::new(k, "map"),
+                    x: 0.5 + k as f64,
+                    ..Default::default()
+                };
+                let bytes = encode(&m).expect("valid");
+                let (e, b, mm) = (enc.clone(), bytes.clone(), m.clone());
+                // Each on a thread of its own, as the lanes offer what they publish.
+                std::thread::spawn(move || remember(&e, &b, &mm))
+                    .join()
+                    .expect("offered");
+                (m, bytes)
+            })
+            .collect();
+        // Read back oldest first, as the evaluator reads a state the plant has followed with
+        // newer ones.
+        for (m, bytes) in &sent {
+            let got: Option<Pose2D> = cached(&enc, bytes);
+            assert_eq!(got.as_ref(), Some(m), "taken from the cache");
+        }
+        // One more pushes the oldest out; the rest stay.
+        let m = Pose2D {
+            header: Header::new(99, "map"),
+            ..Default::default()
+        };
+        remember(&enc, &encode(&m).expect("valid"), &m);
+        assert_eq!(cached::<Pose2D>(&enc, &sent[0].1), None);
+        assert_eq!(
+            cached::<Pose2D>(&enc, &sent[1].1).as_ref(),
+            Some(&sent[1].0)
+        );
     }
 
     /// What `offer` rests on: decoding a message's bytes gives the message back, for each type
