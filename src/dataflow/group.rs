@@ -8,7 +8,8 @@ impl Dataflow {
     /// The plan of one process running `decls` (a `group:`, named `name`): the members' plans,
     /// with the restart policy they share (`never` unless all agree), the fewest restarts any
     /// allows, every variable of their `env:`, and the union of their CPU sets (any CPU if one
-    /// of them has none).
+    /// of them has none). When all members are pinned and their CPU sets differ, each member's
+    /// `lane_cpu` is the first CPU of its set: its callbacks run on that CPU's delivery thread.
     pub fn plan_group(
         &self,
         name: &str,
