@@ -46,7 +46,6 @@ pub(crate) fn share(on: bool) {
     SHARED.store(on, Ordering::Relaxed);
 }
 
-#[derive(Default)]
 struct Cache {
     writes: u64,
     entries: Vec<Entry>,
