@@ -186,6 +186,12 @@ fn main() -> anyhow::Result<()> {
             dt
         );
         eprintln!("  {name}: {c:?}");
+        if let Some(b) = slam_odom.graph().odometry_bias {
+            eprintln!(
+                "    the odometry's heading bias, estimated: {:.4} rad/m",
+                b.rad_per_m
+            );
+        }
         if diagnose {
             let mut errs: Vec<(f64, bool, usize, usize, f64)> = Vec::new();
             let closures = slam.closures();

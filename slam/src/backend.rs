@@ -12,7 +12,11 @@
 //!   with the distance between them. Each new node is searched for in every finished submap
 //!   near its estimate ([`crate::closure::ClosureGrid`], branch and bound over a window); a
 //!   placement scoring `min_score` or more is refined by the point-to-line matcher and becomes
-//!   a robust closure edge from the submap's node nearest the match. Every `optimize_every`
+//!   a robust closure edge from the submap's node nearest the match. Where the submap's walls
+//!   do not pin the placement down (a corridor: the scan slides along it; the degeneracy test
+//!   of Zhang, Kaess & Singh, ICRA 2016), the edge holds the heading alone, which the walls
+//!   still fix (`heading_closures`). With odometry edges, the odometry's heading bias per
+//!   metre is a variable of the graph too ([`crate::graph::OdometryBias`]). Every `optimize_every`
 //!   closures (and at the end) the graph is optimised ([`PoseGraph::optimize`]); nodes added
 //!   later follow the last correction.
 //! - **Beside the front end.** The search and the optimisations run on a thread of their own
@@ -28,7 +32,7 @@
 
 use beamflow_robots::base::Pose2;
 
-use crate::graph::{Edge, EdgeKind, OptimizeReport, PoseGraph, info_of};
+use crate::graph::{Edge, EdgeKind, OdometryBias, OptimizeReport, PoseGraph, info_of};
 use crate::grid::LogOddsGrid;
 use crate::mapper::{Mapper, ScanIn};
 
@@ -102,6 +106,8 @@ pub struct Closure {
     pub score: f64,
     /// The optimiser switched it off as an outlier.
     pub outlier: bool,
+    /// Its walls fixed the heading alone (a corridor): no information in the position.
+    pub heading_only: bool,
 }
 
 /// Counters.
@@ -121,11 +127,13 @@ pub struct SlamCounts {
     pub closure_searches: u64,
     /// Candidates the searches scored.
     pub closure_candidates: u64,
-    /// Placements found but refused: too few points on the submap's walls, or a scan that
-    /// does not pin its position down (a bare corridor).
+    /// Placements found but refused: too few points on the submap's walls, or (without
+    /// [`SlamConfig::heading_closures`]) a scan that does not pin its position down.
     pub closures_ambiguous: u64,
     /// Closures found.
     pub closures: u64,
+    /// ... of which heading-only: a scan of a corridor, which slides along it.
+    pub closures_heading_only: u64,
     /// Closures the optimiser switched off as outliers.
     pub closures_rejected: u64,
     /// Optimisations.
@@ -186,7 +194,14 @@ impl Slam {
     pub fn new(cfg: SlamConfig, initial: Pose2) -> Self {
         Self {
             cfg,
-            graph: PoseGraph::default(),
+            graph: PoseGraph {
+                odometry_bias: (cfg.odometry_sigma_per_m > 0.0 && cfg.odometry_bias_sigma > 0.0)
+                    .then_some(OdometryBias {
+                        rad_per_m: 0.0,
+                        prior_sigma: cfg.odometry_bias_sigma,
+                    }),
+                ..PoseGraph::default()
+            },
             nodes: Vec::new(),
             submaps: Vec::new(),
             closures: Vec::new(),
@@ -435,6 +450,7 @@ impl Slam {
                 from,
                 z,
                 score: 0.0,
+                heading_only: false,
             }],
             ..Searched::default()
         });

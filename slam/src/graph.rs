@@ -19,6 +19,12 @@
 //! is optimised again without it (the spirit of Sünderhauf & Protzel's switchable
 //! constraints, IROS 2012, decided by a test instead of optimised): a wrong closure cannot
 //! bend the map.
+//!
+//! With [`PoseGraph::odometry_bias`], the odometry edges' heading bias per metre is one more
+//! variable, last in the state: an odometry edge's heading reads `θ_z − b |t_z|`, so its
+//! error's derivative in `b` is `∂e/∂θ_z · (−|t_z|)`, with `∂e/∂θ_z = (e_y, −e_x, −1)` (from
+//! `e_t = R_zᵀ v`), under a zero-mean prior. It couples every odometry edge, a last row and
+//! column of the normal equations, which the Cholesky factor fills in that row alone.
 
 use beamflow_robots::base::{Pose2, wrap};
 use nalgebra::{DVector, Matrix3, Vector3};
@@ -97,6 +103,19 @@ pub struct OptimizeReport {
     pub new_outliers: usize,
 }
 
+/// The odometry's heading bias, estimated with the poses: a wheel-diameter mismatch turns
+/// the odometry by the same angle per metre driven, a systematic error that the edges'
+/// zero-mean σ cannot describe (Kümmerle, Grisetti & Burgard, "Simultaneous calibration,
+/// localization, and mapping", IROS 2011, there with the whole odometry model).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct OdometryBias {
+    /// The estimate, rad per metre: each odometry edge's heading is read as
+    /// `θ_z − bias × |t_z|`.
+    pub rad_per_m: f64,
+    /// σ of its zero-mean prior, rad per metre.
+    pub prior_sigma: f64,
+}
+
 /// The graph.
 #[derive(Debug, Clone, Default)]
 pub struct PoseGraph {
@@ -104,6 +123,8 @@ pub struct PoseGraph {
     pub poses: Vec<Pose2>,
     /// Constraints.
     pub edges: Vec<Edge>,
+    /// With it, the odometry edges' heading bias is one more variable.
+    pub odometry_bias: Option<OdometryBias>,
 }
 
 /// The error of `e` at `xi`, `xj`, and its Jacobians with respect to each (Grisetti et al.
@@ -157,9 +178,25 @@ impl PoseGraph {
         self.edges.push(e);
     }
 
-    fn chi2(&self, e: &Edge, poses: &[Pose2]) -> f64 {
-        let (r, _, _) = error_and_jacobians(&poses[e.from], &poses[e.to], &e.z);
+    /// The measurement of `e` as the bias `b` reads it, and `∂z_θ/∂b` (0 unless odometry).
+    fn measured(e: &Edge, b: Option<f64>) -> (Pose2, f64) {
+        match b {
+            Some(b) if e.kind == EdgeKind::Odometry => {
+                let d = e.z.x.hypot(e.z.y);
+                (Pose2::new(e.z.x, e.z.y, e.z.theta - b * d), -d)
+            }
+            _ => (e.z, 0.0),
+        }
+    }
+
+    fn chi2_at(e: &Edge, poses: &[Pose2], b: Option<f64>) -> f64 {
+        let (z, _) = Self::measured(e, b);
+        let (r, _, _) = error_and_jacobians(&poses[e.from], &poses[e.to], &z);
         (r.transpose() * e.info * r)[0]
+    }
+
+    fn chi2(&self, e: &Edge, poses: &[Pose2]) -> f64 {
+        Self::chi2_at(e, poses, self.odometry_bias.map(|c| c.rad_per_m))
     }
 
     fn rho(s: f64, robust: bool, k: f64) -> f64 {
@@ -179,19 +216,31 @@ impl PoseGraph {
         }
     }
 
-    /// ½ Σ ρ(χ²) over the edges that are on.
+    /// ½ Σ ρ(χ²) over the edges that are on (and the bias's prior).
     pub fn cost(&self, poses: &[Pose2], c: f64) -> f64 {
-        0.5 * self
-            .edges
-            .iter()
-            .filter(|e| !e.outlier)
-            .map(|e| Self::rho(self.chi2(e, poses), e.robust, c))
-            .sum::<f64>()
+        self.cost_with(poses, self.odometry_bias, c)
+    }
+
+    fn cost_with(&self, poses: &[Pose2], bias: Option<OdometryBias>, c: f64) -> f64 {
+        let b = bias.map(|c| c.rad_per_m);
+        let prior = bias.map_or(0.0, |c| (c.rad_per_m / c.prior_sigma).powi(2));
+        0.5 * (prior
+            + self
+                .edges
+                .iter()
+                .filter(|e| !e.outlier)
+                .map(|e| Self::rho(Self::chi2_at(e, poses, b), e.robust, c))
+                .sum::<f64>())
+    }
+
+    /// The variables: three per node but node 0, and the bias last if estimated.
+    fn variables(&self) -> usize {
+        3 * (self.poses.len() - 1) + usize::from(self.odometry_bias.is_some())
     }
 
     /// The normal equations at the current poses (node 0 left out): (H, b).
     fn normal_equations(&self, c: f64) -> (CooMatrix<f64>, DVector<f64>) {
-        let n = 3 * (self.poses.len() - 1);
+        let n = self.variables();
         let mut h = CooMatrix::new(n, n);
         let mut b = DVector::zeros(n);
         let var = |i: usize| (i > 0).then(|| 3 * (i - 1));
@@ -199,8 +248,11 @@ impl PoseGraph {
         for k in 0..n {
             h.push(k, k, 0.0);
         }
+        let bias = self.odometry_bias.map(|c| c.rad_per_m);
+        let vb = n - 1;
         for e in self.edges.iter().filter(|e| !e.outlier) {
-            let (r, ja, jb) = error_and_jacobians(&self.poses[e.from], &self.poses[e.to], &e.z);
+            let (z, dz) = Self::measured(e, bias);
+            let (r, ja, jb) = error_and_jacobians(&self.poses[e.from], &self.poses[e.to], &z);
             let w = Self::weight((r.transpose() * e.info * r)[0], e.robust, c);
             let om = e.info * w;
             let blocks = [(var(e.from), ja), (var(e.to), jb)];
@@ -220,6 +272,26 @@ impl PoseGraph {
                     }
                 }
             }
+            if dz != 0.0 {
+                // ∂e/∂b = ∂e/∂θ_z · ∂θ_z/∂b, with ∂e/∂θ_z = (e_y, −e_x, −1).
+                let jbias = Vector3::new(r[1], -r[0], -1.0) * dz;
+                let g = jbias.transpose() * om * r;
+                b[vb] += g[0];
+                h.push(vb, vb, (jbias.transpose() * om * jbias)[0]);
+                for &(vi, ji) in &blocks {
+                    let Some(vi) = vi else { continue };
+                    let m = ji.transpose() * om * jbias;
+                    for k in 0..3 {
+                        h.push(vi + k, vb, m[k]);
+                        h.push(vb, vi + k, m[k]);
+                    }
+                }
+            }
+        }
+        if let Some(cal) = self.odometry_bias {
+            let w = 1.0 / (cal.prior_sigma * cal.prior_sigma);
+            h.push(vb, vb, w);
+            b[vb] += w * cal.rad_per_m;
         }
         (h, b)
     }
@@ -292,10 +364,15 @@ impl PoseGraph {
                     wrap(p.theta + delta[v + 2]),
                 );
             }
-            let new_cost = self.cost(&trial, c);
+            let trial_bias = self.odometry_bias.map(|c| OdometryBias {
+                rad_per_m: c.rad_per_m + delta[delta.len() - 1],
+                ..c
+            });
+            let new_cost = self.cost_with(&trial, trial_bias, c);
             if new_cost.is_finite() && new_cost < cost {
                 let gain = (cost - new_cost) / cost.max(1e-300);
                 self.poses = trial;
+                self.odometry_bias = trial_bias;
                 cost = new_cost;
                 lambda = (lambda / 3.0).max(1e-12);
                 nu = 2.0;
@@ -344,6 +421,124 @@ mod tests {
                 assert!((db[r] - b[(r, k)]).abs() < 1e-6, "B[{r},{k}]");
             }
         }
+    }
+
+    /// Odometry edges that turn 0.02 rad too far per metre, beside sequential edges that do
+    /// not, and two closures: the bias comes out of the optimisation, and the loop closes
+    /// tighter with it than without.
+    #[test]
+    fn the_odometry_heading_bias_is_estimated_with_the_poses() {
+        // Truth: 60 nodes 0.5 m apart round a 7.5 m square.
+        let truth: Vec<Pose2> = (0..60)
+            .map(|k| {
+                let side = k / 15;
+                let s = (k % 15) as f64 * 0.5;
+                let th = side as f64 * std::f64::consts::FRAC_PI_2;
+                let corner = [[0.0, 0.0], [7.5, 0.0], [7.5, 7.5], [0.0, 7.5]][side];
+                Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
+            })
+            .collect();
+        let build = |estimate: bool| {
+            let mut g = PoseGraph {
+                odometry_bias: estimate.then_some(OdometryBias {
+                    rad_per_m: 0.0,
+                    prior_sigma: 0.05,
+                }),
+                ..PoseGraph::default()
+            };
+            let mut p = truth[0];
+            g.add_node(p);
+            for k in 1..truth.len() {
+                let d = truth[k - 1].between(&truth[k]);
+                let len = d.x.hypot(d.y);
+                // The front end: unbiased, with alternating errors; the wheels: biased.
+                let wobble = if k % 2 == 0 { 0.004 } else { -0.004 };
+                let seq = Pose2::new(d.x, d.y, d.theta + wobble);
+                let odo = Pose2::new(d.x, d.y, d.theta + 0.02 * len);
+                p = p.compose(&odo);
+                g.add_node(p);
+                for (z, kind, sigma) in [
+                    (seq, EdgeKind::Sequential, 0.01),
+                    (odo, EdgeKind::Odometry, 0.01),
+                ] {
+                    g.add_edge(Edge {
+                        from: k - 1,
+                        to: k,
+                        z,
+                        info: info_of(0.02, sigma),
+                        kind,
+                        robust: false,
+                        outlier: false,
+                    });
+                }
+            }
+            for (from, to) in [(0, 59), (14, 44)] {
+                g.add_edge(Edge {
+                    from,
+                    to,
+                    z: truth[from].between(&truth[to]),
+                    info: info_of(0.03, 0.01),
+                    kind: EdgeKind::Closure,
+                    robust: true,
+                    outlier: false,
+                });
+            }
+            g.optimize(&OptimizeConfig::default());
+            let worst = g
+                .poses
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+                .fold(0.0f64, f64::max);
+            (worst, g.odometry_bias)
+        };
+        let (without, none) = build(false);
+        let (with, bias) = build(true);
+        assert!(none.is_none());
+        let b = bias.expect("estimated").rad_per_m;
+        assert!((b - 0.02).abs() < 0.002, "bias {b} rad/m, not 0.02");
+        assert!(
+            with < 0.5 * without,
+            "worst pose error {with} m with the bias, {without} m without"
+        );
+    }
+
+    /// The bias's column of the normal equations against central differences of the cost.
+    #[test]
+    fn the_bias_gradient_is_the_derivative_of_the_cost() {
+        let mut g = PoseGraph {
+            odometry_bias: Some(OdometryBias {
+                rad_per_m: 0.013,
+                prior_sigma: 0.05,
+            }),
+            ..PoseGraph::default()
+        };
+        g.add_node(Pose2::new(0.0, 0.0, 0.0));
+        g.add_node(Pose2::new(1.1, 0.2, 0.3));
+        g.add_edge(Edge {
+            from: 0,
+            to: 1,
+            z: Pose2::new(1.0, 0.1, 0.2),
+            info: info_of(0.05, 0.02),
+            kind: EdgeKind::Odometry,
+            robust: false,
+            outlier: false,
+        });
+        let (_, b) = g.normal_equations(3.0);
+        let h = 1e-7;
+        let at = |db: f64| {
+            let bias = g.odometry_bias.map(|c| OdometryBias {
+                rad_per_m: c.rad_per_m + db,
+                ..c
+            });
+            g.cost_with(&g.poses, bias, 3.0)
+        };
+        let numeric = (at(h) - at(-h)) / (2.0 * h);
+        let analytic = b[b.len() - 1];
+        assert!(
+            (numeric - analytic).abs() < 1e-4 * analytic.abs().max(1.0),
+            "{numeric} against {analytic}"
+        );
     }
 
     /// A square loop driven with a drifting heading: the closure pulls the last node home,

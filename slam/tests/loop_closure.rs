@@ -71,8 +71,10 @@ fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_noth
     assert!(e.ate_rms_m <= 0.10, "the issue's bar: {e:?}");
     assert!(e.ate_rms_m < f.ate_rms_m / 8.0, "{e:?} against {f:?}");
     assert!(e.rpe_rms_m < 0.05, "{e:?}");
-    // Loops closed, and every closure kept agrees with the reference within 0.3 m.
+    // Loops closed, and every closure kept agrees with the reference within 0.3 m, or (a
+    // corridor's, of the heading alone) within 0.05 rad.
     assert!(s.counts.closures >= 10, "{:?}", s.counts);
+    assert!(s.counts.closures_heading_only >= 5, "{:?}", s.counts);
     let kept: Vec<_> = s
         .graph()
         .edges
@@ -82,13 +84,23 @@ fn on_aces_with_drifting_odometry_the_loops_close_and_a_wrong_closure_bends_noth
     for c in &kept {
         let r = reference[c.from].between(&reference[c.to]);
         let d = r.between(&c.z);
-        assert!(
-            d.x.hypot(d.y) < 0.3,
-            "closure {}-{} is {:.2} m off",
-            c.from,
-            c.to,
-            d.x.hypot(d.y)
-        );
+        if c.info[(0, 0)] == 0.0 {
+            assert!(
+                d.theta.abs() < 0.05,
+                "heading closure {}-{} is {:.3} rad off",
+                c.from,
+                c.to,
+                d.theta
+            );
+        } else {
+            assert!(
+                d.x.hypot(d.y) < 0.3,
+                "closure {}-{} is {:.2} m off",
+                c.from,
+                c.to,
+                d.x.hypot(d.y)
+            );
+        }
     }
     // The map: the submaps re-placed, walls one or two cells thick (as the front end's own).
     let thick = |g: &beamflow_slam::LogOddsGrid| {
@@ -173,6 +185,49 @@ fn the_back_end_on_its_thread_gives_the_same_graph_at_any_load() {
         );
         assert!(e.ate_rms_m <= 0.10 && e.rpe_rms_m <= 0.05, "{name}: {e:?}");
         assert!(s.counts.closures >= 30, "{name}: {:?}", s.counts);
+        assert_eq!(s.counts.closures_rejected, 0, "{name}: {:?}", s.counts);
+    }
+}
+
+/// With odometry edges (σ the drift model's, as `dataflows/slam-carmen.yaml` has them), the
+/// SLAM estimates the odometry's heading bias with the poses: about 0 on the log's own poses
+/// (the exact odometry, where the bar is ATE ≤ 0.05 m) and the injected 0.01 rad/m on
+/// the drifting one (bars 0.10 m ATE, 0.035 m RPE over 1 m).
+#[test]
+fn with_odometry_edges_the_heading_bias_is_estimated_and_the_bars_hold() {
+    let (scans, reference) = aces();
+    let cfg = SlamConfig {
+        front_end: beamflow_slam::carmen::front_end(),
+        node_min_m: 0.0,
+        node_min_rad: 0.0,
+        odometry_sigma_per_m: 0.03,
+        odometry_sigma_per_rad: 0.03,
+        odometry_sigma_rad_per_m: 0.01,
+        ..Default::default()
+    };
+    let drifting = drift(&reference, DriftModel::three_percent(3));
+    for (name, odom, bias, ate) in [
+        ("exact", &reference, 0.0, 0.05),
+        ("seed 3", &drifting, 0.01, 0.10),
+    ] {
+        let mut s = Slam::new(cfg, reference[0]);
+        for (k, (scan, o)) in scans.iter().zip(odom).enumerate() {
+            s.on_scan(scan, *o, k as u64 * 1_000_000);
+        }
+        s.finish();
+        let est: Vec<Pose2> = s.trajectory().iter().map(|(_, p)| *p).collect();
+        let e = trajectory_error(&est, &reference, 1.0);
+        let b = s.graph().odometry_bias.expect("estimated").rad_per_m;
+        println!(
+            "{name}: ATE {:.3} m, RPE 1 m {:.3} m, bias {b:.4} rad/m, {:?}",
+            e.ate_rms_m, e.rpe_rms_m, s.counts
+        );
+        assert!(
+            (b - bias).abs() < 0.002,
+            "{name}: bias {b} rad/m, not {bias}"
+        );
+        assert!(e.ate_rms_m <= ate, "{name}: {e:?}");
+        assert!(e.rpe_rms_m <= 0.035, "{name}: {e:?}");
         assert_eq!(s.counts.closures_rejected, 0, "{name}: {:?}", s.counts);
     }
 }

@@ -21,6 +21,10 @@ pub struct GraphClosure {
     pub score: f64,
     /// The optimiser switched it off as an outlier: it does not pull on the graph.
     pub outlier: bool,
+    /// The submap's walls fixed the node's heading alone (a corridor, along which the scan
+    /// slides): the closure holds no information on the position. Absent: `false`.
+    #[serde(default)]
+    pub heading_only: bool,
 }
 
 /// The mapper's pose graph after an optimisation: every node at its optimised pose, in the
@@ -86,6 +90,7 @@ mod tests {
                 to: 2,
                 score: 0.8,
                 outlier: false,
+                heading_only: false,
             }],
         }
     }

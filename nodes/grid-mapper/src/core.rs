@@ -104,6 +104,7 @@ impl Engine {
                     to: c.to as u32,
                     score: c.score,
                     outlier: c.outlier,
+                    heading_only: c.heading_only,
                 })
                 .collect(),
         })

@@ -201,6 +201,8 @@ struct Summary {
     slam: Option<beamflow_slam::backend::SlamCounts>,
     /// The last optimisation (with loop closure).
     last_optimization: Option<beamflow_slam::graph::OptimizeReport>,
+    /// The odometry's heading bias as the graph estimated it (with odometry edges).
+    odometry_bias: Option<beamflow_slam::graph::OdometryBias>,
     /// The closures found: the two nodes, the search's score, and whether the optimiser
     /// switched it off as an outlier.
     closures: Vec<beamflow_slam::backend::Closure>,
@@ -375,19 +377,21 @@ async fn run_node(node: Node) -> anyhow::Result<()> {
         _ => None,
     };
     let grid = engine.grid();
-    let (counts, slam, last_optimization, closures) = match engine {
-        Engine::Scan(m) => (Some(m.counts), None, None, Vec::new()),
+    let (counts, slam, last_optimization, closures, odometry_bias) = match engine {
+        Engine::Scan(m) => (Some(m.counts), None, None, Vec::new(), None),
         Engine::Graph(s) => (
             None,
             Some(s.counts),
             s.last_optimization,
             s.closures().to_vec(),
+            s.graph().odometry_bias,
         ),
     };
     let summary = Summary {
         counts,
         slam,
         last_optimization,
+        odometry_bias,
         closures,
         scans_without_odometry: core.counts.scans_without_odometry,
         scans_out_of_order: core.counts.scans_out_of_order,

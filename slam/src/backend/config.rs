@@ -35,12 +35,19 @@ pub struct SlamConfig {
     pub odometry_sigma_per_rad: f64,
     /// ... and heading σ per metre travelled (rad/m).
     pub odometry_sigma_rad_per_m: f64,
+    /// With odometry edges, the odometry's heading bias (rad/m) is estimated with the poses,
+    /// under a zero-mean prior of this σ (rad/m); 0: not estimated.
+    pub odometry_bias_sigma: f64,
     /// σ of a closure, m.
     pub closure_sigma_m: f64,
     /// Heading σ of a closure, rad.
     pub closure_sigma_rad: f64,
     /// The closure search.
     pub closure: ClosureConfig,
+    /// A placement whose walls do not pin its position down (`closure.min_constraint`: a
+    /// corridor, along which the scan slides) joins the graph as a closure of the heading
+    /// alone, with no information in the position; `false`: it is refused.
+    pub heading_closures: bool,
     /// Search for closures with every n-th node.
     pub closure_every: usize,
     /// 0: the closure search and the optimisations run in the step, as each node comes.
@@ -72,9 +79,11 @@ impl Default for SlamConfig {
             odometry_sigma_per_m: 0.0,
             odometry_sigma_per_rad: 0.03,
             odometry_sigma_rad_per_m: 0.01,
+            odometry_bias_sigma: 0.05,
             closure_sigma_m: 0.03,
             closure_sigma_rad: 0.01,
             closure: ClosureConfig::default(),
+            heading_closures: true,
             closure_every: 2,
             closure_lag_nodes: 2,
             closure_min_travel_m: 10.0,

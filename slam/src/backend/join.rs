@@ -13,11 +13,18 @@ impl Slam {
         self.counts.closure_candidates += s.candidates;
         self.counts.closures_ambiguous += s.ambiguous;
         for f in &s.found {
+            let mut info = info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad);
+            if f.heading_only {
+                // No information in the position: its error there costs nothing.
+                info[(0, 0)] = 0.0;
+                info[(1, 1)] = 0.0;
+                self.counts.closures_heading_only += 1;
+            }
             self.graph.add_edge(Edge {
                 from: f.from,
                 to: s.i,
                 z: f.z,
-                info: info_of(self.cfg.closure_sigma_m, self.cfg.closure_sigma_rad),
+                info,
                 kind: EdgeKind::Closure,
                 robust: true,
                 outlier: false,
@@ -27,6 +34,7 @@ impl Slam {
                 to: s.i,
                 score: f.score,
                 outlier: false,
+                heading_only: f.heading_only,
             });
             self.counts.closures += 1;
             self.pending += 1;
@@ -71,6 +79,7 @@ impl Slam {
             *p = correction.compose(p);
         }
         self.graph.poses[..=n].copy_from_slice(&g.poses);
+        self.graph.odometry_bias = g.odometry_bias;
         for (e, o) in self.graph.edges.iter_mut().zip(&g.edges) {
             e.outlier = o.outlier;
         }

@@ -58,6 +58,8 @@ pub(super) struct Found {
     pub z: Pose2,
     /// The search's score.
     pub score: f64,
+    /// The walls fix its heading alone ([`SlamConfig::heading_closures`]).
+    pub heading_only: bool,
 }
 
 /// What one job found, with its counters.
@@ -135,8 +137,10 @@ impl Searcher {
             grid.cfg = keep;
             let Some(m) = refined else { continue };
             let fit = grid.fit_at(m);
-            if fit.inlier_share < cfg.closure.min_inliers
-                || fit.constraint < cfg.closure.min_constraint
+            // Walls that do not pin the position down (a corridor: the scan slides along it)
+            // still fix the heading.
+            let heading_only = fit.constraint < cfg.closure.min_constraint;
+            if fit.inlier_share < cfg.closure.min_inliers || (heading_only && !cfg.heading_closures)
             {
                 out.ambiguous += 1;
                 continue;
@@ -154,6 +158,7 @@ impl Searcher {
                 from: s.anchor + k,
                 z: local.between(&m),
                 score: hit.score,
+                heading_only,
             });
         }
         out
