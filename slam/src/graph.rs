@@ -267,7 +267,11 @@ impl PoseGraph {
                     let m = ji.transpose() * om * jj;
                     for r_ in 0..3 {
                         for c_ in 0..3 {
-                            h.push(vi + r_, vj + c_, m[(r_, c_)]);
+                            // A heading-only edge couples the headings alone: its zeros
+                            // stay out of the pattern, and out of the factor's fill.
+                            if m[(r_, c_)] != 0.0 {
+                                h.push(vi + r_, vj + c_, m[(r_, c_)]);
+                            }
                         }
                     }
                 }
