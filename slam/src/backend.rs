@@ -169,6 +169,8 @@ pub struct Slam {
     local_pose: Pose2,
     last_odom: Option<Pose2>,
     pending: usize,
+    /// Heading-only closures since the last optimisation: they do not call for one.
+    pending_heading: usize,
     /// Counters.
     pub counts: SlamCounts,
     /// The last optimisation.
@@ -208,6 +210,7 @@ impl Slam {
             local_pose: initial,
             last_odom: None,
             pending: 0,
+            pending_heading: 0,
             counts: SlamCounts::default(),
             last_optimization: None,
             version: 0,
@@ -290,6 +293,7 @@ impl Slam {
                 if self.back.optimize(&self.graph, i) {
                     // The closures so far are in that optimisation.
                     self.pending = 0;
+                    self.pending_heading = 0;
                 } else {
                     self.optimize();
                     out.optimized = true;

@@ -37,7 +37,13 @@ impl Slam {
                 heading_only: f.heading_only,
             });
             self.counts.closures += 1;
-            self.pending += 1;
+            // A corridor's heading closures come at nearly every node searched there: they
+            // wait for the next optimisation (or the last) instead of calling for one each.
+            if f.heading_only {
+                self.pending_heading += 1;
+            } else {
+                self.pending += 1;
+            }
         }
         s.found.len()
     }
@@ -47,6 +53,7 @@ impl Slam {
         self.take_owed();
         let r = self.graph.optimize(&self.cfg.optimize);
         self.pending = 0;
+        self.pending_heading = 0;
         self.optimized(r);
         r
     }
@@ -103,11 +110,11 @@ impl Slam {
         self.last_optimization = Some(r);
     }
 
-    /// Joins the searches still owed and optimises once more if closures came since the
-    /// last optimisation.
+    /// Joins the searches still owed and optimises once more if closures (heading-only ones
+    /// too) came since the last optimisation.
     pub fn finish(&mut self) {
         self.take_owed();
-        if self.pending > 0 {
+        if self.pending > 0 || self.pending_heading > 0 {
             self.optimize();
         }
     }
