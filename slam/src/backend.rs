@@ -17,8 +17,9 @@
 //!   of Zhang, Kaess & Singh, ICRA 2016), the edge holds the heading alone, which the walls
 //!   still fix (`heading_closures`). With odometry edges, the odometry's heading bias per
 //!   metre is a variable of the graph too ([`crate::graph::OdometryBias`]). Every `optimize_every`
-//!   closures (and at the end) the graph is optimised ([`PoseGraph::optimize`]); nodes added
-//!   later follow the last correction.
+//!   closures of the whole pose (and at the end) the graph is optimised
+//!   ([`PoseGraph::optimize`]); heading-only ones wait for the next; nodes added later follow
+//!   the last correction.
 //! - **Beside the front end.** The search and the optimisations run on a thread of their own
 //!   (`closure_lag_nodes` ≥ 1, the default 2; `worker`): a node's closures, and an optimisation
 //!   of the graph as it stood at a node, join the graph `closure_lag_nodes` nodes later, and

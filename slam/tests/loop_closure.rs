@@ -1,7 +1,9 @@
 //! The SLAM on the real ACES log (Radish; `data/carmen/`), its poses the reference, with the
 //! drifting odometry of the SLAM issue (3 % / 3 % / 0.01 rad per m, seed 3): the loops close,
 //! no wrong closure survives, and a wrong closure injected by hand is switched off without
-//! bending the map. The back end on its thread gives the same graph at any load.
+//! bending the map. The back end on its thread gives the same graph at any load. With odometry
+//! edges, the odometry's heading bias is estimated, and the exact odometry (the log's own poses)
+//! meets the issue's 0.05 m.
 
 use beamflow_robots::base::Pose2;
 use beamflow_slam::carmen::{read_log, scan_of};

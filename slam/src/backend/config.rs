@@ -58,7 +58,8 @@ pub struct SlamConfig {
     /// Only in submaps left this much travel ago, m (the sequential edges hold the recent
     /// past together; a closure is for coming back).
     pub closure_min_travel_m: f64,
-    /// Optimise after this many new closures.
+    /// Optimise after this many new closures of the whole pose (heading-only ones join the
+    /// next optimisation, or the last).
     pub optimize_every: usize,
     /// The optimiser.
     pub optimize: OptimizeConfig,
