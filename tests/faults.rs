@@ -202,15 +202,22 @@ fn a_pid_frozen_for_500_ms_stops_the_arm_and_gets_it_back_when_it_thaws() {
 
 /// Answers late for their tick, in numbers: the plant paced at 2× real time gives the PID's
 /// answer half a millisecond, and an answer crossing processes often takes longer, so the plant
-/// integrates many ticks with an older answer (dead time in the PID's velocity loop:
+/// integrates ticks with an older answer (dead time in the PID's velocity loop:
 /// `nodes/joint-pid`, "Late answers lower the limit"). Whatever the share of late answers, no
 /// state may pass a joint's position, speed or torque limit, and no command its own; the PID's
 /// summary says how many of its answers it found late. With the PID's limit left as tuned
 /// (`LATE_SLOPE` 0), three runs of this test failed: 204–1 067 states over a speed limit, up
 /// to 38× it, every commanded effort within its limit (before the plant's speed monitor,
-/// which now stops the arm at such a step). On an idle machine 12–83 % of the ticks go without
-/// their answer; beside two busy loops 71–84 %, held by the speed monitor (README, "The speed
-/// monitor"), and once 99.9 %, too many for the arm to be taken over at all.
+/// which now stops the arm at such a step). Paced alone, 0.6–83 % of the ticks went without
+/// their answer, with how busy and how fast the machine was: a fast idle one left too few late
+/// answers to test (0.6 % in one CI run). So the test also freezes the PID 2 ms in every 10 ms
+/// (SIGSTOP, SIGCONT) for 2.5 s of the run's 4 s: each freeze is four ticks at least without
+/// their answer, whatever the machine, and the PID answers the states queued in it late, in
+/// runs of four or more, longer than the lateness estimate was swept for (its limit falls to
+/// its floor, 0.15). Five runs on an idle machine: 13.9–18.5 % of the ticks without their
+/// answer, 1 119–1 498 answers found late, the fastest joint at 81–87 % of its limit; in
+/// three a silence reached the 20 ms command timeout after a freeze, the plant braked the arm
+/// (1–2 stops) and the PID took it over again.
 #[test]
 fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its_limits() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -219,6 +226,22 @@ fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its
         .replace("time: realtime", "time: realtime\n      speed: 2");
     let flow = s.write("flow.yaml", &text);
     let mut run = Running::start(&flow, &["--for", "8s", "--timeout", "120s"]);
+    let pids = run.wait_started(5);
+    // The PID's stutter: done and the PID running again well before the run's end (8 s of
+    // simulated time, 4 s of wall time), so no signal can reach a recycled pid.
+    std::thread::sleep(Duration::from_millis(300));
+    let until = std::time::Instant::now() + Duration::from_millis(2500);
+    let mut freezes = 0;
+    while std::time::Instant::now() < until {
+        // SAFETY: kill has no memory-safety preconditions.
+        unsafe { libc::kill(pids["pid"], libc::SIGSTOP) };
+        std::thread::sleep(Duration::from_millis(2));
+        // SAFETY: as above.
+        unsafe { libc::kill(pids["pid"], libc::SIGCONT) };
+        freezes += 1;
+        std::thread::sleep(Duration::from_millis(8));
+    }
+    assert!(freezes >= 100, "{freezes} freezes");
     let code = run.wait(Duration::from_secs(120));
     let (eval, plant) = (s.json("evaluation.json"), s.json("plant-summary.json"));
     let out = run.stdout();
@@ -230,8 +253,9 @@ fn a_plant_paced_faster_than_its_controller_answers_keeps_every_joint_within_its
     let ticks = plant["counters"]["ticks"].as_f64().expect("ticks");
     let missed = plant["counters"]["missed"].as_f64().expect("missed");
     println!(
-        "plant at 2× real time: {:.1} % of the ticks without their answer; the PID found {} late and {} on \
-         time, limit down to {:.3}; state limits {}; commanded effort {}; safety {}",
+        "plant at 2× real time, PID frozen {freezes}× for 2 ms: {:.1} % of the ticks without their \
+         answer; the PID found {} late and {} on time, limit down to {:.3}; state limits {}; \
+         commanded effort {}; safety {}",
         100.0 * missed / ticks,
         pid["late_answers"],
         pid["on_time_answers"],
