@@ -6,12 +6,18 @@
 //! `--out` (default `out/slam-table`), for `evo_ape tum reference.tum slam-*.tum -a`.
 //!
 //! `cargo run --release -p beamflow-slam --example slam_table -- [LOG] [--seeds 1,2,3]
-//! [--noise 0.03,0.03,0.01] [--lag N] [--pace-ms P] [--out DIR] [--diagnose]`
+//! [--noise 0.03,0.03,0.01] [--lag N] [--pace-ms P] [--no-heading-closures] [--bias-sigma S]
+//! [--out DIR] [--diagnose]`
 //!
 //! `--lag N` runs the back end (closure search, optimisations) on its thread, N nodes behind
 //! the front end (`SlamConfig::closure_lag_nodes`; 0: in the step). `--pace-ms P` feeds the
 //! scans P ms apart, as a sensor would, instead of as fast as the SLAM takes them. Each run
 //! prints its scans' step times (stderr): how long the front end's pose waited.
+//!
+//! One change at a time, as in the README's before and after: `--no-heading-closures` refuses
+//! the placements whose walls pin the heading alone (`SlamConfig::heading_closures` false), and
+//! `--bias-sigma S` sets the prior σ of the odometry's estimated heading bias, rad/m
+//! (`SlamConfig::odometry_bias_sigma`; 0 leaves the bias out of the graph).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -41,6 +47,8 @@ fn main() -> anyhow::Result<()> {
     let mut diagnose = false;
     let mut lag = SlamConfig::default().closure_lag_nodes;
     let mut pace_ms = 0.0f64;
+    let mut heading_closures = SlamConfig::default().heading_closures;
+    let mut bias_sigma = SlamConfig::default().odometry_bias_sigma;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seeds" => {
@@ -64,6 +72,8 @@ fn main() -> anyhow::Result<()> {
             "--out" => out = PathBuf::from(args.next().unwrap_or_default()),
             "--lag" => lag = args.next().unwrap_or_default().parse()?,
             "--pace-ms" => pace_ms = args.next().unwrap_or_default().parse()?,
+            "--no-heading-closures" => heading_closures = false,
+            "--bias-sigma" => bias_sigma = args.next().unwrap_or_default().parse()?,
             // Each closure's error against the reference, the error along the run.
             "--diagnose" => diagnose = true,
             _ => log = PathBuf::from(a),
@@ -124,6 +134,8 @@ fn main() -> anyhow::Result<()> {
                 odometry_sigma_per_rad: noise[1],
                 odometry_sigma_rad_per_m: noise[2],
                 closure_lag_nodes: lag,
+                heading_closures,
+                odometry_bias_sigma: bias_sigma,
                 ..Default::default()
             };
             let mut slam = Slam::new(cfg, reference[0]);
