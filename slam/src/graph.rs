@@ -238,11 +238,62 @@ impl PoseGraph {
         3 * (self.poses.len() - 1) + usize::from(self.odometry_bias.is_some())
     }
 
-    /// The normal equations at the current poses (node 0 left out): (H, b).
-    fn normal_equations(&self, c: f64) -> (CooMatrix<f64>, DVector<f64>) {
+    /// A fill-reducing order of the variables, as `old → new` positions: minimum degree
+    /// (Tinney & Walker, "Direct solutions of sparse network equations by optimally ordered
+    /// triangular factorization", Proc. IEEE 1967; George & Liu, "The evolution of the minimum
+    /// degree ordering algorithm", SIAM Review 1989) on the graph of the nodes, each node's
+    /// three variables kept together, the bias (a dense row) last. In the order the nodes were
+    /// made, a closure from the last node to an old one fills the factor along the whole loop
+    /// between them; eliminated by least degree the chains go first and fill nothing.
+    /// Ties go to the lower node, so the order is the same on every run.
+    fn ordering(&self) -> Vec<usize> {
+        let nodes = self.poses.len();
+        let mut adj: Vec<std::collections::BTreeSet<usize>> = vec![Default::default(); nodes];
+        for e in self.edges.iter().filter(|e| !e.outlier) {
+            if e.from != e.to && e.from > 0 && e.to > 0 {
+                adj[e.from].insert(e.to);
+                adj[e.to].insert(e.from);
+            }
+        }
+        let mut done = vec![false; nodes];
+        done[0] = true;
+        let mut inv = vec![0; self.variables()];
+        let mut next = 0;
+        for _ in 1..nodes {
+            let Some(v) = (1..nodes)
+                .filter(|&v| !done[v])
+                .min_by_key(|&v| (adj[v].len(), v))
+            else {
+                break;
+            };
+            done[v] = true;
+            let around: Vec<usize> = std::mem::take(&mut adj[v]).into_iter().collect();
+            for &a in &around {
+                adj[a].remove(&v);
+                for &b in &around {
+                    if a != b {
+                        adj[a].insert(b);
+                    }
+                }
+            }
+            for k in 0..3 {
+                inv[3 * (v - 1) + k] = next + k;
+            }
+            next += 3;
+        }
+        if self.odometry_bias.is_some() {
+            let last = inv.len() - 1;
+            inv[last] = last;
+        }
+        inv
+    }
+
+    /// The normal equations at the current poses (node 0 left out), their rows and columns in
+    /// the order `inv` (`old → new`, [`Self::ordering`]): (H, b).
+    fn normal_equations(&self, c: f64, inv: &[usize]) -> (CooMatrix<f64>, DVector<f64>) {
         let n = self.variables();
-        let mut h = CooMatrix::new(n, n);
-        let mut b = DVector::zeros(n);
+        let mut h = PermutedCoo(CooMatrix::new(n, n), inv);
+        let mut b = PermutedVec(DVector::zeros(n), inv);
         let var = |i: usize| (i > 0).then(|| 3 * (i - 1));
         // A diagonal entry on every variable, so the pattern has a full diagonal.
         for k in 0..n {
@@ -297,7 +348,7 @@ impl PoseGraph {
             h.push(vb, vb, w);
             b[vb] += w * cal.rad_per_m;
         }
-        (h, b)
+        (h.0, b.0)
     }
 
     /// Levenberg–Marquardt until converged (or `max_iterations`), then outliers out and again.
@@ -310,8 +361,10 @@ impl PoseGraph {
             report.final_cost = report.initial_cost;
             return report;
         }
+        // One order for every round: outliers switched off only take entries away.
+        let inv = self.ordering();
         for _round in 0..3 {
-            report.iterations += self.levenberg_marquardt(cfg);
+            report.iterations += self.levenberg_marquardt(cfg, &inv);
             let out: Vec<usize> = (0..self.edges.len())
                 .filter(|&k| {
                     let e = &self.edges[k];
@@ -330,7 +383,7 @@ impl PoseGraph {
         report
     }
 
-    fn levenberg_marquardt(&mut self, cfg: &OptimizeConfig) -> usize {
+    fn levenberg_marquardt(&mut self, cfg: &OptimizeConfig, inv: &[usize]) -> usize {
         let c = cfg.huber_k;
         let mut cost = self.cost(&self.poses, c);
         let mut lambda = 1e-5;
@@ -338,7 +391,7 @@ impl PoseGraph {
         let mut iterations = 0;
         while iterations < cfg.max_iterations {
             iterations += 1;
-            let (coo, b) = self.normal_equations(c);
+            let (coo, b) = self.normal_equations(c, inv);
             let mut h = CscMatrix::from(&coo);
             // Marquardt's damping: H + λ diag(H).
             let pattern = h.pattern().clone();
@@ -358,7 +411,8 @@ impl PoseGraph {
                 nu *= 2.0;
                 continue;
             };
-            let delta = chol.solve(&(-&b));
+            let solved = chol.solve(&(-&b));
+            let delta = DVector::from_fn(b.len(), |i, _| solved[inv[i]]);
             let mut trial = self.poses.clone();
             for (i, p) in trial.iter_mut().enumerate().skip(1) {
                 let v = 3 * (i - 1);
@@ -393,6 +447,31 @@ impl PoseGraph {
             }
         }
         iterations
+    }
+}
+
+/// A COO matrix written in old positions and stored in new ones (`inv`: old → new).
+struct PermutedCoo<'a>(CooMatrix<f64>, &'a [usize]);
+
+impl PermutedCoo<'_> {
+    fn push(&mut self, i: usize, j: usize, v: f64) {
+        self.0.push(self.1[i], self.1[j], v);
+    }
+}
+
+/// A vector written in old positions and stored in new ones.
+struct PermutedVec<'a>(DVector<f64>, &'a [usize]);
+
+impl std::ops::Index<usize> for PermutedVec<'_> {
+    type Output = f64;
+    fn index(&self, i: usize) -> &f64 {
+        &self.0[self.1[i]]
+    }
+}
+
+impl std::ops::IndexMut<usize> for PermutedVec<'_> {
+    fn index_mut(&mut self, i: usize) -> &mut f64 {
+        &mut self.0[self.1[i]]
     }
 }
 

@@ -1,5 +1,6 @@
 //! The pose graph's tests: Jacobians and the bias's gradient against central differences,
-//! the bias recovered, a loop closed and a wrong closure switched off.
+//! the bias recovered, the fill-reducing order against the order of the nodes, a loop closed
+//! and a wrong closure switched off.
 
 use super::*;
 
@@ -110,6 +111,91 @@ fn the_odometry_heading_bias_is_estimated_with_the_poses() {
     );
 }
 
+/// A loop of 120 nodes round a 15 m square, closed to the start and across it every 10
+/// nodes, on odometry that turns 0.01 rad too far per metre: the fill-reducing order gives
+/// the same optimum as the order of the nodes, with a factor of fewer non-zeros.
+#[test]
+fn the_fill_reducing_order_solves_the_same_graph_with_a_sparser_factor() {
+    let truth: Vec<Pose2> = (0..120)
+        .map(|k| {
+            let side = k / 30;
+            let s = (k % 30) as f64 * 0.5;
+            let th = side as f64 * std::f64::consts::FRAC_PI_2;
+            let corner = [[0.0, 0.0], [15.0, 0.0], [15.0, 15.0], [0.0, 15.0]][side];
+            Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
+        })
+        .collect();
+    let mut g = PoseGraph::default();
+    let mut p = truth[0];
+    g.add_node(p);
+    for k in 1..truth.len() {
+        let d = truth[k - 1].between(&truth[k]);
+        let odo = Pose2::new(d.x, d.y, d.theta + 0.01 * d.x.hypot(d.y));
+        p = p.compose(&odo);
+        g.add_node(p);
+        g.add_edge(Edge {
+            from: k - 1,
+            to: k,
+            z: odo,
+            info: info_of(0.02, 0.01),
+            kind: EdgeKind::Sequential,
+            robust: false,
+            outlier: false,
+        });
+    }
+    let closures = (0..12)
+        .map(|k| (10 * k, (10 * k + 60) % 120))
+        .chain([(0, 119)]);
+    for (from, to) in closures {
+        g.add_edge(Edge {
+            from,
+            to,
+            z: truth[from].between(&truth[to]),
+            info: info_of(0.03, 0.01),
+            kind: EdgeKind::Closure,
+            robust: false,
+            outlier: false,
+        });
+    }
+    let order = g.ordering();
+    let mut seen = order.clone();
+    seen.sort_unstable();
+    assert_eq!(
+        seen,
+        (0..g.variables()).collect::<Vec<_>>(),
+        "a permutation"
+    );
+    let natural: Vec<usize> = (0..g.variables()).collect();
+    let fill = |inv: &[usize]| {
+        let (coo, _) = g.normal_equations(3.0, inv);
+        let chol = CscCholesky::factor(&CscMatrix::from(&coo)).expect("positive definite");
+        chol.l().nnz()
+    };
+    let (ordered_nnz, natural_nnz) = (fill(&order), fill(&natural));
+    assert!(
+        10 * ordered_nnz < 7 * natural_nnz,
+        "factor non-zeros: {ordered_nnz} ordered, {natural_nnz} in the order of the nodes"
+    );
+    let cfg = OptimizeConfig::default();
+    let mut by_nodes = g.clone();
+    by_nodes.levenberg_marquardt(&cfg, &natural);
+    g.levenberg_marquardt(&cfg, &order);
+    for (a, b) in g.poses.iter().zip(&by_nodes.poses) {
+        assert!(
+            (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9,
+            "{a:?} {b:?}"
+        );
+        assert!((a.theta - b.theta).abs() < 1e-9, "{a:?} {b:?}");
+    }
+    let worst = g
+        .poses
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+        .fold(0.0f64, f64::max);
+    assert!(worst < 0.1, "worst pose error {worst} m");
+}
+
 /// The bias's column of the normal equations against central differences of the cost.
 #[test]
 fn the_bias_gradient_is_the_derivative_of_the_cost() {
@@ -131,7 +217,7 @@ fn the_bias_gradient_is_the_derivative_of_the_cost() {
         robust: false,
         outlier: false,
     });
-    let (_, b) = g.normal_equations(3.0);
+    let (_, b) = g.normal_equations(3.0, &g.ordering());
     let h = 1e-7;
     let at = |db: f64| {
         let bias = g.odometry_bias.map(|c| OdometryBias {
