@@ -69,8 +69,16 @@ pub struct HitStats {
     pub syy: f32,
 }
 
-/// How much to grow the grid past a point outside it, m.
+/// How much to grow the grid past a point outside it, m, at the least.
 const GROW_MARGIN_M: f64 = 2.0;
+/// ... and at the most, m.
+const GROW_MAX_M: f64 = 25.0;
+/// A side grows by this share of the grid's size along it (within the two above): each growth
+/// copies every cell, so a grid that grew by a fixed 2 m copied itself at every 2 m of new
+/// ground (a fifth of the whole ACES log's SLAM time, in `ensure`'s copies; `perf`, 2026-12-25).
+/// Growing by a share of its size makes the copies a geometric series, as `Vec`'s doubling
+/// does. The cells outside the scans stay unknown (NaN).
+const GROW_SHARE: f64 = 0.25;
 
 impl LogOddsGrid {
     /// An empty grid of `size_m` × `size_m` centred on (`cx`, `cy`).
@@ -95,17 +103,18 @@ impl LogOddsGrid {
         if x0 >= gx0 && y0 >= gy0 && x1 < gx1 && y1 < gy1 {
             return;
         }
-        let add = |need: bool, d: f64| {
+        let add = |need: bool, d: f64, size: usize| {
             if need {
-                ((d + GROW_MARGIN_M) / r).ceil() as usize
+                let margin = (GROW_SHARE * size as f64 * r).clamp(GROW_MARGIN_M, GROW_MAX_M);
+                ((d + margin) / r).ceil() as usize
             } else {
                 0
             }
         };
-        let left = add(x0 < gx0, gx0 - x0);
-        let down = add(y0 < gy0, gy0 - y0);
-        let right = add(x1 >= gx1, x1 - gx1);
-        let up = add(y1 >= gy1, y1 - gy1);
+        let left = add(x0 < gx0, gx0 - x0, self.width);
+        let down = add(y0 < gy0, gy0 - y0, self.height);
+        let right = add(x1 >= gx1, x1 - gx1, self.width);
+        let up = add(y1 >= gy1, y1 - gy1, self.height);
         let (w, h) = (self.width + left + right, self.height + down + up);
         let mut cells = vec![f32::NAN; w * h];
         for row in 0..self.height {
@@ -550,6 +559,23 @@ mod tests {
         assert!(g.origin_y + g.height as f64 * g.resolution > 7.0);
         let after = g.cell_of(0.31, 0.21).map(|(c, r)| g.at(c, r));
         assert_eq!(before, after);
+    }
+
+    /// A map explored 0.5 m at a time along 200 m grows a few times, not at every 2 m (the
+    /// fixed margin grew it 96 times, each a copy of every cell).
+    #[test]
+    fn a_grid_grows_by_a_share_of_its_size() {
+        let mut g = LogOddsGrid::new(0.05, 0.0, 0.0, 20.0);
+        let mut growths = 0;
+        for k in 1..=400 {
+            let w = g.width;
+            g.ensure(-1.0, -1.0, k as f64 * 0.5, 1.0);
+            growths += usize::from(g.width != w);
+            assert!(g.origin_x + g.width as f64 * g.resolution > k as f64 * 0.5);
+        }
+        assert!((8..=14).contains(&growths), "{growths} growths");
+        // Never more than 25 m beyond what was asked for.
+        assert!(g.origin_x + g.width as f64 * g.resolution <= 200.0 + 25.0 + 0.05);
     }
 
     #[test]
