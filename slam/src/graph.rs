@@ -4,8 +4,9 @@
 //! error is `e = t2v(z⁻¹ (xᵢ⁻¹ xⱼ))` and the Jacobians are those of Grisetti, Kümmerle,
 //! Stachniss & Burgard, "A tutorial on graph-based SLAM", IEEE ITS Magazine 2010, §IV–V
 //! (eq. 30–32 there, written out in [`error_and_jacobians`]). The normal equations
-//! `(H + λ diag H) δ = −b` are solved by the sparse Cholesky factorisation of `nalgebra-sparse`;
-//! node 0 is held fixed (the gauge). The damping follows Marquardt (1963) with the update rule
+//! `(H + λ diag H) δ = −b` are solved by the sparse Cholesky factorisation of `nalgebra-sparse`,
+//! their variables in a fill-reducing (minimum-degree) order of the nodes
+//! ([`PoseGraph::ordering`]); node 0 is held fixed (the gauge). The damping follows Marquardt (1963) with the update rule
 //! of Madsen, Nielsen & Tingleff, *Methods for non-linear least squares problems* (2004), §3.2
 //! (accept and divide λ by 3, or reject and multiply it by 2, then 4, ...).
 //!
