@@ -6,9 +6,10 @@
 //! (eq. 30–32 there, written out in [`error_and_jacobians`]). The normal equations
 //! `(H + λ diag H) δ = −b` are solved by the sparse Cholesky factorisation of `nalgebra-sparse`,
 //! their variables in a fill-reducing (minimum-degree) order of the nodes
-//! ([`PoseGraph::ordering`]); node 0 is held fixed (the gauge). The damping follows Marquardt (1963) with the update rule
-//! of Madsen, Nielsen & Tingleff, *Methods for non-linear least squares problems* (2004), §3.2
-//! (accept and divide λ by 3, or reject and multiply it by 2, then 4, ...).
+//! (`PoseGraph::ordering`); node 0 is held fixed (the gauge). The damping follows Marquardt
+//! (1963) with the update rule of Madsen, Nielsen & Tingleff, *Methods for non-linear least
+//! squares problems* (2004), §3.2 (accept and divide λ by 3, or reject and multiply it by 2,
+//! then 4, ...).
 //!
 //! Loop-closure edges are **robust**: a Huber kernel on their squared Mahalanobis error `s`,
 //! `ρ(s) = s` up to `k²` and `2k√s − k²` beyond (Huber, "Robust estimation of a location
