@@ -31,21 +31,49 @@ fn the_jacobians_are_the_derivatives_of_the_error() {
     }
 }
 
+/// Nodes 0.5 m apart round a square, `per_side` to a side, turning left at its corners.
+fn square(per_side: usize) -> Vec<Pose2> {
+    let l = per_side as f64 * 0.5;
+    (0..4 * per_side)
+        .map(|k| {
+            let side = k / per_side;
+            let s = (k % per_side) as f64 * 0.5;
+            let th = side as f64 * std::f64::consts::FRAC_PI_2;
+            let corner = [[0.0, 0.0], [l, 0.0], [l, l], [0.0, l]][side];
+            Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
+        })
+        .collect()
+}
+
+/// The largest distance between a pose and its truth, m.
+fn worst_error(poses: &[Pose2], truth: &[Pose2]) -> f64 {
+    poses
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+        .fold(0.0f64, f64::max)
+}
+
+/// An edge that is on.
+fn edge(from: usize, to: usize, z: Pose2, info: Matrix3<f64>, kind: EdgeKind) -> Edge {
+    Edge {
+        from,
+        to,
+        z,
+        info,
+        kind,
+        robust: kind == EdgeKind::Closure,
+        outlier: false,
+    }
+}
+
 /// Odometry edges that turn 0.02 rad too far per metre, beside sequential edges that do
 /// not, and two closures: the bias comes out of the optimisation, and the loop closes
 /// tighter with it than without.
 #[test]
 fn the_odometry_heading_bias_is_estimated_with_the_poses() {
     // Truth: 60 nodes 0.5 m apart round a 7.5 m square.
-    let truth: Vec<Pose2> = (0..60)
-        .map(|k| {
-            let side = k / 15;
-            let s = (k % 15) as f64 * 0.5;
-            let th = side as f64 * std::f64::consts::FRAC_PI_2;
-            let corner = [[0.0, 0.0], [7.5, 0.0], [7.5, 7.5], [0.0, 7.5]][side];
-            Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
-        })
-        .collect();
+    let truth = square(15);
     let build = |estimate: bool| {
         let mut g = PoseGraph {
             odometry_bias: estimate.then_some(OdometryBias {
@@ -69,36 +97,15 @@ fn the_odometry_heading_bias_is_estimated_with_the_poses() {
                 (seq, EdgeKind::Sequential, 0.01),
                 (odo, EdgeKind::Odometry, 0.01),
             ] {
-                g.add_edge(Edge {
-                    from: k - 1,
-                    to: k,
-                    z,
-                    info: info_of(0.02, sigma),
-                    kind,
-                    robust: false,
-                    outlier: false,
-                });
+                g.add_edge(edge(k - 1, k, z, info_of(0.02, sigma), kind));
             }
         }
         for (from, to) in [(0, 59), (14, 44)] {
-            g.add_edge(Edge {
-                from,
-                to,
-                z: truth[from].between(&truth[to]),
-                info: info_of(0.03, 0.01),
-                kind: EdgeKind::Closure,
-                robust: true,
-                outlier: false,
-            });
+            let z = truth[from].between(&truth[to]);
+            g.add_edge(edge(from, to, z, info_of(0.03, 0.01), EdgeKind::Closure));
         }
         g.optimize(&OptimizeConfig::default());
-        let worst = g
-            .poses
-            .iter()
-            .zip(&truth)
-            .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
-            .fold(0.0f64, f64::max);
-        (worst, g.odometry_bias)
+        (worst_error(&g.poses, &truth), g.odometry_bias)
     };
     let (without, none) = build(false);
     let (with, bias) = build(true);
@@ -116,15 +123,7 @@ fn the_odometry_heading_bias_is_estimated_with_the_poses() {
 /// the same optimum as the order of the nodes, with a factor of fewer non-zeros.
 #[test]
 fn the_fill_reducing_order_solves_the_same_graph_with_a_sparser_factor() {
-    let truth: Vec<Pose2> = (0..120)
-        .map(|k| {
-            let side = k / 30;
-            let s = (k % 30) as f64 * 0.5;
-            let th = side as f64 * std::f64::consts::FRAC_PI_2;
-            let corner = [[0.0, 0.0], [15.0, 0.0], [15.0, 15.0], [0.0, 15.0]][side];
-            Pose2::new(corner[0] + s * th.cos(), corner[1] + s * th.sin(), th)
-        })
-        .collect();
+    let truth = square(30);
     let mut g = PoseGraph::default();
     let mut p = truth[0];
     g.add_node(p);
@@ -133,29 +132,20 @@ fn the_fill_reducing_order_solves_the_same_graph_with_a_sparser_factor() {
         let odo = Pose2::new(d.x, d.y, d.theta + 0.01 * d.x.hypot(d.y));
         p = p.compose(&odo);
         g.add_node(p);
-        g.add_edge(Edge {
-            from: k - 1,
-            to: k,
-            z: odo,
-            info: info_of(0.02, 0.01),
-            kind: EdgeKind::Sequential,
-            robust: false,
-            outlier: false,
-        });
+        g.add_edge(edge(
+            k - 1,
+            k,
+            odo,
+            info_of(0.02, 0.01),
+            EdgeKind::Sequential,
+        ));
     }
     let closures = (0..12)
         .map(|k| (10 * k, (10 * k + 60) % 120))
         .chain([(0, 119)]);
     for (from, to) in closures {
-        g.add_edge(Edge {
-            from,
-            to,
-            z: truth[from].between(&truth[to]),
-            info: info_of(0.03, 0.01),
-            kind: EdgeKind::Closure,
-            robust: false,
-            outlier: false,
-        });
+        let z = truth[from].between(&truth[to]);
+        g.add_edge(edge(from, to, z, info_of(0.03, 0.01), EdgeKind::Closure));
     }
     let order = g.ordering();
     let mut seen = order.clone();
@@ -187,12 +177,7 @@ fn the_fill_reducing_order_solves_the_same_graph_with_a_sparser_factor() {
         );
         assert!((a.theta - b.theta).abs() < 1e-9, "{a:?} {b:?}");
     }
-    let worst = g
-        .poses
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
-        .fold(0.0f64, f64::max);
+    let worst = worst_error(&g.poses, &truth);
     assert!(worst < 0.1, "worst pose error {worst} m");
 }
 
@@ -208,15 +193,8 @@ fn the_bias_gradient_is_the_derivative_of_the_cost() {
     };
     g.add_node(Pose2::new(0.0, 0.0, 0.0));
     g.add_node(Pose2::new(1.1, 0.2, 0.3));
-    g.add_edge(Edge {
-        from: 0,
-        to: 1,
-        z: Pose2::new(1.0, 0.1, 0.2),
-        info: info_of(0.05, 0.02),
-        kind: EdgeKind::Odometry,
-        robust: false,
-        outlier: false,
-    });
+    let z = Pose2::new(1.0, 0.1, 0.2);
+    g.add_edge(edge(0, 1, z, info_of(0.05, 0.02), EdgeKind::Odometry));
     let (_, b) = g.normal_equations(3.0, &g.ordering());
     let h = 1e-7;
     let at = |db: f64| {
