@@ -31,6 +31,8 @@
 use beamflow_robots::base::{Pose2, wrap};
 use nalgebra::{DVector, Matrix3, Vector3};
 use nalgebra_sparse::{CooMatrix, CscMatrix, factorization::CscCholesky};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 /// What made an edge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -261,13 +263,13 @@ impl PoseGraph {
         done[0] = true;
         let mut inv = vec![0; self.variables()];
         let mut next = 0;
-        for _ in 1..nodes {
-            let Some(v) = (1..nodes)
-                .filter(|&v| !done[v])
-                .min_by_key(|&v| (adj[v].len(), v))
-            else {
-                break;
-            };
+        // The least (degree, node) first; an entry whose degree has changed since is stale.
+        let mut heap: BinaryHeap<Reverse<(usize, usize)>> =
+            (1..nodes).map(|v| Reverse((adj[v].len(), v))).collect();
+        while let Some(Reverse((degree, v))) = heap.pop() {
+            if done[v] || adj[v].len() != degree {
+                continue;
+            }
             done[v] = true;
             let around: Vec<usize> = std::mem::take(&mut adj[v]).into_iter().collect();
             for &a in &around {
@@ -277,6 +279,7 @@ impl PoseGraph {
                         adj[a].insert(b);
                     }
                 }
+                heap.push(Reverse((adj[a].len(), a)));
             }
             for k in 0..3 {
                 inv[3 * (v - 1) + k] = next + k;
